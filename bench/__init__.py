@@ -1,0 +1,1 @@
+"""Benchmarks (``make bench``): speed and memory goals, written to ``bench/results.json``."""

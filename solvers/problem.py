@@ -1,0 +1,98 @@
+"""The planning problem as data: what a planner is asked, validated once, never changed by it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from solvers.errors import ProblemError
+from solvers.route import Route
+from solvers.vehicle import Vehicle
+
+__all__ = ["PlanningProblem", "Preferences"]
+
+
+def _opt_positive(value: float | None, name: str, unit: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ProblemError(f"must be > 0 {unit}; got {value!r}", ("preferences", name))
+
+
+@dataclass(frozen=True, slots=True)
+class Preferences:
+    """The driver's or operator's wishes (SI units).
+
+    Trip time is set by at most one of ``time_weight_w`` (beta: J of energy worth one second),
+    ``target_trip_time_s`` (beta tuned to meet it within 0.2 %) or ``max_trip_time_s``.
+    ``speed_reduction`` (tau): cruise at ``(1 - tau)`` times the limit. Comfort limits in m/s^2 and
+    m/s^3. ``energy_price_per_kwh`` prices energy in the report's currency.
+    """
+
+    time_weight_w: float | None = None
+    target_trip_time_s: float | None = None
+    max_trip_time_s: float | None = None
+    speed_reduction: float = 0.0
+    max_accel_mps2: float = 1.5
+    max_decel_mps2: float = 2.5
+    max_jerk_mps3: float | None = None
+    jerk_weight: float = 0.0
+    energy_price_per_kwh: float = 0.18
+
+    def __post_init__(self) -> None:
+        set_ = [n for n in ("time_weight_w", "target_trip_time_s", "max_trip_time_s") if getattr(self, n) is not None]
+        if len(set_) > 1:
+            raise ProblemError(f"give at most one of time_weight_w, target_trip_time_s, max_trip_time_s; got {set_}", ("preferences",))
+        if self.time_weight_w is not None and not (math.isfinite(self.time_weight_w) and self.time_weight_w >= 0):
+            raise ProblemError(f"must be >= 0 W; got {self.time_weight_w!r}", ("preferences", "time_weight_w"))
+        _opt_positive(self.target_trip_time_s, "target_trip_time_s", "s")
+        _opt_positive(self.max_trip_time_s, "max_trip_time_s", "s")
+        if not (math.isfinite(self.speed_reduction) and 0 <= self.speed_reduction < 1):
+            raise ProblemError(f"must be a fraction in [0, 1); got {self.speed_reduction!r}", ("preferences", "speed_reduction"))
+        for name in ("max_accel_mps2", "max_decel_mps2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 < v <= 10):
+                raise ProblemError(f"must be in (0, 10] m/s^2; got {v!r}", ("preferences", name))
+        _opt_positive(self.max_jerk_mps3, "max_jerk_mps3", "m/s^3")
+        if not (math.isfinite(self.jerk_weight) and self.jerk_weight >= 0):
+            raise ProblemError(f"must be >= 0; got {self.jerk_weight!r}", ("preferences", "jerk_weight"))
+        if not (math.isfinite(self.energy_price_per_kwh) and self.energy_price_per_kwh >= 0):
+            raise ProblemError(f"must be >= 0; got {self.energy_price_per_kwh!r}", ("preferences", "energy_price_per_kwh"))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PlanningProblem:
+    """Vehicle, route, boundary speeds (m/s) and preferences.
+
+    The boundary speeds default to the route's. ``reference_time_s``/``reference_speed_mps`` hold
+    the reference cycle when the route came from one (the baseline and the trip-time target of
+    the eco-cycle studies).
+    """
+
+    vehicle: Vehicle
+    route: Route
+    preferences: Preferences = field(default_factory=Preferences)
+    initial_speed_mps: float | None = None
+    final_speed_mps: float | None = None
+    reference_time_s: tuple[float, ...] | None = None
+    reference_speed_mps: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        v0 = self.route.initial_speed_mps if self.initial_speed_mps is None else self.initial_speed_mps
+        vf = self.route.final_speed_mps if self.final_speed_mps is None else self.final_speed_mps
+        lim = self.route.effective_speed_limit_mps
+        for name, v, cap in (("initial_speed_kmh", v0, lim[0]), ("final_speed_kmh", vf, lim[-1])):
+            if not (math.isfinite(v) and 0 <= v <= cap + 1e-9):
+                raise ProblemError(f"must be in [0, {cap * 3.6:.2f}] km/h (the limit there); got {v * 3.6:.2f}", (name,))
+        object.__setattr__(self, "initial_speed_mps", float(v0))
+        object.__setattr__(self, "final_speed_mps", float(vf))
+        if (self.reference_time_s is None) != (self.reference_speed_mps is None):
+            raise ProblemError("give both reference_time_s and reference_speed_mps, or neither", ("route",))
+
+    @property
+    def v0(self) -> float:
+        """Initial speed (m/s)."""
+        return float(self.initial_speed_mps or 0.0)
+
+    @property
+    def vf(self) -> float:
+        """Final speed (m/s)."""
+        return float(self.final_speed_mps or 0.0)

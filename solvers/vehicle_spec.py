@@ -1,0 +1,285 @@
+"""Vehicles in their file and API shape (unit-suffixed keys) to and from :class:`Vehicle`.
+
+This is the one boundary where ``_kw`` / ``_kwh`` become W / J (FASTSim keeps units in the keys
+at the file boundary too). Errors name the key path of the spec, e.g. ``motor.max_power_kw``.
+The shipped presets (``data/vehicles/presets.json``, sources in its README) load from here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from functools import cache
+from importlib import resources
+from typing import Any
+
+from solvers.errors import ProblemError
+from solvers.vehicle import (
+    Battery,
+    Chassis,
+    Driveline,
+    ElectricPowertrain,
+    MapLoss,
+    Motor,
+    PolynomialLoss,
+    QuadraticLoss,
+    RoadLoad,
+    Vehicle,
+)
+
+__all__ = ["list_presets", "load_preset", "preset_spec", "vehicle_from_spec", "vehicle_to_spec"]
+
+_META_KEYS = {"id", "name", "source", "assumed", "notes", "_about"}
+J_PER_KWH = 3.6e6
+
+
+def _section(spec: Mapping[str, Any], key: str, loc: tuple[str, ...], allowed: set[str]) -> Mapping[str, Any]:
+    value = spec.get(key)
+    if not isinstance(value, Mapping):
+        raise ProblemError("is required and must be an object", (*loc, key))
+    unknown = set(value) - allowed - _META_KEYS
+    if unknown:
+        raise ProblemError(
+            f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}", (*loc, key)
+        )
+    return value
+
+
+def _num(spec: Mapping[str, Any], key: str, loc: tuple[str, ...], default: float | None = None) -> float:
+    if key not in spec or spec[key] is None:
+        if default is not None:
+            return default
+        raise ProblemError("is required (a number)", (*loc, key))
+    value = spec[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ProblemError(f"must be a finite number; got {value!r}", (*loc, key))
+    return float(value)
+
+
+def _table(value: Any, loc: tuple[str, ...], depth: int) -> Any:
+    """Nested lists of numbers to nested tuples (depth 1 or 2), checking each entry."""
+    if not isinstance(value, list | tuple) or not value:
+        raise ProblemError("must be a non-empty list", loc)
+    if depth == 1:
+        out = []
+        for i, x in enumerate(value):
+            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                raise ProblemError(f"entry {i} must be a finite number; got {x!r}", loc)
+            out.append(float(x))
+        return tuple(out)
+    return tuple(_table(row, (*loc, i), depth - 1) for i, row in enumerate(value))
+
+
+def _loss(spec: Mapping[str, Any]) -> QuadraticLoss | PolynomialLoss | MapLoss:
+    loc = ("motor", "loss")
+    kind = spec.get("type")
+    if kind == "quadratic":
+        allowed = {"type", "k0_w", "k1_w_per_radps", "k2_w_per_radps2", "kt_w_per_nm2"}
+    elif kind == "polynomial":
+        allowed = {"type", "p"}
+    elif kind == "map":
+        allowed = {"type", "speed_radps", "torque_nm", "loss_w", "efficiency"}
+    else:
+        raise ProblemError(f"must be one of 'quadratic', 'polynomial', 'map'; got {kind!r}", (*loc, "type"))
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ProblemError(f"unknown field(s) {sorted(unknown)} for type {kind!r}; allowed: {sorted(allowed)}", loc)
+    if kind == "quadratic":
+        return QuadraticLoss(
+            k0_w=_num(spec, "k0_w", loc, 0.0),
+            k1_w_per_radps=_num(spec, "k1_w_per_radps", loc, 0.0),
+            k2_w_per_radps2=_num(spec, "k2_w_per_radps2", loc, 0.0),
+            kt_w_per_nm2=_num(spec, "kt_w_per_nm2", loc, 0.0),
+        )
+    if kind == "polynomial":
+        return PolynomialLoss(p=_table(spec.get("p"), (*loc, "p"), 2))
+    loss = spec.get("loss_w")
+    eff = spec.get("efficiency")
+    return MapLoss(
+        speed_radps=_table(spec.get("speed_radps"), (*loc, "speed_radps"), 1),
+        torque_nm=_table(spec.get("torque_nm"), (*loc, "torque_nm"), 1),
+        loss_w_table=None if loss is None else _table(loss, (*loc, "loss_w"), 2),
+        efficiency_table=None if eff is None else _table(eff, (*loc, "efficiency"), 2),
+    )
+
+
+def vehicle_from_spec(spec: Mapping[str, Any]) -> Vehicle:
+    """Build a validated :class:`Vehicle` from the API/file shape (``mass_kg``, ``max_power_kw``, ...).
+
+    Raises :class:`ProblemError` naming the key path and the unit expected.
+    """
+    if not isinstance(spec, Mapping):
+        raise ProblemError("must be an object (a Vehicle) or a preset id", ())
+    top = {"mass_kg", "rotating_mass_kg", "road_load", "driveline", "motor", "battery", "chassis"}
+    unknown = set(spec) - top - _META_KEYS
+    if unknown:
+        raise ProblemError(f"unknown field(s) {sorted(unknown)}; allowed: {sorted(top)}", ())
+    mass = _num(spec, "mass_kg", ())
+    if not (mass > 0):
+        raise ProblemError(f"must be > 0 kg; got {mass:g}", ("mass_kg",))
+    rl = spec.get("road_load")
+    physical = {"rolling_resistance", "drag_coefficient", "frontal_area_m2", "air_density_kg_m3"}
+    coast = {"f0_n", "f1_n_per_mps", "f2_n_per_mps2"}
+    if isinstance(rl, Mapping) and set(rl) & physical:
+        rl = _section(spec, "road_load", (), physical)
+        road_load = RoadLoad.physical(
+            mass_kg=mass,
+            rolling_resistance=_num(rl, "rolling_resistance", ("road_load",)),
+            drag_coefficient=_num(rl, "drag_coefficient", ("road_load",)),
+            frontal_area_m2=_num(rl, "frontal_area_m2", ("road_load",)),
+            air_density_kg_m3=_num(rl, "air_density_kg_m3", ("road_load",), 1.2),
+        )
+    else:
+        rl = _section(spec, "road_load", (), coast)
+        road_load = RoadLoad(
+            f0_n=_num(rl, "f0_n", ("road_load",)),
+            f1_n_per_mps=_num(rl, "f1_n_per_mps", ("road_load",), 0.0),
+            f2_n_per_mps2=_num(rl, "f2_n_per_mps2", ("road_load",)),
+        )
+    dl = _section(spec, "driveline", (), {"wheel_radius_m", "gear_ratio", "efficiency"})
+    driveline = Driveline(
+        wheel_radius_m=_num(dl, "wheel_radius_m", ("driveline",)),
+        gear_ratio=_num(dl, "gear_ratio", ("driveline",)),
+        efficiency=_num(dl, "efficiency", ("driveline",)),
+    )
+    mo = _section(
+        spec,
+        "motor",
+        (),
+        {"count", "max_torque_nm", "max_power_kw", "max_regen_torque_nm", "max_regen_power_kw", "loss"},
+    )
+    count = mo.get("count", 1)
+    if isinstance(count, bool) or not isinstance(count, int):
+        raise ProblemError(f"must be a whole number from 1 to 16; got {count!r}", ("motor", "count"))
+    if not isinstance(mo.get("loss"), Mapping):
+        raise ProblemError("is required and must be an object with a 'type'", ("motor", "loss"))
+    max_torque = _num(mo, "max_torque_nm", ("motor",))
+    max_power_kw = _num(mo, "max_power_kw", ("motor",))
+    motor = Motor(
+        count=count,
+        max_torque_nm=max_torque,
+        max_power_w=max_power_kw * 1e3,
+        max_regen_torque_nm=_num(mo, "max_regen_torque_nm", ("motor",), max_torque),
+        max_regen_power_w=_num(mo, "max_regen_power_kw", ("motor",), max_power_kw) * 1e3,
+        loss=_loss(mo["loss"]),
+    )
+    ba = _section(spec, "battery", (), {"capacity_kwh", "initial_soc", "auxiliary_power_w"})
+    battery = Battery(
+        capacity_j=_num(ba, "capacity_kwh", ("battery",)) * J_PER_KWH,
+        initial_soc=_num(ba, "initial_soc", ("battery",), 0.9),
+        auxiliary_power_w=_num(ba, "auxiliary_power_w", ("battery",), 0.0),
+    )
+    chassis = None
+    if spec.get("chassis") is not None:
+        ch = _section(
+            spec,
+            "chassis",
+            (),
+            {"cg_to_front_axle_m", "cg_to_rear_axle_m", "yaw_inertia_kgm2", "cornering_stiffness_per_load"},
+        )
+        chassis = Chassis(
+            cg_to_front_axle_m=_num(ch, "cg_to_front_axle_m", ("chassis",)),
+            cg_to_rear_axle_m=_num(ch, "cg_to_rear_axle_m", ("chassis",)),
+            yaw_inertia_kgm2=_num(ch, "yaw_inertia_kgm2", ("chassis",)),
+            cornering_stiffness_per_load=_num(ch, "cornering_stiffness_per_load", ("chassis",)),
+        )
+    name = spec.get("name", spec.get("id", "vehicle"))
+    return Vehicle(
+        name=str(name),
+        mass_kg=mass,
+        rotating_mass_kg=_num(spec, "rotating_mass_kg", (), 0.0),
+        road_load=road_load,
+        powertrain=ElectricPowertrain(driveline=driveline, motor=motor),
+        battery=battery,
+        chassis=chassis,
+    )
+
+
+def vehicle_to_spec(vehicle: Vehicle) -> dict[str, Any]:
+    """The API/file shape of a vehicle (road load as coast-down coefficients)."""
+    pt = vehicle.powertrain
+    m = pt.motor
+    loss: dict[str, Any]
+    if isinstance(m.loss, QuadraticLoss):
+        loss = {
+            "type": "quadratic",
+            "k0_w": m.loss.k0_w,
+            "k1_w_per_radps": m.loss.k1_w_per_radps,
+            "k2_w_per_radps2": m.loss.k2_w_per_radps2,
+            "kt_w_per_nm2": m.loss.kt_w_per_nm2,
+        }
+    elif isinstance(m.loss, PolynomialLoss):
+        loss = {"type": "polynomial", "p": [list(r) for r in m.loss.p]}
+    else:
+        loss = {"type": "map", "speed_radps": list(m.loss.speed_radps), "torque_nm": list(m.loss.torque_nm)}
+        if m.loss.loss_w_table is not None:
+            loss["loss_w"] = [list(r) for r in m.loss.loss_w_table]
+        else:
+            loss["efficiency"] = [list(r) for r in m.loss.efficiency_table or ()]
+    out: dict[str, Any] = {
+        "name": vehicle.name,
+        "mass_kg": vehicle.mass_kg,
+        "rotating_mass_kg": vehicle.rotating_mass_kg,
+        "road_load": {
+            "f0_n": vehicle.road_load.f0_n,
+            "f1_n_per_mps": vehicle.road_load.f1_n_per_mps,
+            "f2_n_per_mps2": vehicle.road_load.f2_n_per_mps2,
+        },
+        "driveline": {
+            "wheel_radius_m": pt.driveline.wheel_radius_m,
+            "gear_ratio": pt.driveline.gear_ratio,
+            "efficiency": pt.driveline.efficiency,
+        },
+        "motor": {
+            "count": m.count,
+            "max_torque_nm": m.max_torque_nm,
+            "max_power_kw": m.max_power_w / 1e3,
+            "max_regen_torque_nm": m.max_regen_torque_nm,
+            "max_regen_power_kw": m.max_regen_power_w / 1e3,
+            "loss": loss,
+        },
+        "battery": {
+            "capacity_kwh": vehicle.battery.capacity_j / J_PER_KWH,
+            "initial_soc": vehicle.battery.initial_soc,
+            "auxiliary_power_w": vehicle.battery.auxiliary_power_w,
+        },
+    }
+    if vehicle.chassis is not None:
+        c = vehicle.chassis
+        out["chassis"] = {
+            "cg_to_front_axle_m": c.cg_to_front_axle_m,
+            "cg_to_rear_axle_m": c.cg_to_rear_axle_m,
+            "yaw_inertia_kgm2": c.yaw_inertia_kgm2,
+            "cornering_stiffness_per_load": c.cornering_stiffness_per_load,
+        }
+    return out
+
+
+@cache
+def _presets() -> dict[str, dict[str, Any]]:
+    text = resources.files("solvers").joinpath("data/vehicles/presets.json").read_text(encoding="utf-8")
+    return {p["id"]: p for p in json.loads(text)["presets"]}
+
+
+def list_presets() -> list[dict[str, Any]]:
+    """Id, name, source and the fields marked as assumed, for each shipped preset."""
+    return [
+        {"id": p["id"], "name": p["name"], "source": p["source"], "assumed": list(p.get("assumed", []))}
+        for p in _presets().values()
+    ]
+
+
+def preset_spec(preset_id: str) -> dict[str, Any]:
+    """The full spec (API shape, with source notes) of a shipped preset."""
+    try:
+        return json.loads(json.dumps(_presets()[preset_id]))  # a deep copy callers may change
+    except KeyError:
+        raise ProblemError(
+            f"unknown vehicle preset {preset_id!r}; available: {sorted(_presets())}", ("vehicle",)
+        ) from None
+
+
+def load_preset(preset_id: str) -> Vehicle:
+    """A shipped preset as a :class:`Vehicle`."""
+    return vehicle_from_spec(preset_spec(preset_id))
