@@ -1,14 +1,15 @@
 """The planner registry: one front door, dispatch by name (as ``scipy.optimize.minimize``).
 
 Each planner is a module in this package exposing ``NAME``, an options dataclass and
-``plan(problem, options=None, *, progress=None, cancel=None) -> Plan``. A planner is listed in
-``_MODULES`` once it exists; an unknown name is an :class:`UnknownPlannerError` listing the
-registered ones.
+``plan(problem, options=None, *, progress=None, cancel=None) -> Plan``. A planner is available
+once its module ``solvers/planners/<name>.py`` exists; an unknown name is an
+:class:`UnknownPlannerError` listing the available ones.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Mapping
 from typing import Any, cast
 
@@ -20,11 +21,23 @@ __all__ = ["KNOWN_PLANNERS", "available_planners", "get_planner", "plan"]
 
 # Every planner family of the product; only those with a module below are available.
 KNOWN_PLANNERS = ("analytical", "dp", "mpc")
-_MODULES: dict[str, str] = {}
+# A family built from mode modules is available once one of its modes is.
+_MODE_MODULES = {"mpc": ("mpc_long_horizon", "mpc_car_following", "mpc_path_following")}
+
+
+def _built(module: str) -> bool:
+    return importlib.util.find_spec(f"solvers.planners.{module}") is not None
+
+
+_MODULES: dict[str, str] = {
+    name: f"solvers.planners.{name}"
+    for name in KNOWN_PLANNERS
+    if _built(name) and (name not in _MODE_MODULES or any(_built(m) for m in _MODE_MODULES[name]))
+}
 
 
 def available_planners() -> list[str]:
-    """Names of the planners that are built and registered."""
+    """Names of the planners that are built."""
     return sorted(_MODULES)
 
 
