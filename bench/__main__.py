@@ -19,7 +19,9 @@ HERE = Path(__file__).resolve().parent
 
 def _commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=HERE).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=HERE
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 

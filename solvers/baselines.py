@@ -111,8 +111,12 @@ def heuristic_baseline(problem: PlanningProblem, ds_m: float | None = None) -> E
     """The heuristic driver evaluated on the route."""
     s, v = heuristic_profile(problem, ds_m)
     return evaluate(
-        problem.vehicle, problem.route, s, v,
-        initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+        problem.vehicle,
+        problem.route,
+        s,
+        v,
+        initial_speed_mps=problem.v0,
+        final_speed_mps=problem.vf,
     )
 
 
@@ -120,9 +124,7 @@ def cycle_baseline(problem: PlanningProblem) -> Evaluation:
     """The reference cycle driven as recorded (needs ``problem.reference_*``)."""
     if problem.reference_time_s is None or problem.reference_speed_mps is None:
         raise ValueError("the problem has no reference cycle")
-    return evaluate_trace(
-        problem.vehicle, problem.reference_time_s, problem.reference_speed_mps, route=problem.route
-    )
+    return evaluate_trace(problem.vehicle, problem.reference_time_s, problem.reference_speed_mps, route=problem.route)
 
 
 def baseline(problem: PlanningProblem) -> Evaluation:

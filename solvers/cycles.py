@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -53,28 +52,32 @@ class DriveCycle:
         if t.size > MAX_TRACE_POINTS:
             raise ProblemError(f"has {t.size} samples; the limit is {MAX_TRACE_POINTS}", ("trace", "time_s"))
         if v.shape != t.shape:
-            raise ProblemError(
-                f"needs one speed per time sample ({t.size}); got {v.size}", ("trace", "speed_kmh")
-            )
+            raise ProblemError(f"needs one speed per time sample ({t.size}); got {v.size}", ("trace", "speed_kmh"))
         if not np.all(np.isfinite(t)):
             raise ProblemError("must hold finite numbers", ("trace", "time_s"))
         if not np.all(np.isfinite(v)) or np.any(v < 0):
             i = int(np.argmax(~np.isfinite(v) | (v < 0)))
-            raise ProblemError(f"speeds must be finite and >= 0; sample {i} is {v[i] * 3.6!r} km/h", ("trace", "speed_kmh"))
+            raise ProblemError(
+                f"speeds must be finite and >= 0; sample {i} is {v[i] * 3.6!r} km/h", ("trace", "speed_kmh")
+            )
         if np.any(np.diff(t) <= 0):
             i = int(np.argmax(np.diff(t) <= 0)) + 1
             raise ProblemError(
                 f"must increase strictly; sample {i} ({t[i]:g} s) follows {t[i - 1]:g} s", ("trace", "time_s")
             )
         if np.any(v > 300 * KMH):
-            raise ProblemError(f"speeds above 300 km/h are not plausible; max is {v.max() * 3.6:.1f} km/h", ("trace", "speed_kmh"))
+            raise ProblemError(
+                f"speeds above 300 km/h are not plausible; max is {v.max() * 3.6:.1f} km/h", ("trace", "speed_kmh")
+            )
         object.__setattr__(self, "time_s", t - t[0])
         object.__setattr__(self, "speed_mps", v)
 
     @property
     def distance_m(self) -> FloatArray:
         """Cumulative distance (m) at each sample (trapezoid, i.e. constant acceleration)."""
-        return np.concatenate([[0.0], np.cumsum(0.5 * (self.speed_mps[1:] + self.speed_mps[:-1]) * np.diff(self.time_s))])
+        return np.concatenate(
+            [[0.0], np.cumsum(0.5 * (self.speed_mps[1:] + self.speed_mps[:-1]) * np.diff(self.time_s))]
+        )
 
     @property
     def duration_s(self) -> float:
@@ -199,7 +202,7 @@ def route_from_cycle(
     moving = ds > 1e-9
     peak = np.maximum(v[:-1], v[1:])[moving]
     lim = _step_for(peak, positive)
-    starts, ends = s[:-1][moving], s[1:][moving]
+    starts = s[:-1][moving]
     # Coalesce equal neighbours into segments.
     cut = np.concatenate([[True], lim[1:] != lim[:-1]])
     seg_start = starts[cut]
@@ -235,7 +238,3 @@ def route_from_cycle(
         name=cycle.name,
         warnings=tuple(warnings),
     )
-
-
-def _finite(x: float) -> bool:
-    return math.isfinite(x)

@@ -133,10 +133,12 @@ class Violation:
 
     def describe(self) -> str:
         where = (
-            f"at s={self.start_s_m:.1f} m" if self.count == 1
+            f"at s={self.start_s_m:.1f} m"
+            if self.count == 1
             else f"over s={self.start_s_m:.1f}..{self.end_s_m:.1f} m ({self.count} points)"
         )
-        return f"{self.constraint} {where} (t={self.start_t_s:.1f} s): worst {self.value:.4g} {self.unit}, limit {self.limit:.4g} {self.unit}"
+        worst = f"worst {self.value:.4g} {self.unit}, limit {self.limit:.4g} {self.unit}"
+        return f"{self.constraint} {where} (t={self.start_t_s:.1f} s): {worst}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,15 +217,26 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
 
 
 def _violations(
-    name: str, mask: BoolArray, value: FloatArray, limit: FloatArray | float, unit: str,
-    s_m: FloatArray, s_end: FloatArray, t_s: FloatArray, worst: Literal["max", "min"] = "max",
+    name: str,
+    mask: BoolArray,
+    value: FloatArray,
+    limit: FloatArray | float,
+    unit: str,
+    s_m: FloatArray,
+    s_end: FloatArray,
+    t_s: FloatArray,
+    worst: Literal["max", "min"] = "max",
 ) -> list[Violation]:
     lim = np.broadcast_to(np.asarray(limit, dtype=float), mask.shape)
     out = []
     for a, b in _runs(mask):
         seg = value[a : b + 1]
         k = a + int(np.argmax(seg) if worst == "max" else np.argmin(seg))
-        out.append(Violation(name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]), float(lim[k]), unit))
+        out.append(
+            Violation(
+                name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]), float(lim[k]), unit
+            )
+        )
     return out
 
 
@@ -406,8 +419,18 @@ def evaluate(
     limit_nodes = np.minimum(limit_nodes, limits[prev])  # at a boundary both limits apply
     grade_nodes = 100 * np.tan(route.grade_rad[seg])
     return _assemble(
-        vehicle, r, s_nodes, v_nodes, limit_nodes, grade_nodes, extra, trace_miss_policy,
-        max_accel_mps2, max_decel_mps2, max_jerk_mps3, route.warnings,
+        vehicle,
+        r,
+        s_nodes,
+        v_nodes,
+        limit_nodes,
+        grade_nodes,
+        extra,
+        trace_miss_policy,
+        max_accel_mps2,
+        max_decel_mps2,
+        max_jerk_mps3,
+        route.warnings,
     )
 
 
@@ -455,6 +478,16 @@ def evaluate_trace(
         grade_nodes = np.zeros(s.size)
     r = interval_response(vehicle, v[:-1], v[1:], dt, ds, sin_g, cos_g)
     return _assemble(
-        vehicle, r, s, v, limit_nodes, grade_nodes, [], trace_miss_policy,
-        max_accel_mps2, max_decel_mps2, max_jerk_mps3, warnings,
+        vehicle,
+        r,
+        s,
+        v,
+        limit_nodes,
+        grade_nodes,
+        [],
+        trace_miss_policy,
+        max_accel_mps2,
+        max_decel_mps2,
+        max_jerk_mps3,
+        warnings,
     )

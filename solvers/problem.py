@@ -40,13 +40,17 @@ class Preferences:
     def __post_init__(self) -> None:
         set_ = [n for n in ("time_weight_w", "target_trip_time_s", "max_trip_time_s") if getattr(self, n) is not None]
         if len(set_) > 1:
-            raise ProblemError(f"give at most one of time_weight_w, target_trip_time_s, max_trip_time_s; got {set_}", ("preferences",))
+            raise ProblemError(
+                f"give at most one of time_weight_w, target_trip_time_s, max_trip_time_s; got {set_}", ("preferences",)
+            )
         if self.time_weight_w is not None and not (math.isfinite(self.time_weight_w) and self.time_weight_w >= 0):
             raise ProblemError(f"must be >= 0 W; got {self.time_weight_w!r}", ("preferences", "time_weight_w"))
         _opt_positive(self.target_trip_time_s, "target_trip_time_s", "s")
         _opt_positive(self.max_trip_time_s, "max_trip_time_s", "s")
         if not (math.isfinite(self.speed_reduction) and 0 <= self.speed_reduction < 1):
-            raise ProblemError(f"must be a fraction in [0, 1); got {self.speed_reduction!r}", ("preferences", "speed_reduction"))
+            raise ProblemError(
+                f"must be a fraction in [0, 1); got {self.speed_reduction!r}", ("preferences", "speed_reduction")
+            )
         for name in ("max_accel_mps2", "max_decel_mps2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 < v <= 10):
@@ -55,7 +59,9 @@ class Preferences:
         if not (math.isfinite(self.jerk_weight) and self.jerk_weight >= 0):
             raise ProblemError(f"must be >= 0; got {self.jerk_weight!r}", ("preferences", "jerk_weight"))
         if not (math.isfinite(self.energy_price_per_kwh) and self.energy_price_per_kwh >= 0):
-            raise ProblemError(f"must be >= 0; got {self.energy_price_per_kwh!r}", ("preferences", "energy_price_per_kwh"))
+            raise ProblemError(
+                f"must be >= 0; got {self.energy_price_per_kwh!r}", ("preferences", "energy_price_per_kwh")
+            )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -81,7 +87,9 @@ class PlanningProblem:
         lim = self.route.effective_speed_limit_mps
         for name, v, cap in (("initial_speed_kmh", v0, lim[0]), ("final_speed_kmh", vf, lim[-1])):
             if not (math.isfinite(v) and 0 <= v <= cap + 1e-9):
-                raise ProblemError(f"must be in [0, {cap * 3.6:.2f}] km/h (the limit there); got {v * 3.6:.2f}", (name,))
+                raise ProblemError(
+                    f"must be in [0, {cap * 3.6:.2f}] km/h (the limit there); got {v * 3.6:.2f}", (name,)
+                )
         object.__setattr__(self, "initial_speed_mps", float(v0))
         object.__setattr__(self, "final_speed_mps", float(vf))
         if (self.reference_time_s is None) != (self.reference_speed_mps is None):

@@ -159,7 +159,9 @@ class Route:
                 )
         for i, c in enumerate(self.curvature_1pm):
             if not (math.isfinite(c) and abs(c) <= 1.0):
-                raise ProblemError(f"must be within ±1 1/m (a radius of at least 1 m); got {c!r}", ("segments", i, "curvature_1pm"))
+                raise ProblemError(
+                    f"must be within ±1 1/m (a radius of at least 1 m); got {c!r}", ("segments", i, "curvature_1pm")
+                )
         for i, w in enumerate(self.half_width_m):
             if not (math.isnan(w) or (math.isfinite(w) and w > 0)):
                 raise ProblemError(f"must be > 0 m; got {w!r}", ("segments", i, "half_width_m"))
@@ -176,22 +178,18 @@ class Route:
         limits = self.effective_speed_limit_mps
         if self.initial_speed_mps > limits[0] + 1e-9:
             raise ProblemError(
-                f"{self.initial_speed_mps * 3.6:.2f} km/h exceeds the first segment's limit "
-                f"{limits[0] * 3.6:.2f} km/h",
+                f"{self.initial_speed_mps * 3.6:.2f} km/h exceeds the first segment's limit {limits[0] * 3.6:.2f} km/h",
                 ("initial_speed_kmh",),
             )
         if self.final_speed_mps > limits[-1] + 1e-9:
             raise ProblemError(
-                f"{self.final_speed_mps * 3.6:.2f} km/h exceeds the last segment's limit "
-                f"{limits[-1] * 3.6:.2f} km/h",
+                f"{self.final_speed_mps * 3.6:.2f} km/h exceeds the last segment's limit {limits[-1] * 3.6:.2f} km/h",
                 ("final_speed_kmh",),
             )
         stops = sorted(self.stops, key=lambda st: st.s_m)
         for i, st in enumerate(stops):
             if not (math.isfinite(st.s_m) and -_POS_TOL_M <= st.s_m <= length + _POS_TOL_M):
-                raise ProblemError(
-                    f"must lie on the route, 0 to {length:g} m; got {st.s_m!r} m", ("stops", i, "s_m")
-                )
+                raise ProblemError(f"must lie on the route, 0 to {length:g} m; got {st.s_m!r} m", ("stops", i, "s_m"))
             if not (math.isfinite(st.dwell_s) and st.dwell_s >= 0):
                 raise ProblemError(f"must be >= 0 s; got {st.dwell_s!r}", ("stops", i, "dwell_s"))
             if i and st.s_m - stops[i - 1].s_m < _POS_TOL_M:
@@ -337,7 +335,9 @@ class Route:
         safe = np.where(ds > 0, ds, 1.0)
         seg = self.segment_at(s_a)
         sin_mean = np.where(ds > 0, (self.elevation_m(s_b) - self.elevation_m(s_a)) / safe, np.sin(self.grade_rad[seg]))
-        cos_mean = np.where(ds > 0, (self.horizontal_m(s_b) - self.horizontal_m(s_a)) / safe, np.cos(self.grade_rad[seg]))
+        cos_mean = np.where(
+            ds > 0, (self.horizontal_m(s_b) - self.horizontal_m(s_a)) / safe, np.cos(self.grade_rad[seg])
+        )
         return np.asarray(sin_mean, dtype=float), np.asarray(cos_mean, dtype=float)
 
     def discretise(self, ds_m: float) -> RouteGrid:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 __all__ = ["STATUS_MESSAGES", "Status"]
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     """What a planner run ended with. ``optimal`` and ``feasible`` are successes."""
 
     OPTIMAL = "optimal"

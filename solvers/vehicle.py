@@ -116,9 +116,7 @@ class Driveline:
         _check_positive(self.wheel_radius_m, ("driveline", "wheel_radius_m"), "m")
         _check_positive(self.gear_ratio, ("driveline", "gear_ratio"), "(ratio)")
         if not (math.isfinite(self.efficiency) and 0 < self.efficiency <= 1):
-            raise ProblemError(
-                f"must be a fraction in (0, 1]; got {self.efficiency!r}", ("driveline", "efficiency")
-            )
+            raise ProblemError(f"must be a fraction in (0, 1]; got {self.efficiency!r}", ("driveline", "efficiency"))
 
 
 @runtime_checkable
@@ -150,7 +148,8 @@ class QuadraticLoss:
     def loss_w(self, omega_radps: FloatArray, torque_nm: FloatArray) -> FloatArray:
         w = np.asarray(omega_radps, dtype=float)
         t = np.asarray(torque_nm, dtype=float)
-        return self.k0_w + w * (self.k1_w_per_radps + self.k2_w_per_radps2 * w) + self.kt_w_per_nm2 * t * t
+        loss = self.k0_w + w * (self.k1_w_per_radps + self.k2_w_per_radps2 * w) + self.kt_w_per_nm2 * t * t
+        return np.asarray(loss, dtype=float)
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,13 +223,10 @@ class MapLoss:
         if (self.loss_w_table is None) == (self.efficiency_table is None):
             raise ProblemError("give exactly one of loss_w or efficiency", loc)
         name = "loss_w" if self.loss_w_table is not None else "efficiency"
-        table = np.asarray(
-            self.loss_w_table if self.loss_w_table is not None else self.efficiency_table, dtype=float
-        )
+        table = np.asarray(self.loss_w_table if self.loss_w_table is not None else self.efficiency_table, dtype=float)
         if table.shape != (w.size, t.size):
             raise ProblemError(
-                f"must have shape (len(speed_radps), len(torque_nm)) = ({w.size}, {t.size}); "
-                f"got {table.shape}",
+                f"must have shape (len(speed_radps), len(torque_nm)) = ({w.size}, {t.size}); got {table.shape}",
                 (*loc, name),
             )
         if not np.all(np.isfinite(table)):
@@ -257,7 +253,7 @@ class MapLoss:
             return np.asarray(value, dtype=float)
         mech = np.abs(np.broadcast_to(w, shape) * np.broadcast_to(t, shape))
         motoring = np.broadcast_to(t, shape) >= 0
-        return np.where(motoring, mech * (1.0 / value - 1.0), mech * (1.0 - value))
+        return np.asarray(np.where(motoring, mech * (1.0 / value - 1.0), mech * (1.0 - value)), dtype=float)
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,9 +40,7 @@ def _section(spec: Mapping[str, Any], key: str, loc: tuple[str, ...], allowed: s
         raise ProblemError("is required and must be an object", (*loc, key))
     unknown = set(value) - allowed - _META_KEYS
     if unknown:
-        raise ProblemError(
-            f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}", (*loc, key)
-        )
+        raise ProblemError(f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}", (*loc, key))
     return value
 
 
@@ -57,7 +55,7 @@ def _num(spec: Mapping[str, Any], key: str, loc: tuple[str, ...], default: float
     return float(value)
 
 
-def _table(value: Any, loc: tuple[str, ...], depth: int) -> Any:
+def _table(value: Any, loc: tuple[str | int, ...], depth: int) -> Any:
     """Nested lists of numbers to nested tuples (depth 1 or 2), checking each entry."""
     if not isinstance(value, list | tuple) or not value:
         raise ProblemError("must be a non-empty list", loc)
@@ -273,7 +271,8 @@ def list_presets() -> list[dict[str, Any]]:
 def preset_spec(preset_id: str) -> dict[str, Any]:
     """The full spec (API shape, with source notes) of a shipped preset."""
     try:
-        return json.loads(json.dumps(_presets()[preset_id]))  # a deep copy callers may change
+        spec: dict[str, Any] = json.loads(json.dumps(_presets()[preset_id]))  # a copy callers may change
+        return spec
     except KeyError:
         raise ProblemError(
             f"unknown vehicle preset {preset_id!r}; available: {sorted(_presets())}", ("vehicle",)

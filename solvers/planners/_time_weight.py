@@ -57,10 +57,9 @@ def tune_time_weight(
     lo, hi = math.log(beta_lo_w), math.log(beta_hi_w)
     while f(lo) < 0 and lo > math.log(1e-6):  # even slow is too fast: a smaller beta
         lo -= math.log(10)
-    if f(lo) <= 0:
-        # The target is slower than the planner's slowest (most economical) answer.
-        if at_most or done(lo):
-            return _result(cache, lo)
+    if f(lo) <= 0 and (at_most or done(lo)):
+        # The target is no faster than the planner's slowest (most economical) answer.
+        return _result(cache, lo)
     while f(hi) > 0 and hi < math.log(1e9):
         hi += math.log(10)
     if f(hi) > 0:
@@ -78,9 +77,7 @@ def tune_time_weight(
         if done(end):
             return _result(cache, end)
     shift = rtol / 2 if at_most else 0.0  # aim inside the band when only one side is allowed
-    root = brentq(
-        lambda x: f(x) + shift, lo, hi, xtol=1e-6, rtol=1e-10, maxiter=max_evaluations, full_output=False
-    )
+    root = brentq(lambda x: f(x) + shift, lo, hi, xtol=1e-6, rtol=1e-10, maxiter=max_evaluations, full_output=False)
     best = min(
         (b for b in cache if (not at_most or cache[b][0] <= target_trip_time_s * (1 + 1e-12))),
         key=lambda b: abs(cache[b][0] / target_trip_time_s - 1.0),
