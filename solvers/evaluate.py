@@ -47,6 +47,9 @@ J_PER_KWH = 3.6e6
 # Slack in constraint checks: a profile at a limit to rounding is at the limit, not over it.
 SPEED_TOL_MPS = 1e-6
 ACCEL_TOL_MPS2 = 1e-6
+# Below this mean speed an interval is standing still (a trace interpolated across a stop
+# creeps at ~1e-9 m/s; that is not driving and must not pay motor losses).
+STANDSTILL_MPS = 1e-6
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -81,7 +84,7 @@ def interval_response(
     """Battery energy (J) and the powertrain state over intervals of constant acceleration.
 
     ``v_start``/``v_end`` in m/s, ``dt`` in s, ``ds`` in m (``ds = (v_start + v_end) dt / 2``).
-    An interval with ``v_bar = 0`` is standing still: no traction, only auxiliary power. Planners
+    An interval with ``v_bar <= STANDSTILL_MPS`` is standing still: no traction, only auxiliary power. Planners
     that need the evaluation model's cost of a transition (the DP stage cost) call this.
     """
     v0 = np.asarray(v_start_mps, dtype=float)
@@ -89,12 +92,12 @@ def interval_response(
     dt = np.asarray(dt_s, dtype=float)
     ds = np.asarray(ds_m, dtype=float)
     v_bar = 0.5 * (v0 + v1)
-    moving = v_bar > 0
+    moving = v_bar > STANDSTILL_MPS
     safe_dt = np.where(dt > 0, dt, 1.0)
     accel = np.where(dt > 0, (v1 - v0) / safe_dt, 0.0)
     f_res = np.where(moving, vehicle.resistance_force_n(v_bar, sin_grade, cos_grade), 0.0)
     f_w = np.where(moving, vehicle.effective_mass_kg * accel + f_res, 0.0)
-    pt = vehicle.powertrain.respond(v_bar, f_w)
+    pt = vehicle.powertrain.respond(np.where(moving, v_bar, 0.0), f_w)
     p_batt = pt.electric_power_w + vehicle.battery.auxiliary_power_w
     return IntervalResponse(
         dt_s=dt,
@@ -263,7 +266,7 @@ def _assemble(
         jerk = np.where(dt_mid > 0, np.diff(r.accel_mps2) / dt_mid, 0.0)
     total_mid = float(dt_mid.sum())
     rms_jerk = math.sqrt(float(np.sum(jerk**2 * dt_mid)) / total_mid) if total_mid > 0 else 0.0
-    moving = r.v_bar_mps > 0
+    moving = r.v_bar_mps > STANDSTILL_MPS
     p_trac = r.electric_power_w
     summary = Summary(
         energy_j=float(e[-1]),

@@ -57,9 +57,20 @@ def tune_time_weight(
     lo, hi = math.log(beta_lo_w), math.log(beta_hi_w)
     while f(lo) < 0 and lo > math.log(1e-6):  # even slow is too fast: a smaller beta
         lo -= math.log(10)
-    if f(lo) <= 0 and (at_most or done(lo)):
+    if f(lo) <= 0:
         # The target is no faster than the planner's slowest (most economical) answer.
-        return _result(cache, lo)
+        if at_most or done(lo):
+            return _result(cache, lo)
+        slowest = cache[math.exp(lo)][0]
+        raise InfeasibleRouteError(
+            f"the target trip time {target_trip_time_s:.1f} s is slower than the most economical plan "
+            f"({slowest:.1f} s); use max_trip_time_s to allow up to a time instead",
+            s_m=0.0,
+            constraint="trip_time",
+            needed=target_trip_time_s,
+            limit=slowest,
+            loc=("preferences", "target_trip_time_s"),
+        )
     while f(hi) > 0 and hi < math.log(1e9):
         hi += math.log(10)
     if f(hi) > 0:
