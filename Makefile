@@ -30,8 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python -m bench
 
 validate: $(STAMP)
-	@echo "make validate: the validation report needs the planners (issue 8); not built yet" >&2
-	@exit 1
+	$(BIN)/python -m bench.validate
 
 lock: $(STAMP)
 	$(BIN)/python -m pip freeze --exclude-editable | sort -f > requirements.lock.new

@@ -1,0 +1,325 @@
+"""``make validate``: the papers' studies run with the shipped planners, written to docs/validation.md.
+
+Every number in the report is produced by this run; the header names the command, commit, machine
+and date. A part whose planners are not built says so plainly. ``--smoke`` runs a reduced version
+(one cycle, coarse grids) for CI; ``--out DIR`` writes somewhere else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import solvers as S
+from solvers.evaluate import Evaluation
+
+ROOT = Path(__file__).resolve().parent.parent
+KMH = 3.6
+WULF_CYCLES = ("eudc", "nedc", "wltc_class3b", "artemis_road")
+WULF_PAPER = {  # Wulf Ribelles et al., Tables I-III, for side-by-side reading (not inputs)
+    "savings_analytical_pct": {"eudc": 7.47, "nedc": 16.65, "wltc_class3b": 29.34, "artemis_road": 17.01},
+    "savings_dp_pct": {"eudc": 8.26, "nedc": 21.91, "wltc_class3b": 31.51, "artemis_road": 18.17},
+    "analytical_over_dp_pct": {"eudc": 0.86, "nedc": 6.73, "wltc_class3b": 3.16, "artemis_road": 1.41},
+}
+
+
+@dataclass
+class Report:
+    out_dir: Path
+    smoke: bool
+    sections: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+
+    def add(self, text: str) -> None:
+        self.sections.append(text.rstrip() + "\n")
+
+    def figure(self, name: str) -> Path:
+        (self.out_dir / "validation").mkdir(parents=True, exist_ok=True)
+        return self.out_dir / "validation" / name
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
+        dirty = subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True, cwd=ROOT).stdout
+        return out.stdout.strip() + (" (with uncommitted changes)" if dirty.strip() else "")
+    except OSError:
+        return "unknown"
+
+
+def _table(header: list[str], rows: list[list[Any]]) -> str:
+    def fmt(x: Any) -> str:
+        if isinstance(x, float):
+            return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.0f}"
+        return str(x)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(x) for x in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    res = fn()
+    return res, (time.perf_counter() - t0) * 1e3
+
+
+def cycle_problem(name: str, vehicle: S.Vehicle, **prefs: Any) -> S.PlanningProblem:
+    """The eco-cycle problem of a standard cycle: its route, its trace as reference."""
+    cyc = S.load_cycle(name)
+    return S.PlanningProblem(
+        vehicle,
+        S.route_from_cycle(cyc),
+        S.Preferences(**prefs),
+        reference_time_s=tuple(cyc.time_s),
+        reference_speed_mps=tuple(cyc.speed_mps),
+    )
+
+
+def _need(report: Report, part: str, planners: list[str]) -> bool:
+    have = S.available_planners()
+    lacking = [p for p in planners if p not in have]
+    if lacking:
+        msg = f"**Not run:** needs planner(s) {lacking}, not built in this checkout (built: {have or 'none'})."
+        report.add(f"{msg}\n")
+        report.missing.append(f"{part}: needs {lacking}")
+        return False
+    return True
+
+
+# --- part 1: Wulf Ribelles et al. Tables I-IV ---------------------------------------------------
+
+
+def part_wulf(report: Report) -> dict[str, Any]:
+    report.add("## 1. Wulf Ribelles et al., Tables I–IV: eco-driving cycles, analytical vs DP\n")
+    report.add(
+        "Vehicle `compact-ev`; limit steps {0, 35, 50, 70, 100, 130} km/h; the analytical planner matches "
+        "each cycle's trip time (ε of eq. 21 tuned), DP is given the analytical plan's trip time as its "
+        "target (equal time within 0.2 %). Energies are battery energies from the one evaluation model; "
+        "'original' is the cycle driven as recorded.\n"
+    )
+    if not _need(report, "Part 1 (Wulf Tables I-IV)", ["analytical", "dp"]):
+        return {}
+    veh = S.load_preset("compact-ev")
+    cycles = ("eudc",) if report.smoke else WULF_CYCLES
+    dp_opts = {"ds_m": 10.0, "dv_mps": 0.1} if report.smoke else {"ds_m": 4.0, "dv_mps": 0.02}
+    rows, out = [], {}
+    for name in cycles:
+        prob = cycle_problem(name, veh)
+        base = S.baseline(prob)
+        ana, t_ana = _timed(lambda prob=prob: S.plan(prob, "analytical"))
+        if not ana.success or ana.evaluation is None:
+            rows.append([name, "analytical failed: " + ana.message] + [""] * 9)
+            continue
+        ea = ana.evaluation
+        prob_dp = S.PlanningProblem(
+            veh,
+            prob.route,
+            S.Preferences(target_trip_time_s=ea.summary.trip_time_s),
+            reference_time_s=prob.reference_time_s,
+            reference_speed_mps=prob.reference_speed_mps,
+        )
+        dp, t_dp = _timed(lambda p=prob_dp: S.plan(p, "dp", dp_opts))
+        if not dp.success or dp.evaluation is None:
+            rows.append([name, "dp failed: " + dp.message] + [""] * 9)
+            continue
+        ed = dp.evaluation
+        e0, e_a, e_d = base.summary.energy_j, ea.summary.energy_j, ed.summary.energy_j
+        sav_a, sav_d = 100 * (1 - e_a / e0), 100 * (1 - e_d / e0)
+        rows.append(
+            [
+                name,
+                sav_a,
+                sav_d,
+                100 * e_d / e_a,
+                100 * (e_a / e_d - 1),
+                100 * (base.summary.final_soc - ea.summary.final_soc),
+                100 * (base.summary.final_soc - ed.summary.final_soc),
+                base.summary.trip_time_s,
+                ea.summary.trip_time_s,
+                ed.summary.trip_time_s,
+                t_ana,
+                t_dp,
+                t_dp / t_ana if t_ana > 0 else float("nan"),
+            ]
+        )
+        out[name] = {"base": base, "analytical": ea, "dp": ed}
+        _plot_cycle(report, name, base, ea, ed)
+    report.add(
+        _table(
+            [
+                "cycle",
+                "savings analytical %",
+                "savings DP %",
+                "E_DP / E_analytical %",
+                "analytical above DP %",
+                "ΔSOC original−analytical %",
+                "ΔSOC original−DP %",
+                "time original s",
+                "time analytical s",
+                "time DP s",
+                "plan analytical ms",
+                "plan DP ms",
+                "speed-up",
+            ],
+            rows,
+        )
+    )
+    paper = [
+        [c, WULF_PAPER["savings_analytical_pct"][c], WULF_PAPER["savings_dp_pct"][c], WULF_PAPER["analytical_over_dp_pct"][c]]
+        for c in cycles
+    ]
+    report.add("Paper (Tables I, for reading beside ours; their vehicle is confidential, so only trends compare):\n")
+    report.add(_table(["cycle", "savings analytical %", "savings DP %", "reduction %"], paper))
+    worst = max((r[4] for r in rows if isinstance(r[4], float)), default=float("nan"))
+    verdict = "meets" if worst <= 5.0 else "misses"
+    report.add(f"Goal: the analytical plan never uses more than 5 % above DP. Worst here: {worst:.2f} % ({verdict}).\n")
+    for name in out:
+        report.add(f"![{name} speed profiles](validation/{name}_speed.png) ![{name} operating points](validation/{name}_ops.png)\n")
+    return out
+
+
+def _plot_cycle(report: Report, name: str, base: Evaluation, ana: Evaluation, dp: Evaluation) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    ax.plot(base.s_m / 1e3, base.speed_mps * KMH, color="0.6", lw=1, label="original cycle")
+    ax.plot(ana.s_m / 1e3, ana.speed_mps * KMH, lw=1.2, label="analytical")
+    ax.plot(dp.s_m / 1e3, dp.speed_mps * KMH, lw=1.2, label="DP")
+    ax.step(ana.s_m / 1e3, ana.speed_limit_mps * KMH, where="post", color="k", lw=0.6, ls="--", label="limit")
+    ax.set_xlabel("distance [km]")
+    ax.set_ylabel("speed [km/h]")
+    ax.set_title(f"{name}: speed profiles (cf. Wulf Ribelles et al. Fig. 5)")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(report.figure(f"{name}_speed.png"), dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for ev, label in ((base, "original"), (ana, "analytical"), (dp, "DP")):
+        r = ev.intervals
+        m = r.v_bar_mps > 0
+        ax.scatter(r.omega_radps[m] * 30 / np.pi, r.torque_nm[m], s=2, alpha=0.4, label=label)
+    ax.set_xlabel("motor speed [rpm]")
+    ax.set_ylabel("motor torque [N m]")
+    ax.set_title(f"{name}: operating points (cf. Fig. 6)")
+    ax.legend(markerscale=5, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(report.figure(f"{name}_ops.png"), dpi=110)
+    plt.close(fig)
+
+
+# --- part 5: all planners side by side -----------------------------------------------------------
+
+
+def part_side_by_side(report: Report) -> None:
+    report.add("## 5. All planners side by side at equal trip time\n")
+    have = [p for p in ("analytical", "dp", "mpc") if p in S.available_planners()]
+    if not have:
+        report.add("**Not run:** no planner is built in this checkout.\n")
+        report.missing.append("Part 5: no planner built")
+        return
+    veh = S.load_preset("compact-ev")
+    cycles = ("eudc",) if report.smoke else ("eudc", "wltc_class3b")
+    for name in cycles:
+        prob = cycle_problem(name, veh)
+        base = S.baseline(prob)
+        target = base.summary.trip_time_s
+        rows = []
+        dp_energy = None
+        results = {}
+        for planner in have:
+            p = S.PlanningProblem(
+                veh,
+                prob.route,
+                S.Preferences(target_trip_time_s=target),
+                reference_time_s=prob.reference_time_s,
+                reference_speed_mps=prob.reference_speed_mps,
+            )
+            opts = {"ds_m": 10.0, "dv_mps": 0.1} if (planner == "dp" and report.smoke) else None
+            try:
+                res, ms = _timed(lambda p=p, planner=planner, opts=opts: S.plan(p, planner, opts))
+            except S.EcoplanError as err:
+                rows.append([planner, f"error: {err}", "", "", "", ""])
+                continue
+            if res.evaluation is None:
+                rows.append([planner, res.status.value, "", "", "", f"{ms:.1f}"])
+                continue
+            results[planner] = (res, ms)
+            if planner == "dp":
+                dp_energy = res.evaluation.summary.energy_j
+        for planner, (res, ms) in results.items():
+            ev = res.evaluation
+            assert ev is not None
+            gap = 100 * (ev.summary.energy_j / dp_energy - 1) if dp_energy else float("nan")
+            rows.append(
+                [
+                    planner,
+                    res.status.value,
+                    ev.summary.energy_j / 3.6e6,
+                    ev.summary.trip_time_s,
+                    gap,
+                    ms,
+                ]
+            )
+        report.add(f"**{name}** (target trip time = the cycle's {target:.0f} s; baseline {base.summary.energy_j / 3.6e6:.4f} kWh):\n")
+        report.add(_table(["planner", "status", "energy kWh", "trip time s", "gap to DP %", "time to plan ms"], rows))
+
+
+# --- driver ---------------------------------------------------------------------------------------
+
+PARTS: list[tuple[str, Callable[[Report], Any]]] = [
+    ("wulf", part_wulf),
+    ("side_by_side", part_side_by_side),
+]
+NOT_YET = [
+    ("## 2. Hamednia et al., Table II and Figs. 15–17 (long-horizon MPC, 118 km hilly route)\n", "Part 2 (Hamednia)"),
+    ("## 3. Dehkordi et al., Figs. 8–9 and Table 2 (regen vs braking distance, coasting, τ sweep)\n", "Part 3 (Dehkordi)"),
+    ("## 4. Rocha et al., Table I and Fig. 4 trends (path following on the test track)\n", "Part 4 (Rocha)"),
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--smoke", action="store_true", help="reduced run for CI (one cycle, coarse grids)")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs", help="directory for validation.md and plots")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = Report(out_dir=args.out, smoke=args.smoke)
+    t0 = time.perf_counter()
+    for _, fn in PARTS:
+        fn(report)
+    for heading, part in NOT_YET:
+        report.add(heading)
+        report.add("**Not run:** this study is not wired into the report yet.\n")
+        report.missing.append(part)
+    elapsed = time.perf_counter() - t0
+    cmd = "make validate" if not args.smoke else "python -m bench.validate --smoke"
+    head = [
+        "# Validation report\n",
+        f"Generated by `{cmd}` on {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, commit {_commit()}, "
+        f"{platform.machine()} with {os.cpu_count()} cores, Python {platform.python_version()}; "
+        f"run time {elapsed:.0f} s{' (smoke: reduced)' if args.smoke else ''}. Every number below comes from this run.\n",
+    ]
+    if report.missing:
+        head.append("**Missing parts:** " + "; ".join(report.missing) + ".\n")
+    (args.out / "validation.md").write_text("\n".join(head + report.sections))
+    print(f"written {args.out / 'validation.md'} ({elapsed:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
