@@ -88,13 +88,30 @@ def tune_time_weight(
         if done(end):
             return _result(cache, end)
     shift = rtol / 2 if at_most else 0.0  # aim inside the band when only one side is allowed
-    root = brentq(lambda x: f(x) + shift, lo, hi, xtol=1e-6, rtol=1e-10, maxiter=max_evaluations, full_output=False)
+
+    def g(x: float) -> float:
+        # Each solve is expensive: stop at the first one inside the band.
+        if done(x):
+            raise _StopInBandError(x)
+        return f(x) + shift
+
+    try:
+        root = brentq(g, lo, hi, xtol=1e-6, rtol=1e-10, maxiter=max_evaluations, full_output=False)
+    except _StopInBandError as hit:
+        return _result(cache, hit.log_beta)
+    except RuntimeError:  # no convergence in max_evaluations: take the closest solve below
+        root = lo
     best = min(
         (b for b in cache if (not at_most or cache[b][0] <= target_trip_time_s * (1 + 1e-12))),
         key=lambda b: abs(cache[b][0] / target_trip_time_s - 1.0),
         default=math.exp(root),
     )
     return _result(cache, math.log(best))
+
+
+class _StopInBandError(Exception):
+    def __init__(self, log_beta: float) -> None:
+        self.log_beta = log_beta
 
 
 def _result(cache: dict[float, tuple[float, R]], log_beta: float) -> TunedTimeWeight[R]:

@@ -1,0 +1,190 @@
+"""DP planner speed and memory on the WLTC 3b route (compact-ev).
+
+Goals (issue 4): ds = 4 m, dv = 0.02 m/s (Wulf Ribelles et al., Sec. VII: 382 s in MATLAB) in
+<= 4 s on one core and <= 512 MB peak memory; the default grid (ds = 4 m, dv = 0.05 m/s) in <= 1 s.
+One plan at a fixed time weight: the one that gives the cycle's trip time, found first by a tuned
+run on the default grid (reported too). Wall and CPU time are both reported: on a shared machine
+the wall time includes waiting for a core, the CPU time is the work done on one. Peak memory is
+the peak RSS of a fresh interpreter (everything: Python, NumPy, Numba), next to
+tracemalloc's peak for the plan alone and the planner's own accounting. The NumPy backward pass
+below (padded bands, vectorised per stage) is the alternative the kernel was chosen against.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from solvers import PlanningProblem, Preferences, load_cycle, load_preset, route_from_cycle
+from solvers.planners import _dp_kernel as kernel
+from solvers.planners import dp
+
+GOAL_PAPER_S = 4.0
+GOAL_DEFAULT_S = 1.0
+GOAL_MEMORY_MB = 512.0
+PAPER_GRID = {"ds_m": 4.0, "dv_mps": 0.02}
+REPEATS = 3
+
+
+def _problem(pref: Preferences) -> PlanningProblem:
+    cyc = load_cycle("wltc_class3b")
+    return PlanningProblem(
+        load_preset("compact-ev"), route_from_cycle(cyc), pref,
+        reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps),
+    )
+
+
+def _timed(problem: PlanningProblem, options: dict[str, float]) -> dict[str, Any]:
+    walls, cpus = [], []
+    res = None
+    for _ in range(REPEATS):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = dp.plan(problem, options)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    assert res is not None and res.evaluation is not None
+    ex = res.solver.extras
+    return {
+        "grid": ex["grid"],
+        "transitions": ex["transitions"],
+        "tables": ex["tables"],
+        "wall_s_median": round(statistics.median(walls), 3),
+        "wall_s_min": round(min(walls), 3),
+        "cpu_s_median": round(statistics.median(cpus), 3),
+        "tables_ms": ex["tables_ms"],
+        "backward_ms": ex["backward_ms"],
+        "ns_per_transition": round(ex["backward_ms"] * 1e6 / ex["transitions"], 2),
+        "accounted_peak_memory_mb": ex["peak_memory_mb"],
+        "energy_kwh": round(res.evaluation.summary.energy_j / 3.6e6, 5),
+        "trip_time_s": round(res.evaluation.summary.trip_time_s, 2),
+    }
+
+
+def _numpy_backward(st: Any, beta: float) -> tuple[float, float]:
+    """The same backward pass in vectorised NumPy: per key a padded (rows x widest band) table,
+    per stage one gather, add and argmin. Returns (value at the start, seconds)."""
+    t = st.tables
+    cost = np.empty_like(t.energy_j)
+    kernel.stage_costs(t, beta, cost)
+    padded = []
+    for q in range(t.key_ds_m.size):
+        g = slice(int(t.row_base[q]), int(t.row_base[q] + t.key_rows[q]))
+        lo, w, ptr = t.band_lo[g], t.band_w[g], t.entry_ptr[g]
+        width = int(w.max()) if w.size else 0
+        off = np.arange(width)
+        valid = off[None, :] < w[:, None]
+        idx = lo[:, None] + off[None, :]
+        c = np.where(valid, cost[np.minimum(ptr[:, None] + off[None, :], cost.size - 1)], np.inf)
+        padded.append((np.where(valid, idx, 0), c))
+    n = st.stage_key.size
+    t0 = time.perf_counter()
+    value = np.full(st.speeds.size, np.inf)
+    value[st.node_lo[n]] = 0.0
+    for k in range(n - 1, -1, -1):
+        idx, c = padded[st.stage_key[k]]
+        f_lo, f_hi = st.node_lo[k], st.node_hi[k]
+        t_lo, t_hi = st.node_lo[k + 1], st.node_hi[k + 1]
+        rows_idx, rows_c = idx[f_lo:f_hi], c[f_lo:f_hi]
+        inside = (rows_idx >= t_lo) & (rows_idx < t_hi)
+        total = np.where(inside, rows_c + value[rows_idx], np.inf)
+        arg = np.argmin(total, axis=1)
+        new = np.full(st.speeds.size, np.inf)
+        new[f_lo:f_hi] = total[np.arange(f_hi - f_lo), arg]
+        st.policy[st.policy_off[k] : st.policy_off[k] + f_hi - f_lo] = rows_idx[np.arange(f_hi - f_lo), arg]
+        value = new
+    return float(value[st.node_lo[0]]), time.perf_counter() - t0
+
+
+_MEMORY_PROBE = """
+import json, resource, sys, tracemalloc
+def rss_mb():
+    # VmHWM: this address space's peak RSS. ru_maxrss would also carry the parent's peak (Linux
+    # keeps it across fork and exec), i.e. the benchmark's own.
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+from bench.bench_dp import _problem, PAPER_GRID
+from solvers import Preferences
+from solvers.planners import dp
+after_import = rss_mb()
+problem = _problem(Preferences(time_weight_w=float(sys.argv[1])))
+dp.plan(problem, {"ds_m": 20.0, "dv_mps": 1.0})  # the Numba kernels loaded (or compiled)
+before = rss_mb()
+res = dp.plan(problem, PAPER_GRID)
+peak = rss_mb()
+tracemalloc.start()
+dp.plan(problem, PAPER_GRID)
+traced = tracemalloc.get_traced_memory()[1] / 2**20
+tracemalloc.stop()
+print(json.dumps({"rss_after_import_mb": after_import, "rss_before_plan_mb": before, "rss_peak_mb": peak,
+                  "rss_increase_by_plan_mb": peak - before, "traced_peak_mb": traced,
+                  "accounted_mb": res.solver.extras["peak_memory_mb"]}))
+"""
+
+
+def run() -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "what": "dp.plan on the WLTC 3b route (23.3 km, 70 segments, 9 stops), compact-ev, one core",
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+    cycle_time = load_cycle("wltc_class3b").duration_s
+    # Compile (or load the Numba cache) outside the timings.
+    t0 = time.perf_counter()
+    dp.plan(_problem(Preferences(time_weight_w=3000.0)), {"ds_m": 20.0, "dv_mps": 1.0})
+    out["warmup_compile_or_cache_s"] = round(time.perf_counter() - t0, 3)
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    tuned = dp.plan(_problem(Preferences(target_trip_time_s=cycle_time)))
+    assert tuned.evaluation is not None
+    beta = float(tuned.solver.extras["time_weight_w"])
+    out["tuned_to_cycle_time_default_grid"] = {
+        "target_trip_time_s": cycle_time,
+        "trip_time_s": round(tuned.evaluation.summary.trip_time_s, 2),
+        "time_weight_w": round(beta, 3),
+        "solves": tuned.solver.extras["solves"],
+        "wall_s": round(time.perf_counter() - t0, 3),
+        "cpu_s": round(time.process_time() - c0, 3),
+    }
+    fixed = _problem(Preferences(time_weight_w=beta))
+    paper = _timed(fixed, PAPER_GRID)
+    default = _timed(fixed, {})
+    paper["goal_s"], default["goal_s"] = GOAL_PAPER_S, GOAL_DEFAULT_S
+    paper["meets_goal_cpu"] = paper["cpu_s_median"] <= GOAL_PAPER_S
+    paper["meets_goal_wall"] = paper["wall_s_median"] <= GOAL_PAPER_S
+    default["meets_goal_cpu"] = default["cpu_s_median"] <= GOAL_DEFAULT_S
+    default["meets_goal_wall"] = default["wall_s_median"] <= GOAL_DEFAULT_S
+    paper["paper_matlab_s"] = 382.04
+    out["paper_grid"] = paper
+    out["default_grid"] = default
+
+    probe = subprocess.run(
+        [sys.executable, "-c", _MEMORY_PROBE, repr(beta)], capture_output=True, text=True, check=True,
+        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    )
+    mem = json.loads(probe.stdout.strip().splitlines()[-1])
+    mem = {k: round(v, 1) for k, v in mem.items()}
+    mem["goal_mb"] = GOAL_MEMORY_MB
+    mem["meets_goal"] = mem["rss_peak_mb"] <= GOAL_MEMORY_MB
+    out["paper_grid_memory"] = mem
+
+    # The alternative: the same backward pass in NumPy on the default grid (same tables and values).
+    st = dp._build(fixed, dp.DPOptions())
+    value_np, secs_np = _numpy_backward(st, beta)
+    t0 = time.perf_counter()
+    sol = dp._solve(fixed, st, beta, None, None)
+    secs_nb = time.perf_counter() - t0
+    out["backend_choice_default_grid"] = {
+        "numpy_backward_s": round(secs_np, 3),
+        "numba_backward_s": round(secs_nb, 3),
+        "same_value": bool(abs(value_np - sol.objective_j) <= 1e-9 * abs(sol.objective_j)),
+    }
+    return out

@@ -1,0 +1,351 @@
+"""Numerics of the DP planner: transition tables built from the evaluation model, and the backward pass.
+
+The state is the speed on one grid shared by every node; node ``k`` admits the contiguous index
+range ``[node_lo[k], node_hi[k])`` of it (a single speed at the ends and at stops). A stage is the
+interval from node ``k`` to node ``k + 1``. Stages with the same ``(ds, sin, cos)`` share one
+transition table ("key"): for each from-speed ``i`` the band of to-speeds the comfort limits allow
+(``v_j^2 - v_i^2 = 2 a ds`` with ``-d <= a <= a_max``) and the evaluation model's battery energy of
+each transition (:func:`solvers.evaluate.interval_response`), ``inf`` where the transition is
+forbidden (torque envelope, standing still over a distance). Tables do not depend on the time
+weight, so tuning it re-runs only the backward pass.
+
+Per time weight, energy + ``beta * dt`` is combined once per stored transition; the backward pass
+(Numba, serial) then keeps two value vectors and the policy as small unsigned integers (one per node
+and admitted speed); values are float64 (float32 flips near-ties). Numba by measurement: on WLTC 3b
+at the default grid the same pass in vectorised NumPy (padded bands, one gather and argmin per
+stage) takes about 6x as long; ``bench/bench_dp.py`` records both and the paper-grid figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from solvers.evaluate import STANDSTILL_MPS, interval_response
+from solvers.vehicle import Vehicle
+
+__all__ = [
+    "TransitionTables",
+    "backward_pass",
+    "bands",
+    "build_tables",
+    "envelopes",
+    "memory_bytes",
+    "policy_dtype",
+    "rollout",
+    "speed_grid",
+    "stage_costs",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+# Slack on the comfort band (m/s^2): well inside the evaluation model's ACCEL_TOL_MPS2 (1e-6), so a
+# transition the band admits is never flagged, and one exactly at the limit is admitted.
+BAND_SLACK_MPS2 = 1e-9
+# Transitions per interval_response call: bounds the temporaries of building the tables.
+PAIRS_PER_CALL = 1 << 16
+# Bytes of temporaries per transition in one such call: tracemalloc measures about 320 with the
+# quadratic and polynomial loss models and 370 with a map loss; the rest is margin.
+TRANSIENT_BYTES_PER_PAIR = 640
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TransitionTables:
+    """Banded transition tables of all keys, flattened for the kernel.
+
+    Key ``q`` owns rows ``row_base[q] .. row_base[q] + key_rows[q] - 1`` (one per from-speed index);
+    row ``g`` admits to-speed indices ``band_lo[g] .. band_lo[g] + band_w[g] - 1`` whose energies
+    (J) are ``energy_j[entry_ptr[g] ..]``. ``key_ds_m`` is each key's interval length.
+    """
+
+    speeds_mps: FloatArray
+    key_ds_m: FloatArray
+    row_base: IntArray
+    key_rows: IntArray
+    entry_ptr: IntArray
+    band_lo: IntArray
+    band_w: IntArray
+    energy_j: FloatArray
+
+
+def bands(
+    speeds: FloatArray, rows: int, cols: int, ds: float, a_max: float, d_max: float
+) -> tuple[IntArray, IntArray]:
+    """Band start and width (to-speed indices below ``cols``) of from-speeds ``0 .. rows - 1``:
+    the to-speeds reachable over ``ds`` with an acceleration in ``[-d_max, a_max]``."""
+    sq = speeds * speeds
+    v2 = sq[:rows]
+    lo = np.searchsorted(sq, v2 - 2.0 * (d_max + BAND_SLACK_MPS2) * ds, side="left")
+    hi = np.searchsorted(sq, v2 + 2.0 * (a_max + BAND_SLACK_MPS2) * ds, side="right")
+    hi = np.minimum(hi, cols)
+    lo = np.minimum(lo, hi)
+    return lo.astype(np.int64), (hi - lo).astype(np.int64)
+
+
+def build_tables(
+    vehicle: Vehicle,
+    speeds: FloatArray,
+    key_ds_m: FloatArray,
+    key_sin: FloatArray,
+    key_cos: FloatArray,
+    key_bands: list[tuple[IntArray, IntArray]],
+    accel_weight: float = 0.0,
+) -> TransitionTables:
+    """The tables of every key from its :func:`bands` (one ``(lo, width)`` pair per key).
+
+    Stage cost = evaluation-model battery energy + ``accel_weight * a^2 * dt`` (J). Forbidden
+    (``inf``): a demand beyond the torque envelope (``miss``) and a standing-still interval.
+    """
+    n_keys = key_ds_m.size
+    rows = np.array([b[0].size for b in key_bands], dtype=np.int64)
+    row_base = np.zeros(n_keys, dtype=np.int64)
+    if n_keys > 1:
+        row_base[1:] = np.cumsum(rows[:-1])
+    band_lo = np.concatenate([b[0] for b in key_bands])
+    band_w = np.concatenate([b[1] for b in key_bands])
+    entry_ptr = np.zeros(band_w.size, dtype=np.int64)
+    if band_w.size > 1:
+        entry_ptr[1:] = np.cumsum(band_w[:-1])
+    total = int(band_w.sum())
+    energy = np.empty(total, dtype=np.float64)
+    for q in range(n_keys):
+        g0, g1 = int(row_base[q]), int(row_base[q] + rows[q])
+        ds = float(key_ds_m[q])
+        # Rows in chunks of at most PAIRS_PER_CALL transitions.
+        g = g0
+        while g < g1:
+            csum = np.cumsum(band_w[g:g1])
+            n_rows = max(1, int(np.searchsorted(csum, PAIRS_PER_CALL, side="right")))
+            ge = g + n_rows
+            w = band_w[g:ge]
+            n = int(w.sum())
+            if n:
+                e0 = int(entry_ptr[g])
+                i_from = np.repeat(np.arange(g - g0, ge - g0), w)
+                starts = np.repeat(entry_ptr[g:ge] - e0, w)
+                j_to = np.repeat(band_lo[g:ge], w) + (np.arange(n) - starts)
+                v_a, v_b = speeds[i_from], speeds[j_to]
+                v_sum = v_a + v_b
+                standing = 0.5 * v_sum <= STANDSTILL_MPS
+                dt = 2.0 * ds / np.where(standing, 1.0, v_sum)
+                r = interval_response(
+                    vehicle, v_a, v_b, dt, np.full(n, ds), float(key_sin[q]), float(key_cos[q])
+                )
+                cost = r.energy_j
+                if accel_weight > 0:
+                    cost = cost + accel_weight * r.accel_mps2**2 * dt
+                energy[e0 : e0 + n] = np.where(r.miss | standing, np.inf, cost)
+            g = ge
+    return TransitionTables(
+        speeds_mps=speeds,
+        key_ds_m=np.asarray(key_ds_m, dtype=np.float64),
+        row_base=row_base,
+        key_rows=rows,
+        entry_ptr=entry_ptr,
+        band_lo=band_lo,
+        band_w=band_w,
+        energy_j=energy,
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _combine(
+    energy: FloatArray,
+    entry_ptr: IntArray,
+    band_lo: IntArray,
+    band_w: IntArray,
+    row_base: IntArray,
+    key_rows: IntArray,
+    speeds: FloatArray,
+    key_ds: FloatArray,
+    beta: float,
+    out: FloatArray,
+) -> None:
+    for q in range(row_base.size):
+        two_ds = 2.0 * key_ds[q]
+        for i in range(key_rows[q]):
+            g = row_base[q] + i
+            e = entry_ptr[g]
+            j0 = band_lo[g]
+            vi = speeds[i]
+            for t in range(band_w[g]):
+                # beta * dt; a forbidden pair stays inf (or nan for 0 * inf: never chosen either).
+                out[e + t] = energy[e + t] + beta * (two_ds / (vi + speeds[j0 + t]))
+
+
+def stage_costs(tables: TransitionTables, beta: float, out: FloatArray) -> None:
+    """``out`` = energy + ``beta * dt`` (J) for every stored transition (once per time weight)."""
+    t = tables
+    _combine(
+        t.energy_j, t.entry_ptr, t.band_lo, t.band_w, t.row_base, t.key_rows, t.speeds_mps, t.key_ds_m, float(beta), out
+    )
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _backward(
+    k_stop: int,
+    k_start: int,
+    stage_key: IntArray,
+    node_lo: IntArray,
+    node_hi: IntArray,
+    row_base: IntArray,
+    entry_ptr: IntArray,
+    band_lo: IntArray,
+    band_w: IntArray,
+    cost: FloatArray,
+    value: FloatArray,
+    scratch: FloatArray,
+    policy: npt.NDArray[np.unsignedinteger],
+    policy_off: IntArray,
+) -> tuple[int, int]:
+    """Stages ``k_stop - 1`` down to ``k_start``; ``value`` holds node ``k_stop`` on entry, node
+    ``k_start`` on return. Returns (the first stage ``k`` whose node has no finite value, or -1;
+    transitions); at such a dead end ``value`` holds node ``k + 1``."""
+    cur = scratch
+    nxt = value
+    transitions = 0
+    dead = -1
+    swapped = False
+    for k in range(k_stop - 1, k_start - 1, -1):
+        q = stage_key[k]
+        f_lo = node_lo[k]
+        f_hi = node_hi[k]
+        t_lo = node_lo[k + 1]
+        t_hi = node_hi[k + 1]
+        base = row_base[q]
+        off = policy_off[k] - f_lo
+        alive = False
+        for i in range(f_lo, f_hi):
+            g = base + i
+            j0 = band_lo[g]
+            a = max(j0, t_lo)
+            b = min(j0 + band_w[g], t_hi)
+            e = entry_ptr[g] - j0
+            best = np.inf
+            arg = a
+            for j in range(a, b):
+                c = cost[e + j] + nxt[j]
+                if c < best:  # strict: ties keep the lowest speed; nan never wins
+                    best = c
+                    arg = j
+            if b > a:
+                transitions += b - a
+            cur[i] = best
+            policy[off + i] = arg
+            if best < np.inf:
+                alive = True
+        if not alive:  # stop with node k + 1's values in nxt
+            dead = k
+            break
+        tmp = cur
+        cur = nxt
+        nxt = tmp
+        swapped = not swapped
+    if swapped:  # the latest node's values are in scratch
+        value[:] = scratch
+    return dead, transitions
+
+
+def backward_pass(
+    k_stop: int,
+    k_start: int,
+    stage_key: IntArray,
+    node_lo: IntArray,
+    node_hi: IntArray,
+    tables: TransitionTables,
+    cost: FloatArray,
+    value: FloatArray,
+    scratch: FloatArray,
+    policy: npt.NDArray[np.unsignedinteger],
+    policy_off: IntArray,
+) -> tuple[int, int]:
+    """Run stages ``k_stop - 1 .. k_start`` in place with the :func:`stage_costs` ``cost``
+    (see :func:`_backward`)."""
+    t = tables
+    dead, transitions = _backward(
+        k_stop, k_start, stage_key, node_lo, node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
+        cost, value, scratch, policy, policy_off,
+    )
+    return int(dead), int(transitions)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rollout(i0: int, node_lo: IntArray, policy: npt.NDArray[np.unsignedinteger], policy_off: IntArray) -> IntArray:
+    n = node_lo.size
+    idx = np.empty(n, dtype=np.int64)
+    idx[0] = i0
+    for k in range(n - 1):
+        idx[k + 1] = policy[policy_off[k] + idx[k] - node_lo[k]]
+    return idx
+
+
+def rollout(i0: int, node_lo: IntArray, policy: npt.NDArray[np.unsignedinteger], policy_off: IntArray) -> IntArray:
+    """Speed indices along the optimal path from index ``i0`` at node 0."""
+    return np.asarray(_rollout(int(i0), node_lo, policy, policy_off))
+
+
+@numba.njit(cache=True, nogil=True)
+def _envelopes(
+    ds: FloatArray, cap: FloatArray, v0: float, vf: float, a: float, d: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    n = ds.size
+    fwd_hi = np.empty(n + 1)
+    bwd_hi = np.empty(n + 1)
+    fwd_lo = np.empty(n + 1)
+    bwd_lo = np.empty(n + 1)
+    fwd_hi[0] = v0
+    fwd_lo[0] = v0
+    for k in range(n):
+        fwd_hi[k + 1] = min(cap[k + 1], math.sqrt(fwd_hi[k] ** 2 + 2.0 * a * ds[k]))
+        fwd_lo[k + 1] = math.sqrt(max(0.0, fwd_lo[k] ** 2 - 2.0 * d * ds[k]))
+    bwd_hi[n] = vf
+    bwd_lo[n] = vf
+    for k in range(n - 1, -1, -1):
+        bwd_hi[k] = min(cap[k], math.sqrt(bwd_hi[k + 1] ** 2 + 2.0 * d * ds[k]))
+        bwd_lo[k] = math.sqrt(max(0.0, bwd_lo[k + 1] ** 2 - 2.0 * a * ds[k]))
+    return fwd_hi, bwd_hi, fwd_lo, bwd_lo
+
+
+def envelopes(
+    ds: FloatArray, cap: FloatArray, v0: float, vf: float, a_max: float, d_max: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Speed envelopes per node (m/s) that every profile within ``cap`` and the comfort limits
+    (with the band's slack) obeys: the highest reachable from ``v0`` accelerating at ``a_max``, the
+    highest from which every later cap can be met braking at ``d_max``, and the lowest reachable
+    from ``v0`` braking and from which ``vf`` can still be reached accelerating."""
+    a, d = a_max + BAND_SLACK_MPS2, d_max + BAND_SLACK_MPS2
+    ds_c = np.ascontiguousarray(ds, dtype=np.float64)
+    cap_c = np.ascontiguousarray(cap, dtype=np.float64)
+    return _envelopes(ds_c, cap_c, float(v0), float(vf), a, d)
+
+
+def memory_bytes(entries: int, rows: int, policy_entries: int, policy_itemsize: int, speeds: int, nodes: int) -> int:
+    """Bytes the DP holds at most: tables (energy, and stage costs, per transition; five ints per
+    row, the bands counted twice while the tables are built), the policy, value vectors, node
+    arrays and one table-building chunk's temporaries."""
+    transient = min(entries, PAIRS_PER_CALL) * TRANSIENT_BYTES_PER_PAIR
+    return entries * 16 + rows * 40 + policy_entries * policy_itemsize + speeds * 24 + nodes * 64 + transient
+
+
+def policy_dtype(n_speeds: int) -> type[np.unsignedinteger]:
+    """The smallest unsigned integer that indexes ``n_speeds`` speeds."""
+    return np.uint16 if n_speeds <= np.iinfo(np.uint16).max else np.uint32
+
+
+def speed_grid(dv_mps: float, fixed_mps: FloatArray) -> FloatArray:
+    """``0, dv, 2 dv, ...`` up to the largest fixed speed, with every fixed speed (limits, boundary
+    speeds) put in exactly; a uniform node within 1e-9 m/s of a fixed one gives way to it."""
+    fixed = np.unique(np.asarray(fixed_mps, dtype=float))
+    top = float(fixed.max()) if fixed.size else 0.0
+    uniform = dv_mps * np.arange(math.floor(top / dv_mps + 1e-9) + 1)
+    near = np.zeros(uniform.size, dtype=bool)
+    if fixed.size:
+        pos = np.clip(np.searchsorted(fixed, uniform), 0, fixed.size - 1)
+        prev = np.clip(pos - 1, 0, fixed.size - 1)
+        near = (np.abs(fixed[pos] - uniform) <= 1e-9) | (np.abs(fixed[prev] - uniform) <= 1e-9)
+    return np.unique(np.concatenate([uniform[~near], fixed]))

@@ -1,0 +1,355 @@
+"""The DP planner: optimality against enumeration, grid convergence, time targets, infeasibility,
+progress and cancellation."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import solvers
+from solvers import (
+    InfeasibleRouteError,
+    PlanningProblem,
+    Preferences,
+    ProblemError,
+    Route,
+    Segment,
+    Status,
+    Stop,
+    UnknownPlannerError,
+    Vehicle,
+    evaluate,
+    heuristic_baseline,
+    heuristic_profile,
+    interval_response,
+    load_cycle,
+    route_from_cycle,
+)
+from solvers.planners import dp
+from solvers.planners._time_weight import TRIP_TIME_RTOL
+
+KMH = 1 / 3.6
+# The DP objective is a sum of the evaluation model's interval energies in another order, and its
+# stage keys group ds and grade at 1e-9 m / 1e-12 (rounding noise): equal to ~1e-10 relative.
+SAME_MODEL_RTOL = 1e-9
+# Grid tolerance of the issue: the default grid is within 0.5 % of ds = 2 m, dv = 0.01 m/s.
+GRID_RTOL = 0.005
+
+
+def _stage_data(route: Route, ds_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    g = route.discretise(ds_m)
+    return g.s_m, g.sin_grade, g.cos_grade, g.dwell_s
+
+
+def _enumerate(
+    problem: PlanningProblem, ds_m: float, dv_mps: float, beta: float, accel_weight: float = 0.0
+) -> tuple[float, np.ndarray]:
+    """Brute force: every sequence of grid speeds at the interior nodes, costed with the evaluation
+    model's kernel; the minimum of energy + beta * time (+ comfort) over the feasible ones."""
+    route, pref = problem.route, problem.preferences
+    s, sin_g, cos_g, dwell = _stage_data(route, ds_m)
+    grid = route.discretise(ds_m)
+    cap = grid.max_speed_mps.copy()
+    cap[1:-1] *= 1 - pref.speed_reduction
+    cap[grid.stop_nodes] = 0.0
+    cap[0], cap[-1] = problem.v0, problem.vf
+    extra = set(cap.tolist())
+    speeds = np.array(sorted({round(k * dv_mps, 12) for k in range(int(cap.max() / dv_mps) + 1)} | extra))
+    choices = [np.array([problem.v0])]
+    for k in range(1, s.size - 1):
+        choices.append(speeds[speeds <= cap[k] + 1e-12])
+    choices.append(np.array([problem.vf]))
+    seqs = np.array(list(itertools.product(*choices)))
+    va, vb = seqs[:, :-1], seqs[:, 1:]
+    ds = np.broadcast_to(np.diff(s), va.shape)
+    moving = (va + vb) > 0
+    dt = np.where(moving, 2 * ds / np.where(moving, va + vb, 1.0), 1.0)
+    r = interval_response(
+        problem.vehicle, va.ravel(), vb.ravel(), dt.ravel(), ds.ravel(),
+        np.broadcast_to(sin_g, va.shape).ravel(), np.broadcast_to(cos_g, va.shape).ravel(),
+    )
+    a = r.accel_mps2.reshape(va.shape)
+    ok = moving.all(axis=1)
+    ok &= ~r.miss.reshape(va.shape).any(axis=1)
+    ok &= (a <= pref.max_accel_mps2 + 1e-9).all(axis=1) & (-a <= pref.max_decel_mps2 + 1e-9).all(axis=1)
+    cost = (r.energy_j.reshape(va.shape) + accel_weight * a**2 * dt).sum(axis=1) + beta * dt.sum(axis=1)
+    cost = np.where(ok, cost, np.inf)
+    best = int(np.argmin(cost))
+    const = (problem.vehicle.battery.auxiliary_power_w + beta) * dwell.sum()
+    return float(cost[best] + const), seqs[best]
+
+
+ENUMERATION_CASES = {
+    # 5 stages, 8 speeds (0..7 m/s), flat
+    "flat": (Route.from_segments([Segment(20.0, 7.0)], initial_speed_mps=3.0, final_speed_mps=2.0), {}, 500.0),
+    # 5 stages on a 6 % climb, a comfort weight, the limit times 0.9 (6.3 m/s) on the grid
+    "climb": (
+        Route.from_segments([Segment(20.0, 7.0, grade_rad=math.atan(0.06))], initial_speed_mps=3.0),
+        {"speed_reduction": 0.1},
+        800.0,
+    ),
+    # 6 stages: 12 m down 4 %, a stop with 5 s dwell, 12 m at a lower limit
+    "stop": (
+        Route.from_segments(
+            [Segment(12.0, 7.0, grade_rad=math.atan(-0.04)), Segment(12.0, 5.0)], [Stop(12.0, 5.0)],
+            initial_speed_mps=4.0, final_speed_mps=0.0,
+        ),
+        {},
+        300.0,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ENUMERATION_CASES))
+def test_dp_equals_exhaustive_enumeration(compact_ev: Vehicle, case: str) -> None:
+    route, pref_kw, beta = ENUMERATION_CASES[case]
+    accel_weight = 50.0 if case == "climb" else 0.0
+    pref = Preferences(time_weight_w=beta, max_accel_mps2=10.0, max_decel_mps2=10.0, **pref_kw)
+    problem = PlanningProblem(compact_ev, route, pref)
+    best, seq = _enumerate(problem, ds_m=4.0, dv_mps=1.0, beta=beta, accel_weight=accel_weight)
+    assert math.isfinite(best)
+    res = dp.plan(problem, {"ds_m": 4.0, "dv_mps": 1.0, "accel_weight": accel_weight})
+    assert res.status is Status.OPTIMAL
+    assert res.solver.extras["objective_j"] == pytest.approx(best, rel=SAME_MODEL_RTOL)
+    assert res.evaluation is not None
+    # The DP's profile costs exactly that in the evaluation model (less the comfort term).
+    v_dp = res.evaluation.speed_mps[np.r_[True, np.diff(res.evaluation.s_m) > 0]]  # dwell nodes once
+    assert v_dp.size == seq.size
+    np.testing.assert_allclose(v_dp, seq, atol=1e-12)
+
+
+def test_objective_is_the_evaluation_models_energy_plus_time(small_problem: PlanningProblem) -> None:
+    problem = PlanningProblem(small_problem.vehicle, small_problem.route, Preferences(time_weight_w=2000.0))
+    res = dp.plan(problem)
+    assert res.status is Status.OPTIMAL and res.success
+    ev = res.evaluation
+    assert ev is not None and ev.violations == ()
+    assert res.solver.extras["objective_j"] == pytest.approx(
+        ev.summary.energy_j + 2000.0 * ev.summary.trip_time_s, rel=SAME_MODEL_RTOL
+    )
+    # Reported on the DP's own grid: the route's 4 m grid, stop and limits respected.
+    grid = problem.route.discretise(4.0)
+    assert np.unique(ev.s_m).size == grid.s_m.size
+    assert ev.summary.max_accel_mps2 <= 1.5 + 1e-9 and ev.summary.max_decel_mps2 <= 2.5 + 1e-9
+    assert ev.speed_mps[np.argmin(np.abs(ev.s_m - 1200.0))] == 0.0
+    extras = res.solver.extras
+    assert extras["grid"]["ds_m"] == 4.0 and extras["grid"]["dv_mps"] == 0.05
+    assert extras["grid"]["stages"] == grid.s_m.size - 1
+    # speeds: 0..70 km/h in 0.05 m/s steps plus the 50 km/h limit, which is not a multiple of 0.05.
+    assert extras["grid"]["speeds"] == math.floor(70 * KMH / 0.05) + 1 + 2
+    assert extras["transitions"] > 0 and extras["time_weight_w"] == 2000.0 and extras["solves"] == 1
+    assert 0 < extras["peak_memory_mb"] < 64
+    assert res.solver.iterations == 1 and res.solver.solve_time_ms > 0
+
+
+def test_grid_convergence(compact_ev: Vehicle) -> None:
+    """Default grid vs ds = 2 m, dv = 0.01 m/s at one time weight (tuned on the default grid to
+    1.1 x the heuristic driver's time): energy and trip time within 0.5 %."""
+    route = Route.from_segments(
+        [Segment(500.0, 50 * KMH), Segment(300.0, 70 * KMH, grade_rad=0.02)], [Stop(500.0, 10.0)]
+    )
+    t_heur = heuristic_baseline(PlanningProblem(compact_ev, route)).summary.trip_time_s
+    coarse = dp.plan(PlanningProblem(compact_ev, route, Preferences(target_trip_time_s=1.1 * t_heur)))
+    beta = coarse.solver.extras["time_weight_w"]
+    fine = dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=beta)), {"ds_m": 2.0, "dv_mps": 0.01})
+    assert coarse.evaluation is not None and fine.evaluation is not None
+    e_c, e_f = coarse.evaluation.summary.energy_j, fine.evaluation.summary.energy_j
+    t_c, t_f = coarse.evaluation.summary.trip_time_s, fine.evaluation.summary.trip_time_s
+    assert abs(e_c / e_f - 1) <= GRID_RTOL
+    assert abs(t_c / t_f - 1) <= GRID_RTOL
+    # The finer grid's optimum is at least as good on the objective, to its own grid error.
+    j_c, j_f = coarse.solver.extras["objective_j"], fine.solver.extras["objective_j"]
+    assert j_f <= j_c * (1 + 1e-3)
+    assert fine.solver.extras["grid"]["stages"] == 2 * coarse.solver.extras["grid"]["stages"] == 400
+    # 0..70 km/h in steps of dv, plus the 50 km/h limit (70 km/h = 19.44 m/s is on neither grid).
+    assert fine.solver.extras["grid"]["speeds"] == math.floor(70 * KMH / 0.01) + 1 + 2
+
+
+def test_heuristic_driver_never_beats_dp(compact_ev: Vehicle, small_route: Route) -> None:
+    """The heuristic driver with gentler comfort limits is a feasible profile of the DP's problem;
+    at its trip time (or less) the DP uses less energy, and at the DP's time weight the heuristic's
+    energy + beta * time is not lower than the DP optimum (the heuristic on the DP's 4 m grid)."""
+    gentle = PlanningProblem(compact_ev, small_route, Preferences(max_accel_mps2=1.0, max_decel_mps2=1.5))
+    heur = heuristic_baseline(gentle)
+    t_h, e_h = heur.summary.trip_time_s, heur.summary.energy_j
+    for pref in (Preferences(target_trip_time_s=t_h), Preferences(max_trip_time_s=t_h)):
+        res = dp.plan(PlanningProblem(compact_ev, small_route, pref))
+        assert res.evaluation is not None
+        t_dp, e_dp = res.evaluation.summary.trip_time_s, res.evaluation.summary.energy_j
+        assert t_dp <= t_h * (1 + TRIP_TIME_RTOL)
+        assert e_dp < e_h * (1 - 0.02)  # the DP saves several per cent here (5 % measured)
+        beta = res.solver.extras["time_weight_w"]
+        s, v = heuristic_profile(gentle, ds_m=4.0)
+        ev = evaluate(compact_ev, small_route, s, v)
+        assert ev.violations == ()
+        j_heur = ev.summary.energy_j + beta * ev.summary.trip_time_s
+        assert res.solver.extras["objective_j"] <= j_heur
+
+
+def test_target_and_max_trip_time(small_problem: PlanningProblem) -> None:
+    t_h = heuristic_baseline(small_problem).summary.trip_time_s
+    veh, route = small_problem.vehicle, small_problem.route
+    target = 1.25 * t_h
+    res = dp.plan(PlanningProblem(veh, route, Preferences(target_trip_time_s=target)))
+    assert res.evaluation is not None
+    assert abs(res.evaluation.summary.trip_time_s / target - 1) <= TRIP_TIME_RTOL
+    assert res.solver.extras["solves"] == res.solver.iterations >= 2
+    cap = 1.1 * t_h
+    res_max = dp.plan(PlanningProblem(veh, route, Preferences(max_trip_time_s=cap)))
+    assert res_max.evaluation is not None
+    t = res_max.evaluation.summary.trip_time_s
+    assert cap * (1 - TRIP_TIME_RTOL) <= t <= cap
+    # More time, less energy.
+    assert res.evaluation.summary.energy_j < res_max.evaluation.summary.energy_j
+
+
+def test_default_time_is_the_reference_cycles(compact_ev: Vehicle) -> None:
+    cyc = load_cycle("ece15")
+    problem = PlanningProblem(
+        compact_ev, route_from_cycle(cyc), reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps)
+    )
+    res = dp.plan(problem)
+    assert res.status is Status.OPTIMAL and res.evaluation is not None and res.baseline is not None
+    assert res.baseline.summary.trip_time_s == pytest.approx(cyc.duration_s)
+    assert abs(res.evaluation.summary.trip_time_s / cyc.duration_s - 1) <= TRIP_TIME_RTOL
+    # At the cycle's own trip time the DP saves energy (6 % measured).
+    assert res.evaluation.summary.energy_j < 0.97 * res.baseline.summary.energy_j
+
+
+def test_default_time_on_segments_is_the_heuristic_drivers(small_problem: PlanningProblem) -> None:
+    """The heuristic driver is (nearly) minimum-time; on the speed grid the DP's fastest is a little
+    slower (0.3 % measured), so the default target falls back to the nearest, with a warning."""
+    res = dp.plan(small_problem)
+    assert res.status is Status.OPTIMAL and res.evaluation is not None and res.baseline is not None
+    t_h = res.baseline.summary.trip_time_s
+    assert t_h == pytest.approx(heuristic_baseline(small_problem).summary.trip_time_s)
+    assert abs(res.evaluation.summary.trip_time_s / t_h - 1) <= 0.01
+    assert any("cannot be matched on the DP grid" in w for w in res.warnings)
+    assert res.evaluation.summary.energy_j < res.baseline.summary.energy_j
+
+
+def test_stop_nearer_than_the_deceleration_allows(compact_ev: Vehicle) -> None:
+    route = Route.from_segments([Segment(200.0, 72 * KMH)], [Stop(50.0, 0.0)], initial_speed_mps=20.0)
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)))
+    e = err.value
+    assert e.constraint == "max_decel"
+    assert e.s_m == pytest.approx(50.0)
+    assert e.needed == pytest.approx(20.0**2 / (2 * 50.0))  # 4 m/s^2
+    assert e.limit == 2.5
+    assert e.loc == ("preferences", "max_decel_mps2")
+    assert "s_m=50.0" in str(e) and "4.00 m/s^2" in str(e) and "stop" in str(e)
+
+
+def test_grade_the_motors_cannot_climb(truck: Vehicle) -> None:
+    route = Route.from_segments([Segment(100.0, 50 * KMH), Segment(200.0, 50 * KMH, grade_rad=math.atan(0.2))])
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(PlanningProblem(truck, route, Preferences(time_weight_w=1000.0)))
+    e = err.value
+    assert e.constraint == "traction_force"
+    assert e.s_m == pytest.approx(100.0)
+    assert e.segment_index == 1
+    # 40.8 t on 20 %: m g sin(theta) alone is 77 kN; two 1000 N m motors through 16:1 give 61.4 kN.
+    assert e.limit == pytest.approx(2 * 1000 * 16 * 0.96 / 0.5)
+    assert e.needed is not None and e.needed > 40000 * 9.81 * math.sin(math.atan(0.2))
+    assert "20.0 %" in str(e)
+
+
+def test_torque_envelope_dead_end(compact_ev: Vehicle) -> None:
+    """Reaching 18 m/s at the top of a 150 m climb at 30 %: comfort allows it (1.08 m/s^2), the
+    motor's power limit does not; the backward pass finds where and says by how much."""
+    route = Route.from_segments([Segment(150.0, 25.0, grade_rad=math.atan(0.3))], final_speed_mps=18.0)
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)))
+    e = err.value
+    assert e.constraint == "torque_envelope" and e.segment_index == 0
+    assert 0 < e.s_m < 150.0
+    assert e.needed is not None and e.limit is not None and e.needed > e.limit > 0
+    # 12 m/s at the top is within the envelope: planned.
+    ok = Route.from_segments([Segment(150.0, 25.0, grade_rad=math.atan(0.3))], final_speed_mps=12.0)
+    res = dp.plan(PlanningProblem(compact_ev, ok, Preferences(time_weight_w=1000.0)))
+    assert res.status is Status.OPTIMAL and res.evaluation is not None and res.evaluation.trace_misses == ()
+
+
+def test_final_speed_out_of_reach(compact_ev: Vehicle) -> None:
+    route = Route.from_segments([Segment(50.0, 90 * KMH)], final_speed_mps=20.0)
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)))
+    e = err.value
+    assert e.constraint == "max_accel" and e.s_m == pytest.approx(50.0)
+    assert e.needed == pytest.approx(20.0**2 / (2 * 50.0)) and e.limit == 1.5
+
+
+def test_stops_one_step_apart(compact_ev: Vehicle) -> None:
+    route = Route.from_segments([Segment(300.0, 50 * KMH)], [Stop(100.0, 5.0), Stop(102.0, 5.0)])
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)))
+    assert err.value.constraint == "stop" and err.value.s_m == pytest.approx(100.0)
+    assert err.value.loc == ("options", "ds_m") and err.value.needed == pytest.approx(1.0)
+    # A finer step plans it.
+    res = dp.plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)), {"ds_m": 1.0})
+    assert res.status is Status.OPTIMAL
+
+
+def test_cancellation(small_problem: PlanningProblem) -> None:
+    problem = PlanningProblem(small_problem.vehicle, small_problem.route, Preferences(time_weight_w=2000.0))
+    res = dp.plan(problem, cancel=lambda: True)
+    assert res.status is Status.CANCELLED and not res.success and res.evaluation is None
+    assert "cancelled" in res.message
+    # Cancelled midway: progress stops short of 1.
+    seen: list[float] = []
+    res = dp.plan(problem, progress=seen.append, cancel=lambda: bool(seen) and seen[-1] >= 0.3)
+    assert res.status is Status.CANCELLED
+    assert 0.3 <= seen[-1] < 1.0
+
+
+@pytest.mark.parametrize("pref", [Preferences(time_weight_w=2000.0), Preferences(max_trip_time_s=170.0)])
+def test_progress_reaches_one(small_problem: PlanningProblem, pref: Preferences) -> None:
+    seen: list[float] = []
+    res = dp.plan(PlanningProblem(small_problem.vehicle, small_problem.route, pref), progress=seen.append)
+    assert res.status is Status.OPTIMAL
+    assert seen[-1] == 1.0
+    assert all(0.0 <= x <= 1.0 for x in seen)
+    assert all(b >= a for a, b in itertools.pairwise(seen))
+    assert len(seen) >= 50  # about one call per 1 % of stages
+
+
+def test_registry_and_options(small_problem: PlanningProblem) -> None:
+    assert "dp" in solvers.available_planners()
+    problem = PlanningProblem(small_problem.vehicle, small_problem.route, Preferences(time_weight_w=2000.0))
+    res = solvers.plan(problem, "dp", {"ds_m": 5.0, "dv_mps": 0.1})
+    assert res.planner == "dp" and res.solver.extras["grid"]["ds_m"] == 5.0
+    with pytest.raises(UnknownPlannerError) as err:
+        solvers.plan(problem, "dp", {"dx": 1})
+    assert err.value.loc == ("options", "dx") and "ds_m" in err.value.valid
+    with pytest.raises(ProblemError) as perr:
+        solvers.plan(problem, "dp", {"ds_m": -1})
+    assert perr.value.loc == ("options", "ds_m")
+    with pytest.raises(ProblemError) as perr:
+        solvers.plan(problem, "dp", {"dv_mps": 0.001, "memory_limit_mb": 8})
+    assert perr.value.loc == ("options", "dv_mps") and perr.value.details["needed"] > 8
+
+
+def test_jerk_preferences_are_named_not_honoured(small_problem: PlanningProblem) -> None:
+    pref = Preferences(time_weight_w=2000.0, max_jerk_mps3=2.0)
+    res = dp.plan(PlanningProblem(small_problem.vehicle, small_problem.route, pref))
+    assert any("max_jerk_mps3" in w for w in res.warnings)
+
+
+def test_reported_memory_bounds_the_measured_peak(sports_ev: Vehicle, small_route: Route) -> None:
+    """``peak_memory_mb`` is accounted, not traced (tracing slows the tables 7x); it must bound
+    what tracemalloc measures for the whole plan, and not by more than 3x."""
+    problem = PlanningProblem(sports_ev, small_route, Preferences(time_weight_w=2000.0))
+    dp.plan(problem, {"dv_mps": 0.02})  # compile and warm caches outside the trace
+    tracemalloc.start()
+    try:
+        res = dp.plan(problem, {"dv_mps": 0.02})
+        peak_mb = tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+    reported = res.solver.extras["peak_memory_mb"]
+    assert peak_mb <= reported <= 3 * peak_mb
