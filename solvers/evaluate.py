@@ -378,8 +378,11 @@ def evaluate(
     # Stops: each must be a node; its dwell becomes a standing interval after that node.
     stop_idx: list[tuple[int, float]] = []
     extra: list[Violation] = []
+    stop_s = np.array([st.s_m for st in route.stops])
+    nearest = np.clip(np.searchsorted(s, stop_s), 1, s.size - 1) if stop_s.size else np.zeros(0, dtype=np.int64)
+    nearest = np.where(np.abs(s[nearest - 1] - stop_s) < np.abs(s[nearest] - stop_s), nearest - 1, nearest)
     for j, st in enumerate(route.stops):
-        k = int(np.argmin(np.abs(s - st.s_m)))
+        k = int(nearest[j])
         if abs(s[k] - st.s_m) > 1e-6:
             raise ProblemError(
                 f"the route has a stop at {st.s_m:g} m, which is not a node of the profile (nearest {s[k]:g} m)",
@@ -417,9 +420,9 @@ def evaluate(
     r = interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g)
     seg = route.segment_at(s_nodes)
     limits = route.effective_speed_limit_mps
-    limit_nodes = limits[seg].copy()
-    prev = route.segment_at(np.maximum(s_nodes - 1e-6, 0.0))
-    limit_nodes = np.minimum(limit_nodes, limits[prev])  # at a boundary both limits apply
+    # At a boundary both limits apply: the node also belongs to the segment before it.
+    at_break = (route.breaks_m[seg] == s_nodes) & (seg > 0)
+    limit_nodes = np.where(at_break, np.minimum(limits[seg], limits[np.maximum(seg - 1, 0)]), limits[seg])
     grade_nodes = 100 * np.tan(route.grade_rad[seg])
     return _assemble(
         vehicle,

@@ -132,6 +132,7 @@ class Route:
     name: str = "route"
     warnings: tuple[str, ...] = ()
     _elevation_m: FloatArray = field(init=False, repr=False)
+    _horizontal_m: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         b = np.asarray(self.breaks_m, dtype=float)
@@ -205,6 +206,8 @@ class Route:
         object.__setattr__(self, "stops", clamped)
         elevation = np.concatenate([[0.0], np.cumsum(np.diff(b) * np.sin(self.grade_rad))])
         object.__setattr__(self, "_elevation_m", elevation)
+        horizontal = np.concatenate([[0.0], np.cumsum(np.diff(b) * np.cos(self.grade_rad))])
+        object.__setattr__(self, "_horizontal_m", horizontal)
 
     # --- builders --------------------------------------------------------------------------
 
@@ -319,8 +322,7 @@ class Route:
 
     def horizontal_m(self, s_m: FloatArray | float) -> FloatArray:
         """Horizontal distance covered (m) at road distance ``s_m``."""
-        hx = np.concatenate([[0.0], np.cumsum(np.diff(self.breaks_m) * np.cos(self.grade_rad))])
-        return np.asarray(np.interp(s_m, self.breaks_m, hx), dtype=float)
+        return np.asarray(np.interp(s_m, self.breaks_m, self._horizontal_m), dtype=float)
 
     def segment_at(self, s_m: FloatArray | float) -> npt.NDArray[np.int64]:
         """Index of the segment holding ``s_m`` (the later one at a boundary)."""
@@ -331,6 +333,8 @@ class Route:
         """Mean ``sin`` and ``cos`` of the grade over ``[s_a, s_b]`` (exact: elevation over length)."""
         s_a = np.asarray(s_a, dtype=float)
         s_b = np.asarray(s_b, dtype=float)
+        if not self.grade_rad.any():  # flat road (every standard cycle): nothing to integrate
+            return np.zeros(s_a.shape), np.ones(s_a.shape)
         ds = s_b - s_a
         safe = np.where(ds > 0, ds, 1.0)
         seg = self.segment_at(s_a)
@@ -417,9 +421,13 @@ class Route:
         vmax = lim[self.segment_at(mid)]
         out: list[SubTrip] = []
         v_start = self.initial_speed_mps
+        stop_s = np.array(sorted(stop_at)) if stop_at else np.zeros(0)
+        stop_dwell = np.array([stop_at[x] for x in sorted(stop_at)]) if stop_at else np.zeros(0)
+        near = np.clip(np.searchsorted(stop_s, b - _POS_TOL_M), 0, max(stop_s.size - 1, 0))
+        is_stop = (np.abs(stop_s[near] - b) <= _POS_TOL_M) if stop_s.size else np.zeros(b.size, dtype=bool)
         for i in range(b.size - 1):
             end = float(b[i + 1])
-            at_stop = any(abs(end - s) <= _POS_TOL_M for s in stop_at)
+            at_stop = bool(is_stop[i + 1])
             if i == b.size - 2:
                 v_end = 0.0 if at_stop else self.final_speed_mps
             elif at_stop:
@@ -428,7 +436,7 @@ class Route:
                 v_end = float(vmax[i])
             else:
                 v_end = float(vmax[i + 1])
-            dwell = next((d for s, d in stop_at.items() if abs(end - s) <= _POS_TOL_M), 0.0)
+            dwell = float(stop_dwell[near[i + 1]]) if at_stop else 0.0
             out.append(
                 SubTrip(
                     start_m=float(b[i]),
