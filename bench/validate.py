@@ -177,7 +177,12 @@ def part_wulf(report: Report) -> dict[str, Any]:
         )
     )
     paper = [
-        [c, WULF_PAPER["savings_analytical_pct"][c], WULF_PAPER["savings_dp_pct"][c], WULF_PAPER["analytical_over_dp_pct"][c]]
+        [
+            c,
+            WULF_PAPER["savings_analytical_pct"][c],
+            WULF_PAPER["savings_dp_pct"][c],
+            WULF_PAPER["analytical_over_dp_pct"][c],
+        ]
         for c in cycles
     ]
     report.add("Paper (Tables I, for reading beside ours; their vehicle is confidential, so only trends compare):\n")
@@ -186,7 +191,9 @@ def part_wulf(report: Report) -> dict[str, Any]:
     verdict = "meets" if worst <= 5.0 else "misses"
     report.add(f"Goal: the analytical plan never uses more than 5 % above DP. Worst here: {worst:.2f} % ({verdict}).\n")
     for name in out:
-        report.add(f"![{name} speed profiles](validation/{name}_speed.png) ![{name} operating points](validation/{name}_ops.png)\n")
+        report.add(
+            f"![{name} speed profiles](validation/{name}_speed.png) ![{name} operating points](validation/{name}_ops.png)\n"
+        )
     return out
 
 
@@ -222,6 +229,143 @@ def _plot_cycle(report: Report, name: str, base: Evaluation, ana: Evaluation, dp
     plt.close(fig)
 
 
+# --- part 3: Dehkordi et al. Figs. 8-9 ------------------------------------------------------------
+
+
+def _braking_problem(vehicle: S.Vehicle, v0_kmh: float, distance_m: float) -> S.PlanningProblem:
+    route = S.Route.from_segments([S.Segment(distance_m, v0_kmh / KMH)], initial_speed_mps=v0_kmh / KMH)
+    # Dehkordi et al. allow accelerations in [-4, 4] m/s^2 (Table 1); time is not priced in a stop.
+    return S.PlanningProblem(vehicle, route, S.Preferences(max_decel_mps2=4.0, time_weight_w=0.0))
+
+
+def part_dehkordi(report: Report) -> None:
+    report.add("## 3. Dehkordi et al., Figs. 8–9: regenerative energy against braking distance; coasting\n")
+    if not _need(report, "Part 3 (Dehkordi Figs. 8-9)", ["analytical", "dp"]):
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    veh = S.load_preset("compact-ev")
+    speeds = (30.0, 70.0) if report.smoke else (30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 100.0)
+    rows: list[list[Any]] = []
+    failures: list[str] = []
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for v_kmh in speeds:
+        v0 = v_kmh / KMH
+        d_min = v0**2 / (2 * 4.0)  # the comfort limit: shorter is infeasible
+        dists = np.linspace(d_min * 1.02, d_min * (5 if v_kmh < 60 else 4), 6 if report.smoke else 14)
+        ana_kj, dp_kj, no_friction, dp_no_friction = [], [], [], []
+        for d in dists:
+            prob = _braking_problem(veh, v_kmh, float(d))
+            ea = ed = None
+            try:
+                ea = S.plan(prob, "analytical", {"braking": "dehkordi"}).evaluation
+                ed = S.plan(prob, "dp", {"ds_m": max(0.5, d / 200), "dv_mps": 0.02}).evaluation
+            except S.EcoplanError as err:
+                failures.append(f"{v_kmh:.0f} km/h over {d:.1f} m: {err}")
+            if ea is None or ed is None:
+                ana_kj.append(np.nan)
+                dp_kj.append(np.nan)
+                no_friction.append(False)
+                dp_no_friction.append(False)
+                continue
+            ana_kj.append(ea.summary.regen_j / 1e3)
+            dp_kj.append(ed.summary.regen_j / 1e3)
+            no_friction.append(ea.summary.friction_brake_j < 1.0)  # 1 J: rounding, not braking
+            dp_no_friction.append(ed.summary.friction_brake_j < 1.0)
+        (line,) = ax.plot(dists, ana_kj, "-", label=f"{v_kmh:.0f} km/h")
+        ax.plot(dists, dp_kj, "--", color=line.get_color())
+        boundary = next((float(d) for d, ok in zip(dists, no_friction, strict=True) if ok), None)
+        dp_boundary = next((float(d) for d, ok in zip(dists, dp_no_friction, strict=True) if ok), None)
+        if dp_boundary is not None:
+            k = int(np.argmax(np.array(dp_no_friction)))
+            ax.plot([dp_boundary], [dp_kj[k]], "*", color=line.get_color(), ms=10)
+        if np.all(np.isnan(dp_kj)) or np.all(np.isnan(ana_kj)):
+            rows.append([f"{v_kmh:.0f}", "no plans", "", "", "", "", "", ""])
+            continue
+        best = int(np.nanargmax(dp_kj))
+        ratio = np.array(ana_kj) / np.array(dp_kj)
+        rows.append(
+            [
+                f"{v_kmh:.0f}",
+                f"{dp_boundary:.1f}" if dp_boundary is not None else "beyond sweep",
+                f"{boundary:.1f}" if boundary is not None else "beyond sweep",
+                float(dists[best]),
+                float(np.nanmax(dp_kj)),
+                float(np.nanmax(ana_kj)),
+                100 * float(np.nanmin(ratio)),
+                100 * float(np.nanmedian(ratio)),
+            ]
+        )
+    ax.set_xlabel("braking distance [m]")
+    ax.set_ylabel("regenerated energy [kJ]")
+    ax.set_title("Stops to 0 (solid: analytical, Dehkordi braking; dashed: DP; *: DP needs no friction)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(report.figure("dehkordi_fig8.png"), dpi=110)
+    plt.close(fig)
+    report.add(
+        "Vehicle `compact-ev`, decelerations within 4 m/s^2, flat road, from each speed to standstill over a "
+        "sweep of distances; DP on a fine grid (dv = 0.02 m/s, ds = distance/200 but >= 0.5 m). The "
+        "'regen alone from' columns give the shortest distance in the sweep at which a plan uses no friction "
+        "brake (the paper's asterisks, marked on the DP curves).\n"
+    )
+    report.add(
+        _table(
+            [
+                "from km/h",
+                "DP: regen alone from m",
+                "analytical: regen alone from m",
+                "DP best distance m",
+                "DP max regen kJ",
+                "analytical max regen kJ",
+                "analytical / DP worst %",
+                "analytical / DP median %",
+            ],
+            rows,
+        )
+    )
+    if failures:
+        report.add("Points without a plan (left out of the curves):\n\n" + "\n".join(f"- {f}" for f in failures) + "\n")
+    report.add("![Fig. 8](validation/dehkordi_fig8.png)\n")
+    _dehkordi_fig9(report, veh)
+
+
+def _dehkordi_fig9(report: Report, veh: S.Vehicle) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from solvers.planners._analytical_braking import BrakingModel, coast_then_regen, regen_only
+    from solvers.planners._analytical_fit import fit_simplified_model
+
+    model = fit_simplified_model(veh, v_top_mps=70 / KMH, accel_mps2=4.0, decel_mps2=4.0)
+    bm = BrakingModel(model=model, vehicle=veh, decel_mps2=4.0)
+    v0, vf, dist = 70 / KMH, 40 / KMH, 500.0
+    plain = regen_only(bm, v0, vf, dist)
+    coast = coast_then_regen(bm, v0, vf, dist)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    rows = []
+    for dec, label in ((plain, "regen only (eq. 19)"), (coast, "coast, then regen (Sec. IV-B.3)")):
+        if dec is None:
+            continue
+        ax.plot(dec.s_m, dec.speed_mps * KMH, label=label)
+        rows.append([label, dec.coast_m, dec.recovered_j(veh) / 1e3])
+    ax.set_xlabel("distance [m]")
+    ax.set_ylabel("speed [km/h]")
+    ax.set_title("70 -> 40 km/h over 500 m (cf. Dehkordi et al. Fig. 9)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(report.figure("dehkordi_fig9.png"), dpi=110)
+    plt.close(fig)
+    report.add("Fig. 9: deceleration from 70 to 40 km/h within 500 m, with and without coasting first.\n")
+    report.add(_table(["profile", "coasting distance m", "recovered kJ"], rows))
+    report.add("![Fig. 9](validation/dehkordi_fig9.png)\n")
+
+
 # --- part 5: all planners side by side -----------------------------------------------------------
 
 
@@ -253,10 +397,10 @@ def part_side_by_side(report: Report) -> None:
             try:
                 res, ms = _timed(lambda p=p, planner=planner, opts=opts: S.plan(p, planner, opts))
             except S.EcoplanError as err:
-                rows.append([planner, f"error: {err}", "", "", "", ""])
+                rows.append([planner, f"error: {err}", "", "", "", "", ""])
                 continue
             if res.evaluation is None:
-                rows.append([planner, res.status.value, "", "", "", f"{ms:.1f}"])
+                rows.append([planner, res.status.value, "", "", "", "", f"{ms:.1f}"])
                 continue
             results[planner] = (res, ms)
             if planner == "dp":
@@ -265,29 +409,43 @@ def part_side_by_side(report: Report) -> None:
             ev = res.evaluation
             assert ev is not None
             gap = 100 * (ev.summary.energy_j / dp_energy - 1) if dp_energy else float("nan")
+            off = 100 * (ev.summary.trip_time_s / target - 1)
             rows.append(
                 [
                     planner,
                     res.status.value,
                     ev.summary.energy_j / 3.6e6,
                     ev.summary.trip_time_s,
-                    gap,
+                    off,
+                    gap if abs(off) <= 0.2 else f"{gap:.4g} (not at equal time)",
                     ms,
                 ]
             )
-        report.add(f"**{name}** (target trip time = the cycle's {target:.0f} s; baseline {base.summary.energy_j / 3.6e6:.4f} kWh):\n")
-        report.add(_table(["planner", "status", "energy kWh", "trip time s", "gap to DP %", "time to plan ms"], rows))
+        report.add(
+            f"**{name}** (target trip time = the cycle's {target:.0f} s; baseline {base.summary.energy_j / 3.6e6:.4f} kWh):\n"
+        )
+        header = [
+            "planner",
+            "status",
+            "energy kWh",
+            "trip time s",
+            "time vs target %",
+            "gap to DP %",
+            "time to plan ms",
+        ]
+        report.add(_table(header, rows))
 
 
 # --- driver ---------------------------------------------------------------------------------------
 
 PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("wulf", part_wulf),
+    ("dehkordi", part_dehkordi),
     ("side_by_side", part_side_by_side),
 ]
 NOT_YET = [
     ("## 2. Hamednia et al., Table II and Figs. 15–17 (long-horizon MPC, 118 km hilly route)\n", "Part 2 (Hamednia)"),
-    ("## 3. Dehkordi et al., Figs. 8–9 and Table 2 (regen vs braking distance, coasting, τ sweep)\n", "Part 3 (Dehkordi)"),
+    ("## 3b. Dehkordi et al., Table 2 (τ sweep behind a lead vehicle)\n", "Part 3b (Dehkordi Table 2)"),
     ("## 4. Rocha et al., Table I and Fig. 4 trends (path following on the test track)\n", "Part 4 (Rocha)"),
 ]
 
