@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-import solvers as S
+import solvers as sv
 from solvers.evaluate import Evaluation
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -75,20 +75,20 @@ def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     return res, (time.perf_counter() - t0) * 1e3
 
 
-def cycle_problem(name: str, vehicle: S.Vehicle, **prefs: Any) -> S.PlanningProblem:
+def cycle_problem(name: str, vehicle: sv.Vehicle, **prefs: Any) -> sv.PlanningProblem:
     """The eco-cycle problem of a standard cycle: its route, its trace as reference."""
-    cyc = S.load_cycle(name)
-    return S.PlanningProblem(
+    cyc = sv.load_cycle(name)
+    return sv.PlanningProblem(
         vehicle,
-        S.route_from_cycle(cyc),
-        S.Preferences(**prefs),
+        sv.route_from_cycle(cyc),
+        sv.Preferences(**prefs),
         reference_time_s=tuple(cyc.time_s),
         reference_speed_mps=tuple(cyc.speed_mps),
     )
 
 
 def _need(report: Report, part: str, planners: list[str]) -> bool:
-    have = S.available_planners()
+    have = sv.available_planners()
     lacking = [p for p in planners if p not in have]
     if lacking:
         msg = f"**Not run:** needs planner(s) {lacking}, not built in this checkout (built: {have or 'none'})."
@@ -111,26 +111,26 @@ def part_wulf(report: Report) -> dict[str, Any]:
     )
     if not _need(report, "Part 1 (Wulf Tables I-IV)", ["analytical", "dp"]):
         return {}
-    veh = S.load_preset("compact-ev")
+    veh = sv.load_preset("compact-ev")
     cycles = ("eudc",) if report.smoke else WULF_CYCLES
     dp_opts = {"ds_m": 10.0, "dv_mps": 0.1} if report.smoke else {"ds_m": 4.0, "dv_mps": 0.02}
     rows, out = [], {}
     for name in cycles:
         prob = cycle_problem(name, veh)
-        base = S.baseline(prob)
-        ana, t_ana = _timed(lambda prob=prob: S.plan(prob, "analytical"))
+        base = sv.baseline(prob)
+        ana, t_ana = _timed(lambda prob=prob: sv.plan(prob, "analytical"))
         if not ana.success or ana.evaluation is None:
             rows.append([name, "analytical failed: " + ana.message] + [""] * 9)
             continue
         ea = ana.evaluation
-        prob_dp = S.PlanningProblem(
+        prob_dp = sv.PlanningProblem(
             veh,
             prob.route,
-            S.Preferences(target_trip_time_s=ea.summary.trip_time_s),
+            sv.Preferences(target_trip_time_s=ea.summary.trip_time_s),
             reference_time_s=prob.reference_time_s,
             reference_speed_mps=prob.reference_speed_mps,
         )
-        dp, t_dp = _timed(lambda p=prob_dp: S.plan(p, "dp", dp_opts))
+        dp, t_dp = _timed(lambda p=prob_dp: sv.plan(p, "dp", dp_opts))
         if not dp.success or dp.evaluation is None:
             rows.append([name, "dp failed: " + dp.message] + [""] * 9)
             continue
@@ -192,7 +192,8 @@ def part_wulf(report: Report) -> dict[str, Any]:
     report.add(f"Goal: the analytical plan never uses more than 5 % above DP. Worst here: {worst:.2f} % ({verdict}).\n")
     for name in out:
         report.add(
-            f"![{name} speed profiles](validation/{name}_speed.png) ![{name} operating points](validation/{name}_ops.png)\n"
+            f"![{name} speed profiles](validation/{name}_speed.png) "
+            f"![{name} operating points](validation/{name}_ops.png)\n"
         )
     return out
 
@@ -232,10 +233,10 @@ def _plot_cycle(report: Report, name: str, base: Evaluation, ana: Evaluation, dp
 # --- part 3: Dehkordi et al. Figs. 8-9 ------------------------------------------------------------
 
 
-def _braking_problem(vehicle: S.Vehicle, v0_kmh: float, distance_m: float) -> S.PlanningProblem:
-    route = S.Route.from_segments([S.Segment(distance_m, v0_kmh / KMH)], initial_speed_mps=v0_kmh / KMH)
+def _braking_problem(vehicle: sv.Vehicle, v0_kmh: float, distance_m: float) -> sv.PlanningProblem:
+    route = sv.Route.from_segments([sv.Segment(distance_m, v0_kmh / KMH)], initial_speed_mps=v0_kmh / KMH)
     # Dehkordi et al. allow accelerations in [-4, 4] m/s^2 (Table 1); time is not priced in a stop.
-    return S.PlanningProblem(vehicle, route, S.Preferences(max_decel_mps2=4.0, time_weight_w=0.0))
+    return sv.PlanningProblem(vehicle, route, sv.Preferences(max_decel_mps2=4.0, time_weight_w=0.0))
 
 
 def part_dehkordi(report: Report) -> None:
@@ -247,7 +248,7 @@ def part_dehkordi(report: Report) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    veh = S.load_preset("compact-ev")
+    veh = sv.load_preset("compact-ev")
     speeds = (30.0, 70.0) if report.smoke else (30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 100.0)
     rows: list[list[Any]] = []
     failures: list[str] = []
@@ -261,9 +262,9 @@ def part_dehkordi(report: Report) -> None:
             prob = _braking_problem(veh, v_kmh, float(d))
             ea = ed = None
             try:
-                ea = S.plan(prob, "analytical", {"braking": "dehkordi"}).evaluation
-                ed = S.plan(prob, "dp", {"ds_m": max(0.5, d / 200), "dv_mps": 0.02}).evaluation
-            except S.EcoplanError as err:
+                ea = sv.plan(prob, "analytical", {"braking": "dehkordi"}).evaluation
+                ed = sv.plan(prob, "dp", {"ds_m": max(0.5, d / 200), "dv_mps": 0.02}).evaluation
+            except sv.EcoplanError as err:
                 failures.append(f"{v_kmh:.0f} km/h over {d:.1f} m: {err}")
             if ea is None or ed is None:
                 ana_kj.append(np.nan)
@@ -333,7 +334,7 @@ def part_dehkordi(report: Report) -> None:
     _dehkordi_fig9(report, veh)
 
 
-def _dehkordi_fig9(report: Report, veh: S.Vehicle) -> None:
+def _dehkordi_fig9(report: Report, veh: sv.Vehicle) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -371,32 +372,32 @@ def _dehkordi_fig9(report: Report, veh: S.Vehicle) -> None:
 
 def part_side_by_side(report: Report) -> None:
     report.add("## 5. All planners side by side at equal trip time\n")
-    have = [p for p in ("analytical", "dp", "mpc") if p in S.available_planners()]
+    have = [p for p in ("analytical", "dp", "mpc") if p in sv.available_planners()]
     if not have:
         report.add("**Not run:** no planner is built in this checkout.\n")
         report.missing.append("Part 5: no planner built")
         return
-    veh = S.load_preset("compact-ev")
+    veh = sv.load_preset("compact-ev")
     cycles = ("eudc",) if report.smoke else ("eudc", "wltc_class3b")
     for name in cycles:
         prob = cycle_problem(name, veh)
-        base = S.baseline(prob)
+        base = sv.baseline(prob)
         target = base.summary.trip_time_s
         rows = []
         dp_energy = None
         results = {}
         for planner in have:
-            p = S.PlanningProblem(
+            p = sv.PlanningProblem(
                 veh,
                 prob.route,
-                S.Preferences(target_trip_time_s=target),
+                sv.Preferences(target_trip_time_s=target),
                 reference_time_s=prob.reference_time_s,
                 reference_speed_mps=prob.reference_speed_mps,
             )
             opts = {"ds_m": 10.0, "dv_mps": 0.1} if (planner == "dp" and report.smoke) else None
             try:
-                res, ms = _timed(lambda p=p, planner=planner, opts=opts: S.plan(p, planner, opts))
-            except S.EcoplanError as err:
+                res, ms = _timed(lambda p=p, planner=planner, opts=opts: sv.plan(p, planner, opts))
+            except sv.EcoplanError as err:
                 rows.append([planner, f"error: {err}", "", "", "", "", ""])
                 continue
             if res.evaluation is None:
@@ -422,7 +423,8 @@ def part_side_by_side(report: Report) -> None:
                 ]
             )
         report.add(
-            f"**{name}** (target trip time = the cycle's {target:.0f} s; baseline {base.summary.energy_j / 3.6e6:.4f} kWh):\n"
+            f"**{name}** (target trip time = the cycle's {target:.0f} s; "
+            f"baseline {base.summary.energy_j / 3.6e6:.4f} kWh):\n"
         )
         header = [
             "planner",
@@ -470,7 +472,8 @@ def main(argv: list[str] | None = None) -> int:
         "# Validation report\n",
         f"Generated by `{cmd}` on {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, commit {_commit()}, "
         f"{platform.machine()} with {os.cpu_count()} cores, Python {platform.python_version()}; "
-        f"run time {elapsed:.0f} s{' (smoke: reduced)' if args.smoke else ''}. Every number below comes from this run.\n",
+        f"run time {elapsed:.0f} s{' (smoke: reduced)' if args.smoke else ''}. "
+        "Every number below comes from this run.\n",
     ]
     if report.missing:
         head.append("**Missing parts:** " + "; ".join(report.missing) + ".\n")

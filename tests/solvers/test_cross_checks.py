@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-import solvers as S
+import solvers as sv
 from solvers.planners._time_weight import TRIP_TIME_RTOL
 
 # DP's optimum is on a speed grid of 0.05 m/s and 4 m steps; the issue's convergence check allows
@@ -21,45 +21,43 @@ EQUAL_TIME_RTOL = DP_GRID_RTOL + 2 * TRIP_TIME_RTOL
 needs = pytest.mark.skipif
 
 
-def _cycle_problem(name: str, vehicle: S.Vehicle, **prefs: float) -> S.PlanningProblem:
-    cyc = S.load_cycle(name)
-    return S.PlanningProblem(
+def _cycle_problem(name: str, vehicle: sv.Vehicle, **prefs: float) -> sv.PlanningProblem:
+    cyc = sv.load_cycle(name)
+    return sv.PlanningProblem(
         vehicle,
-        S.route_from_cycle(cyc),
-        S.Preferences(**prefs),
+        sv.route_from_cycle(cyc),
+        sv.Preferences(**prefs),
         reference_time_s=tuple(cyc.time_s),
         reference_speed_mps=tuple(cyc.speed_mps),
     )
 
 
-@needs("dp" not in S.available_planners(), reason="the dp planner is not built")
-def test_dp_beats_the_heuristic_driver_at_its_trip_time(small_problem: S.PlanningProblem) -> None:
+@needs("dp" not in sv.available_planners(), reason="the dp planner is not built")
+def test_dp_beats_the_heuristic_driver_at_its_trip_time(small_problem: sv.PlanningProblem) -> None:
     # The heuristic at full limits is the time-optimal profile, faster than any grid can follow;
     # cruising at 90 % of the limits leaves DP room to meet its time.
-    slow = S.PlanningProblem(small_problem.vehicle, small_problem.route, S.Preferences(speed_reduction=0.1))
-    heur = S.heuristic_baseline(slow)
-    prob = S.PlanningProblem(
-        small_problem.vehicle, small_problem.route, S.Preferences(max_trip_time_s=heur.summary.trip_time_s)
+    slow = sv.PlanningProblem(small_problem.vehicle, small_problem.route, sv.Preferences(speed_reduction=0.1))
+    heur = sv.heuristic_baseline(slow)
+    prob = sv.PlanningProblem(
+        small_problem.vehicle, small_problem.route, sv.Preferences(max_trip_time_s=heur.summary.trip_time_s)
     )
-    dp = S.plan(prob, "dp")
+    dp = sv.plan(prob, "dp")
     assert dp.success and dp.evaluation is not None
     assert dp.evaluation.summary.trip_time_s <= heur.summary.trip_time_s * (1 + TRIP_TIME_RTOL)
     assert dp.evaluation.summary.energy_j < heur.summary.energy_j
 
 
-@needs(
-    not {"dp", "analytical"} <= set(S.available_planners()), reason="needs the dp and analytical planners"
-)
-def test_analytical_never_beats_dp_on_eudc(compact_ev: S.Vehicle) -> None:
+@needs(not {"dp", "analytical"} <= set(sv.available_planners()), reason="needs the dp and analytical planners")
+def test_analytical_never_beats_dp_on_eudc(compact_ev: sv.Vehicle) -> None:
     prob = _cycle_problem("eudc", compact_ev)
-    ana = S.plan(prob, "analytical")
+    ana = sv.plan(prob, "analytical")
     assert ana.success and ana.evaluation is not None
     t_ana = ana.evaluation.summary.trip_time_s
-    dp = S.plan(
-        S.PlanningProblem(
+    dp = sv.plan(
+        sv.PlanningProblem(
             compact_ev,
             prob.route,
-            S.Preferences(target_trip_time_s=t_ana),
+            sv.Preferences(target_trip_time_s=t_ana),
             reference_time_s=prob.reference_time_s,
             reference_speed_mps=prob.reference_speed_mps,
         ),
@@ -72,4 +70,4 @@ def test_analytical_never_beats_dp_on_eudc(compact_ev: S.Vehicle) -> None:
     # Issue 8's goal: the analytical plan within 5 % of DP (paper: 0.86 % on EUDC).
     assert e_ana <= e_dp * 1.05
     # Both save energy against the cycle itself.
-    assert e_dp < S.baseline(prob).summary.energy_j
+    assert e_dp < sv.baseline(prob).summary.energy_j
