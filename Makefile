@@ -33,7 +33,9 @@ validate: $(STAMP)
 	$(BIN)/python -m bench.validate
 
 lock: $(STAMP)
-	$(BIN)/python -m pip freeze --exclude-editable | sort -f > requirements.lock.new
+	( echo "# Exact pins of every package (direct and transitive) the product, its tests and tools use."; \
+	  echo "# Regenerate after changing pyproject.toml: make lock"; \
+	  $(BIN)/python -m pip freeze --exclude-editable --all | grep -v '^pip==' | sort -f ) > requirements.lock.new
 	mv requirements.lock.new requirements.lock
 
 clean:

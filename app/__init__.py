@@ -1,0 +1,1 @@
+"""ecoplan's web service: a thin FastAPI layer over :mod:`solvers` (see ``docs/service.md``)."""

@@ -1,0 +1,197 @@
+"""The ``ecoplan`` command: simulate, list what ships, serve, plan a request file.
+
+``ecoplan simulate --vehicle compact-ev --cycle wltc_class3b [--json]`` prints the summary;
+``ecoplan cycles`` / ``ecoplan vehicles`` list the shipped cycles and presets;
+``ecoplan serve [--host --port --workers]`` starts the service (uvicorn, SQLite, local pool by
+default); ``ecoplan plan REQUEST.json`` plans a PlanRequest file in this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main"]
+
+_SUMMARY_ROWS = (
+    ("energy_kwh", "energy", "kWh", ".4f"),
+    ("energy_wh_per_km", "consumption", "Wh/km", ".1f"),
+    ("distance_m", "distance", "m", ".1f"),
+    ("trip_time_s", "trip time", "s", ".1f"),
+    ("mean_speed_kmh", "mean speed", "km/h", ".2f"),
+    ("regen_kwh", "regenerated", "kWh", ".4f"),
+    ("friction_brake_kwh", "friction brake", "kWh", ".4f"),
+    ("max_accel_mps2", "max acceleration", "m/s^2", ".3f"),
+    ("max_decel_mps2", "max deceleration", "m/s^2", ".3f"),
+    ("rms_jerk_mps3", "RMS jerk", "m/s^3", ".3f"),
+    ("final_soc", "final SOC", "", ".4f"),
+)
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    for key, label, unit, fmt in _SUMMARY_ROWS:
+        value = summary.get(key)
+        text = "-" if value is None else format(value, fmt)
+        print(f"{label:<18} {text:>12} {unit}")
+    base = summary.get("baseline")
+    if base:
+        print(f"{'baseline energy':<18} {base['energy_kwh']:>12.4f} kWh")
+        print(f"{'savings':<18} {base['savings_pct']:>12.2f} %")
+
+
+def _fail(body: dict[str, Any]) -> int:
+    print(json.dumps(body, indent=2), file=sys.stderr)
+    return 1
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from app.convert import simulate_response
+    from app.problems import problem_from_exception
+    from app.schemas.plan import SimulateRequest
+
+    route: dict[str, Any] = {"cycle": args.cycle}
+    try:
+        req = SimulateRequest.model_validate({"vehicle": args.vehicle, "route": route,
+                                              "output_step_m": args.output_step_m})
+        out = simulate_response(req)
+    except Exception as exc:
+        return _fail(problem_from_exception(exc, ()))
+    if args.json:
+        print(json.dumps(out if args.profile else {k: v for k, v in out.items() if k != "profile"}, indent=2))
+        return 0
+    print(f"{args.vehicle} on {args.cycle}")
+    _print_summary(out["summary"])
+    if out["trace_miss"]:
+        print(f"trace misses: {len(out['trace_misses'])} (the powertrain cannot follow the cycle there)")
+        for m in out["trace_misses"][:5]:
+            print("  " + m["message"])
+    return 0
+
+
+def _cycles(args: argparse.Namespace) -> int:
+    from solvers import cycle_names, load_cycle
+
+    rows: list[dict[str, Any]] = []
+    for name in cycle_names():
+        f = load_cycle(name).facts()
+        rows.append({"id": name, "duration_s": f["duration_s"], "distance_m": f["distance_m"],
+                     "max_speed_kmh": f["max_speed_mps"] * 3.6})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['id']:<22} {r['duration_s']:>7.0f} s {r['distance_m'] / 1000:>8.2f} km  max "
+                  f"{r['max_speed_kmh']:.1f} km/h")
+    return 0
+
+
+def _vehicles(args: argparse.Namespace) -> int:
+    from solvers import list_presets
+
+    rows = list_presets()
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        for r in rows:
+            print(f"{r['id']:<16} {r['name']}")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    # Settings come from the environment; the flags override the matching variables.
+    if args.workers is not None:
+        os.environ["ECOPLAN_WORKERS"] = str(args.workers)
+    from app.logs import configure
+    from app.settings import get_settings
+
+    get_settings.cache_clear()
+    settings = get_settings()
+    configure(settings.log_level)
+    host = args.host or settings.host
+    port = args.port or settings.port
+    # One server process: the job layer owns its worker pool and resumes jobs at start.
+    uvicorn.run("app.main:app", host=host, port=port, log_config=None, access_log=False)
+    return 0
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from app.convert import Limits
+    from app.pool.tasks import run_task_safely
+    from app.problems import problem_from_exception
+    from app.schemas.plan import PlanRequest
+    from app.settings import get_settings
+
+    try:
+        data = json.loads(Path(args.request).read_text(encoding="utf-8"))
+        req = PlanRequest.model_validate(data)
+    except Exception as exc:
+        return _fail(problem_from_exception(exc, ()))
+    s = get_settings()
+    lim = Limits(max_route_points=s.max_route_points, max_route_length_m=s.max_route_length_m)
+    ok, out = run_task_safely("plan", {"request": req.model_dump(mode="json"), "limits": vars_of(lim),
+                                       "planner_modules": s.planner_module_map})
+    if not ok:
+        return _fail(out)
+    if args.output:
+        Path(args.output).write_text(json.dumps(out), encoding="utf-8")
+    if args.json:
+        print(json.dumps(out if args.profile else {k: v for k, v in out.items()
+                                                   if k not in ("profile", "baseline_profile")}, indent=2))
+    else:
+        print(f"{out['planner']}: {out['status']} ({out['solver']['solve_time_ms']:.0f} ms)")
+        _print_summary(out["summary"])
+        for w in out["warnings"]:
+            print(f"warning: {w}")
+    return 0
+
+
+def vars_of(lim: Any) -> dict[str, Any]:
+    return {"max_route_points": lim.max_route_points, "max_route_length_m": lim.max_route_length_m}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ecoplan", description="Energy-optimal speed profiles for electric vehicles.")
+    sub = p.add_subparsers(dest="command", required=True)
+    sim = sub.add_parser("simulate", help="drive a reference cycle with a vehicle and print the summary")
+    sim.add_argument("--vehicle", default="compact-ev", help="preset id (ecoplan vehicles)")
+    sim.add_argument("--cycle", default="wltc_class3b", help="cycle id (ecoplan cycles)")
+    sim.add_argument("--output-step-m", type=float, default=10.0, help="profile step (m) for --json --profile")
+    sim.add_argument("--json", action="store_true", help="print JSON (the API's SimulateResponse)")
+    sim.add_argument("--profile", action="store_true", help="with --json: include the profile")
+    sim.set_defaults(func=_simulate)
+    cyc = sub.add_parser("cycles", help="list the shipped reference cycles")
+    cyc.add_argument("--json", action="store_true")
+    cyc.set_defaults(func=_cycles)
+    veh = sub.add_parser("vehicles", help="list the shipped vehicle presets")
+    veh.add_argument("--json", action="store_true")
+    veh.set_defaults(func=_vehicles)
+    srv = sub.add_parser("serve", help="run the HTTP service (settings: ECOPLAN_* variables)")
+    srv.add_argument("--host", default=None, help="bind address (default ECOPLAN_HOST or 127.0.0.1)")
+    srv.add_argument("--port", type=int, default=None, help="port (default ECOPLAN_PORT or 8000)")
+    srv.add_argument("--workers", type=int, default=None, help="planner worker processes (default: cores)")
+    srv.set_defaults(func=_serve)
+    pl = sub.add_parser("plan", help="plan a PlanRequest JSON file in this process")
+    pl.add_argument("request", help="path of a PlanRequest JSON file (the body of POST /v1/plans)")
+    pl.add_argument("--json", action="store_true", help="print the Plan as JSON")
+    pl.add_argument("--profile", action="store_true", help="with --json: include the profiles")
+    pl.add_argument("-o", "--output", help="also write the full Plan JSON to this file")
+    pl.set_defaults(func=_plan)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ecoplan`` console script."""
+    args = build_parser().parse_args(argv)
+    code: int = args.func(args)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

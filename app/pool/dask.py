@@ -1,0 +1,263 @@
+"""Planner work on a Dask cluster (``ECOPLAN_EXECUTOR=dask://host:8786``), same failure semantics.
+
+- A task that raises fails with its problem (the worker turns every exception into one).
+- A worker process that dies fails the task with ``worker-crashed``: the scheduler must not retry
+  it (``distributed.scheduler.allowed-failures: 0``; compose sets it, the message says when not).
+- A task past ``time_limit_s`` is cancelled and its worker restarted (the nanny starts a new one);
+  the task fails with ``time-limit``. A cancel sets a ``distributed.Event`` the planner polls;
+  one that does not stop within ``cancel_grace_s`` gets the same restart.
+- Progress and start notices travel as scheduler events (topic ``ecoplan-progress``).
+- ``queue_size`` bounds tasks submitted but not yet started; more gets ``QueueFullError``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+from app.pool import ProgressHook, QueueFullError, StartHook, TaskFailedError
+from app.problems import problem
+
+__all__ = ["DaskExecutor"]
+
+log = logging.getLogger("ecoplan.dask")
+TOPIC = "ecoplan-progress"
+PROGRESS_MIN_INTERVAL_S = 0.2  # events go through the scheduler: keep them sparse
+CANCEL_POLL_INTERVAL_S = 0.25
+
+
+def _cancel_event_name(task_id: str) -> str:
+    return f"ecoplan-cancel-{task_id}"
+
+
+def _warm_up() -> bool:
+    import app.pool.tasks  # noqa: F401 - the import is the point
+
+    return True
+
+
+def run_on_worker(kind: str, payload: dict[str, Any], task_id: str) -> tuple[bool, dict[str, Any]]:
+    """The function Dask runs: one task, with progress events and a pollable cancel flag."""
+    from distributed import Event, get_worker
+
+    from app.pool.tasks import run_task_safely
+
+    worker = get_worker()
+    worker.log_event(TOPIC, {"task_id": task_id, "event": "start"})
+    flag = Event(_cancel_event_name(task_id))  # type: ignore[no-untyped-call]
+    last = {"progress": 0.0, "cancel": 0.0, "cancelled": 0.0}
+
+    def progress(fraction: float) -> None:
+        now = time.monotonic()
+        if now - last["progress"] >= PROGRESS_MIN_INTERVAL_S or fraction >= 1.0:
+            last["progress"] = now
+            worker.log_event(TOPIC, {"task_id": task_id, "event": "progress", "progress": float(fraction)})
+
+    def cancel() -> bool:
+        now = time.monotonic()
+        if last["cancelled"]:
+            return True
+        if now - last["cancel"] >= CANCEL_POLL_INTERVAL_S:
+            last["cancel"] = now
+            if flag.is_set():  # type: ignore[no-untyped-call]
+                last["cancelled"] = 1.0
+        return bool(last["cancelled"])
+
+    return run_task_safely(kind, payload, progress, cancel)
+
+
+@dataclass(eq=False)
+class _Entry:
+    task_id: str
+    dfut: Any
+    future: Future[dict[str, Any]]
+    on_progress: ProgressHook | None
+    on_start: StartHook | None
+    started_at: float | None = None
+    cancel_at: float | None = None
+
+
+class DaskExecutor:
+    """Sends tasks to the Dask scheduler at ``address`` (``tcp://host:port``)."""
+
+    def __init__(self, address: str, *, queue_size: int = 64, time_limit_s: float = 600.0,
+                 cancel_grace_s: float = 2.0) -> None:
+        self.address = address
+        self.queue_size = queue_size
+        self.time_limit_s = time_limit_s
+        self.cancel_grace_s = cancel_grace_s
+        self.client: Any = None
+        self._lock = threading.Lock()
+        self._entries: dict[str, _Entry] = {}
+        self._stop = threading.Event()
+        self._watchdog: threading.Thread | None = None
+        self.restarts = 0
+
+    def start(self) -> None:
+        from distributed import Client
+
+        self.client = Client(self.address, timeout=30, set_as_default=False)  # type: ignore[no-untyped-call]
+        self.client.subscribe_topic(TOPIC, self._on_event)
+        try:
+            # Import the numerics on every worker now, so the first plan's time limit is not spent on imports.
+            self.client.run(_warm_up)
+        except Exception:  # a worker that cannot warm up fails its first task visibly instead
+            log.warning("warming up the Dask workers failed", exc_info=True)
+        self._watchdog = threading.Thread(target=self._watch, name="ecoplan-dask-watchdog", daemon=True)
+        self._watchdog.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._watchdog is not None:
+            self._watchdog.join(timeout=5)
+        with self._lock:
+            entries = list(self._entries.values())
+            self._entries.clear()
+        for e in entries:
+            if not e.future.done():
+                e.future.set_exception(TaskFailedError(problem("unavailable", "the service is shutting down")))
+        if self.client is not None:
+            try:
+                if entries:
+                    self.client.cancel([e.dfut for e in entries])
+                self.client.close(timeout=10)
+            except Exception:
+                log.warning("closing the Dask client failed", exc_info=True)
+
+    def submit(
+        self,
+        kind: str,
+        payload: dict[str, Any],
+        *,
+        task_id: str,
+        on_progress: ProgressHook | None = None,
+        on_start: StartHook | None = None,
+        force: bool = False,
+    ) -> Future[dict[str, Any]]:
+        with self._lock:
+            if not force and self._waiting() >= self.queue_size:
+                raise QueueFullError(max(1, min(60, self._waiting() // 2)))
+            fut: Future[dict[str, Any]] = Future()
+            dfut = self.client.submit(run_on_worker, kind, payload, task_id, key=f"ecoplan-{task_id}", pure=False)
+            entry = _Entry(task_id, dfut, fut, on_progress, on_start)
+            self._entries[task_id] = entry
+        dfut.add_done_callback(lambda d, e=entry: self._done(e))
+        return fut
+
+    def cancel(self, task_id: str) -> bool:
+        from distributed import Event
+
+        with self._lock:
+            entry = self._entries.get(task_id)
+        if entry is None:
+            return False
+        if entry.started_at is None:
+            self.client.cancel(entry.dfut)
+            self._settle(entry, TaskFailedError(problem("planner-cancelled", "cancelled before it started")))
+            return True
+        Event(_cancel_event_name(task_id), client=self.client).set()  # type: ignore[no-untyped-call]
+        entry.cancel_at = time.monotonic()
+        return True
+
+    def pending(self) -> int:
+        with self._lock:
+            return self._waiting()
+
+    def running(self) -> int:
+        with self._lock:
+            return sum(1 for e in self._entries.values() if e.started_at is not None)
+
+    def healthy(self) -> bool:
+        return self.client is not None and self.client.status == "running" and not self._stop.is_set()
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _waiting(self) -> int:
+        return sum(1 for e in self._entries.values() if e.started_at is None)
+
+    def _on_event(self, event: tuple[float, dict[str, Any]]) -> None:
+        msg = event[1]
+        with self._lock:
+            entry = self._entries.get(str(msg.get("task_id")))
+        if entry is None:
+            return
+        if msg.get("event") == "start":
+            if entry.started_at is None:
+                entry.started_at = time.monotonic()
+                if entry.on_start is not None:
+                    entry.on_start(entry.task_id)
+        elif msg.get("event") == "progress" and entry.on_progress is not None:
+            entry.on_progress(entry.task_id, float(msg.get("progress", 0.0)))
+
+    def _settle(self, entry: _Entry, outcome: dict[str, Any] | TaskFailedError) -> None:
+        with self._lock:
+            self._entries.pop(entry.task_id, None)
+        if entry.future.done():
+            return
+        if isinstance(outcome, TaskFailedError):
+            entry.future.set_exception(outcome)
+        else:
+            entry.future.set_result(outcome)
+        try:
+            from distributed import Event
+
+            Event(_cancel_event_name(entry.task_id), client=self.client).clear()  # type: ignore[no-untyped-call]
+        except Exception:
+            pass
+
+    def _done(self, entry: _Entry) -> None:
+        from distributed.scheduler import KilledWorker
+
+        d = entry.dfut
+        if entry.future.done():
+            return
+        if d.status == "finished":
+            ok, body = d.result()
+            self._settle(entry, body if ok else TaskFailedError(body))
+            return
+        if d.status == "cancelled":
+            self._settle(entry, TaskFailedError(problem("planner-cancelled", "the Dask task was cancelled")))
+            return
+        exc = d.exception()
+        if isinstance(exc, KilledWorker):
+            self._settle(entry, TaskFailedError(problem(
+                "worker-crashed", "the Dask worker running this task died (set distributed.scheduler.allowed-failures "
+                "to 0 so that a crashing planner is not retried)", dask_error=str(exc)[:500])))
+        else:
+            self._settle(entry, TaskFailedError(problem("internal", f"Dask task failed: {type(exc).__name__}: {exc}")))
+
+    def _restart_worker_of(self, entry: _Entry) -> None:
+        """Cancel the task and restart the worker running it (its thread cannot be stopped otherwise)."""
+        try:
+            processing = self.client.processing()
+            key = entry.dfut.key
+            workers = [w for w, keys in processing.items() if key in keys]
+            self.client.cancel(entry.dfut)
+            if workers:
+                self.client.restart_workers(workers, raise_for_error=False)
+                self.restarts += 1
+        except Exception:
+            log.warning("could not restart the Dask worker of %s", entry.task_id, exc_info=True)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.1):
+            now = time.monotonic()
+            with self._lock:
+                entries = list(self._entries.values())
+            for e in entries:
+                if e.started_at is None or e.future.done():
+                    continue
+                if now - e.started_at > self.time_limit_s:
+                    self._settle(e, TaskFailedError(problem(
+                        "time-limit", f"the planner ran longer than the time limit of {self.time_limit_s:g} s",
+                        time_limit_s=self.time_limit_s)))
+                    self._restart_worker_of(e)
+                elif e.cancel_at is not None and now - e.cancel_at > self.cancel_grace_s:
+                    self._settle(e, TaskFailedError(problem(
+                        "planner-cancelled", f"cancelled; the planner did not stop within {self.cancel_grace_s:g} s "
+                        "and its Dask worker was restarted")))
+                    self._restart_worker_of(e)

@@ -1,0 +1,21 @@
+"""``POST /v1/compare``: one problem, several planners, one baseline."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+
+from app.deps import JobManagerDep, TenantDep
+from app.schemas.common import PROBLEM_RESPONSES
+from app.schemas.plan import CompareRequest, CompareResponse
+
+router = APIRouter(tags=["plans"], responses=PROBLEM_RESPONSES)
+
+
+@router.post("/compare", response_model=CompareResponse, operation_id="compare_planners")
+async def compare_planners(body: CompareRequest, manager: JobManagerDep, tenant: TenantDep) -> Response:
+    """Run each planner of `planners` on the same problem: summaries side by side, each against the
+    same baseline; a planner that fails has its problem in its row."""
+    # The worker already serialised the result (shape: the response model above); pass the bytes on.
+    data = await manager.run_now("compare", body.model_dump(mode="json"), tenant=tenant, planner="compare",
+                                 keep_as_job=False)
+    return Response(data, media_type="application/json")

@@ -1,0 +1,24 @@
+"""``POST /v1/simulate``: drive a profile with the evaluation model, no optimisation."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+
+from app.deps import JobManagerDep, TenantDep
+from app.schemas.common import PROBLEM_RESPONSES
+from app.schemas.plan import SimulateRequest, SimulateResponse
+
+router = APIRouter(tags=["simulate"], responses=PROBLEM_RESPONSES)
+
+
+@router.post("/simulate", response_model=SimulateResponse, operation_id="simulate")
+async def simulate(body: SimulateRequest, manager: JobManagerDep, tenant: TenantDep) -> Response:
+    """Evaluate a cycle, trace or profile on a route: the summary, the profile and any trace misses.
+
+    With a cycle or trace route and no `profile`, the trace is driven as recorded; with segments and
+    no profile, the heuristic driver (the baseline); with `profile`, that distance profile.
+    """
+    # The worker already serialised the result (shape: the response model above); pass the bytes on.
+    data = await manager.run_now("simulate", body.model_dump(mode="json"), tenant=tenant, planner=None,
+                                 keep_as_job=False)
+    return Response(data, media_type="application/json")

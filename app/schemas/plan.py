@@ -1,0 +1,217 @@
+"""Plan, simulate and compare: requests and the Plan response of api.md."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.schemas.common import StrictModel
+from app.schemas.route import ROUTE_EXAMPLES, RouteSpec
+from app.schemas.vehicle import VehicleRef
+
+
+class PreferencesSpec(StrictModel):
+    """The driver's wishes. At most one of ``time_weight_w``, ``target_trip_time_s``, ``max_trip_time_s``."""
+
+    time_weight_w: float | None = Field(None, description="beta: J of energy worth one second of trip time (W).")
+    target_trip_time_s: float | None = Field(None, description="Tune beta to meet this trip time within 0.2 % (s).")
+    max_trip_time_s: float | None = Field(None, description="Trip time at most this (s).")
+    speed_reduction: float = Field(0.0, description="tau: cruise at (1 - tau) times the limit, in [0, 1).")
+    max_accel_mps2: float = Field(1.5, description="Comfort acceleration limit (m/s^2).")
+    max_decel_mps2: float = Field(2.5, description="Comfort deceleration limit (m/s^2), positive.")
+    max_jerk_mps3: float | None = Field(None, description="Jerk limit (m/s^3).")
+    jerk_weight: float = Field(0.0, description="Weight of the squared jerk in the cost (J s^5/m^2).")
+    energy_price_per_kwh: float = Field(0.18, description="Price of 1 kWh in the report's currency.")
+
+
+_PLAN_EXAMPLE: dict[str, Any] = {
+    "vehicle": "compact-ev",
+    "route": ROUTE_EXAMPLES[1],
+    "preferences": {"time_weight_w": 2000.0},
+    "planner": "analytical",
+    "output_step_m": 10,
+}
+
+
+class PlanRequest(StrictModel):
+    """What to plan: vehicle, route, boundary speeds, preferences, planner and its options."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [_PLAN_EXAMPLE]})
+
+    vehicle: VehicleRef
+    route: RouteSpec
+    initial_speed_kmh: float | None = Field(None, description="Speed at the start (km/h); default the route's.")
+    final_speed_kmh: float | None = Field(None, description="Speed at the end (km/h); default the route's.")
+    preferences: PreferencesSpec = Field(default_factory=lambda: PreferencesSpec.model_validate({}))
+    planner: str = Field(description="`analytical`, `dp` or `mpc` (`GET /v1/planners` lists the built ones).",
+                         max_length=100, examples=["analytical"])
+    options: dict[str, Any] = Field(default_factory=dict, description="Planner options (`GET /v1/planners`).")
+    output_step_m: float = Field(10.0, gt=0, le=100_000, description="Step of the returned profile (m).")
+
+
+class ProfileSpec(StrictModel):
+    """A distance profile to drive: speed (km/h) at positions (m) from 0 to the route's end."""
+
+    s_m: list[float]
+    speed_kmh: list[float]
+
+
+class SimulateRequest(StrictModel):
+    """Drive a profile on a route with the evaluation model; no optimisation."""
+
+    model_config = ConfigDict(
+        json_schema_extra={"examples": [{"vehicle": "compact-ev", "route": {"cycle": "wltc_class3b"}}]}
+    )
+
+    vehicle: VehicleRef
+    route: RouteSpec
+    profile: ProfileSpec | None = Field(
+        None, description="Default: a cycle or trace is driven as recorded; segments get the heuristic driver."
+    )
+    initial_speed_kmh: float | None = None
+    final_speed_kmh: float | None = None
+    preferences: PreferencesSpec = Field(default_factory=lambda: PreferencesSpec.model_validate({}))
+    output_step_m: float = Field(10.0, gt=0, le=100_000, description="Step of the returned profile (m).")
+
+
+class CompareRequest(PlanRequest):
+    """One problem, several planners: ``planners`` replaces ``planner``."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{**_PLAN_EXAMPLE, "planner": None,
+                                                               "planners": ["analytical"]}]})
+
+    planner: str | None = Field(None, description="Ignored; use `planners`.", max_length=100)  # type: ignore[assignment]
+    planners: list[str] = Field(min_length=1, max_length=10, description="Planner names, each run once.")
+    options_by_planner: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="Options per planner name (`options` is used for any planner not listed)."
+    )
+
+
+class BaselineResponse(BaseModel):
+    """The baseline the plan is measured against (the cycle, or the heuristic driver)."""
+
+    energy_kwh: float
+    trip_time_s: float
+    savings_pct: float = Field(description="(baseline energy - plan energy) / baseline energy, in %.")
+
+
+class SummaryResponse(BaseModel):
+    """Totals from the evaluation model."""
+
+    model_config = ConfigDict(extra="allow")
+
+    energy_kwh: float = Field(description="Energy taken from the battery (kWh), net of regeneration.")
+    energy_wh_per_km: float
+    trip_time_s: float
+    distance_m: float
+    mean_speed_kmh: float
+    regen_kwh: float = Field(description="Electrical energy regenerated into the battery (kWh).")
+    friction_brake_kwh: float = Field(description="Energy dissipated by the friction brakes (kWh).")
+    max_accel_mps2: float
+    max_decel_mps2: float
+    rms_jerk_mps3: float
+    energy_cost: float = Field(description="energy_kwh x energy_price_per_kwh.")
+    drivability_cost: float = Field(
+        description="The time and jerk terms of the cost (time_weight_w x trip time + jerk_weight x integral of "
+        "jerk^2), converted from J at energy_price_per_kwh."
+    )
+    final_soc: float
+    min_soc: float
+    baseline: BaselineResponse | None = None
+
+
+class ProfileResponse(BaseModel):
+    """The profile on a grid of ``output_step_m`` (a stop appears twice: arrival and departure).
+    Interval quantities (accel, forces, torque, power) hold from a point to the next."""
+
+    model_config = ConfigDict(extra="allow")
+
+    s_m: list[float]
+    t_s: list[float]
+    speed_kmh: list[float]
+    speed_limit_kmh: list[float]
+    accel_mps2: list[float]
+    grade_pct: list[float]
+    traction_force_n: list[float] = Field(description="Force the motors put on the wheels (N); < 0 regenerating.")
+    brake_force_n: list[float] = Field(description="Friction-brake force (N), >= 0.")
+    motor_torque_nm: list[float] = Field(description="Total motor torque (N m).")
+    motor_speed_rpm: list[float]
+    battery_power_kw: list[float]
+    energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
+    soc: list[float]
+
+
+class ViolationResponse(BaseModel):
+    """A run of points breaking one constraint (a trace miss is ``torque_envelope``)."""
+
+    constraint: str
+    start_s_m: float
+    end_s_m: float
+    start_t_s: float | None
+    count: int
+    value: float
+    limit: float
+    unit: str
+    message: str
+
+
+class SolverResponse(BaseModel):
+    """Solver statistics; planner extras (``grid``, ``fit_rmse_kw``, ``updates``, ...) are merged in."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str
+    solve_time_ms: float
+    iterations: int
+
+
+class TraceProfileResponse(BaseModel):
+    """A second profile on the same grid for comparison (the baseline's speeds)."""
+
+    s_m: list[float]
+    t_s: list[float]
+    speed_kmh: list[float]
+
+
+class PlanResponse(BaseModel):
+    """A plan: its status, totals, profile and solver statistics."""
+
+    model_config = ConfigDict(extra="allow")
+
+    planner: str
+    status: str = Field(description="`optimal` or `feasible`.")
+    message: str = ""
+    summary: SummaryResponse
+    profile: ProfileResponse
+    solver: SolverResponse
+    warnings: list[str] = Field(default_factory=list)
+    baseline_profile: TraceProfileResponse | None = None
+
+
+class SimulateResponse(BaseModel):
+    """The evaluation of one profile, with its trace misses and other violations."""
+
+    summary: SummaryResponse
+    profile: ProfileResponse
+    trace_miss: bool = Field(description="True when the powertrain cannot follow the profile somewhere.")
+    trace_misses: list[ViolationResponse]
+    violations: list[ViolationResponse]
+    warnings: list[str] = Field(default_factory=list)
+
+
+class CompareRow(BaseModel):
+    """One planner's line of the table: its summary, or the problem it ended with."""
+
+    planner: str
+    status: str
+    summary: SummaryResponse | None = None
+    solver: SolverResponse | None = None
+    error: dict[str, Any] | None = None
+
+
+class CompareResponse(BaseModel):
+    """Summaries side by side, each against the same baseline."""
+
+    baseline: BaselineResponse
+    rows: list[CompareRow]

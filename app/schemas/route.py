@@ -1,0 +1,107 @@
+"""The route of api.md: a reference cycle, a recorded trace, segments, an elevation profile or GeoJSON."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import ConfigDict, Field, model_validator
+
+from app.schemas.common import StrictModel
+
+
+class SegmentSpec(StrictModel):
+    """A stretch of road with constant attributes."""
+
+    length_m: float = Field(description="Length (m), > 0.", examples=[800.0])
+    speed_limit_kmh: float = Field(description="Speed limit (km/h).", examples=[50.0])
+    grade_pct: float = Field(0.0, description="Grade (%, 100 tan(angle)); uphill positive; |grade| <= 30 %.")
+    curvature_1pm: float = Field(0.0, description="Curvature (1/m), signed.")
+    half_width_m: float | None = Field(None, description="Track half-width (m), path following only.")
+
+
+class StopSpec(StrictModel):
+    """A point where the vehicle stands still (stop sign, red light, station)."""
+
+    s_m: float = Field(description="Position from the start (m).", examples=[1200.0])
+    dwell_s: float = Field(0.0, description="Standing time (s).", examples=[20.0])
+
+
+class TraceSpec(StrictModel):
+    """A recorded trip or custom cycle: speed against time."""
+
+    time_s: list[float] = Field(description="Sample times (s), strictly increasing.")
+    speed_kmh: list[float] = Field(description="Speed at each sample (km/h), >= 0.")
+
+
+class ElevationProfileSpec(StrictModel):
+    """Points along the road with elevation; the grade is derived between points."""
+
+    s_m: list[float] = Field(description="Distance along the road (m), strictly increasing.")
+    elevation_m: list[float] = Field(description="Elevation (m) at each point.")
+    speed_limit_kmh: float | list[float] = Field(description="One limit (km/h), or one per piece between points.")
+
+
+class GeoJSONLineString(StrictModel):
+    """GeoJSON geometry; coordinates are ``[longitude_deg, latitude_deg, elevation_m]`` (RFC 7946 order)."""
+
+    type: Literal["LineString"]
+    coordinates: list[list[float]] = Field(description="[lon, lat, elevation_m] positions, at least 2.")
+
+
+class GeoJSONProperties(StrictModel):
+    """Per-piece speed limits of a GeoJSON route."""
+
+    speed_limit_kmh: float | list[float] = Field(
+        description="One limit (km/h), or one per piece between consecutive coordinates."
+    )
+    name: str | None = Field(None, max_length=200)
+
+
+class GeoJSONFeatureSpec(StrictModel):
+    """A GeoJSON Feature with a LineString geometry; resampled on the server to ``resample_step_m``."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)  # GeoJSON allows foreign members (id, bbox)
+    type: Literal["Feature"]
+    geometry: GeoJSONLineString
+    properties: GeoJSONProperties
+
+
+class RouteSpec(StrictModel):
+    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points`` or ``geojson``."""
+
+    cycle: str | None = Field(None, description="A built-in reference cycle id (`GET /v1/cycles`).",
+                              examples=["wltc_class3b"])
+    trace: TraceSpec | None = None
+    segments: list[SegmentSpec] | None = None
+    points: ElevationProfileSpec | None = None
+    geojson: GeoJSONFeatureSpec | None = None
+    stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
+    speed_limit_steps_kmh: list[float] | None = Field(
+        None, description="Cycle or trace -> limits mapping (km/h); default [0, 35, 50, 70, 100, 130]."
+    )
+    max_lateral_accel_mps2: float | None = Field(None, description="Caps limits at sqrt(a_y/|curvature|) (m/s^2).")
+    resample_step_m: float = Field(25.0, description="GeoJSON resampling step (m).")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> RouteSpec:
+        given = [k for k in ("cycle", "trace", "segments", "points", "geojson") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of cycle, trace, segments, points, geojson; got {given or 'none'}")
+        return self
+
+    @property
+    def kind(self) -> str:
+        """Which description the route uses."""
+        return next(k for k in ("cycle", "trace", "segments", "points", "geojson") if getattr(self, k) is not None)
+
+
+ROUTE_EXAMPLES: list[dict[str, Any]] = [
+    {"cycle": "wltc_class3b"},
+    {
+        "segments": [
+            {"length_m": 800, "speed_limit_kmh": 50, "grade_pct": 0.0},
+            {"length_m": 1000, "speed_limit_kmh": 70, "grade_pct": 2.0},
+        ],
+        "stops": [{"s_m": 1200.0, "dwell_s": 20.0}],
+    },
+]

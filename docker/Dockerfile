@@ -1,0 +1,35 @@
+# ecoplan API (and Dask worker) image: slim, non-root. Build from the repository root:
+#   docker build -f docker/Dockerfile -t ecoplan .
+FROM python:3.11-slim AS base
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /srv/ecoplan
+
+# Dependencies first (the exact pins of requirements.lock), so code changes do not reinstall them.
+COPY requirements.lock ./
+RUN pip install -r requirements.lock
+
+COPY pyproject.toml README.md ./
+COPY solvers ./solvers
+COPY app ./app
+COPY openapi ./openapi
+RUN pip install --no-deps --no-build-isolation . \
+    && useradd --system --uid 10001 --home-dir /srv/ecoplan --shell /usr/sbin/nologin ecoplan \
+    && mkdir -p /var/lib/ecoplan \
+    && chown ecoplan /var/lib/ecoplan
+
+USER ecoplan
+
+ENV ECOPLAN_HOST=0.0.0.0 \
+    ECOPLAN_PORT=8000 \
+    ECOPLAN_DATA_DIR=/var/lib/ecoplan
+
+EXPOSE 8000
+HEALTHCHECK --interval=30s --timeout=3s --start-period=20s \
+    CMD python -c "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/readyz').status != 200)"
+
+CMD ["ecoplan", "serve"]

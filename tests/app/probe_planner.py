@@ -1,0 +1,57 @@
+"""A planner for testing the job machinery (loaded through ``ECOPLAN_PLANNER_MODULES``).
+
+It plans honestly but simply: the heuristic driver's profile, scored by the evaluation model,
+so its Plan is real. Options make it slow (reporting progress and honouring cancel), raise,
+hang without polling cancel, or kill its own process, which is what the worker pool must survive.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from solvers import Plan, PlannerError, PlanningProblem, SolverStats, Status, baseline, evaluate, heuristic_profile
+from solvers.plan import CancelCheck, ProgressCallback
+from solvers.planners._options import parse_options
+
+NAME = "probe"
+
+
+@dataclass(frozen=True, slots=True)
+class ProbeOptions:
+    """``sleep_s``: seconds of fake work, in 20 steps (s, default 0). ``fail``: ``""`` (none),
+    ``"raise"`` (PlannerError), ``"exit"`` (``os._exit(3)``), ``"hang"`` (sleep, ignore cancel).
+    ``end_status``: a :class:`Status` value to end with instead of the evaluated one."""
+
+    sleep_s: float = 0.0
+    fail: str = ""
+    end_status: str = ""
+
+
+def plan(problem: PlanningProblem, options: Mapping[str, Any] | ProbeOptions | None = None, *,
+         progress: ProgressCallback | None = None, cancel: CancelCheck | None = None) -> Plan:
+    opts = parse_options(ProbeOptions, options, NAME)
+    t0 = time.perf_counter()
+    if opts.fail == "raise":
+        raise PlannerError("probe: the backend failed on purpose")
+    if opts.fail == "exit":
+        os._exit(3)
+    if opts.fail == "hang":
+        time.sleep(3600)
+    steps = 20
+    for i in range(steps):
+        if cancel is not None and cancel():
+            return Plan(NAME, Status.CANCELLED, None, SolverStats(NAME, 1e3 * (time.perf_counter() - t0), i))
+        time.sleep(opts.sleep_s / steps)
+        if progress is not None:
+            progress((i + 1) / steps)
+    s, v = heuristic_profile(problem)
+    p = problem.preferences
+    ev = evaluate(problem.vehicle, problem.route, s, v, initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+                  max_accel_mps2=p.max_accel_mps2, max_decel_mps2=p.max_decel_mps2, max_jerk_mps3=p.max_jerk_mps3)
+    status = Status(opts.end_status) if opts.end_status else Status.FEASIBLE if ev.feasible else Status.INFEASIBLE
+    return Plan(NAME, status, ev, SolverStats(NAME, 1e3 * (time.perf_counter() - t0), steps, {"probe": True}),
+                baseline=baseline(problem))

@@ -1,0 +1,58 @@
+"""Plans through the HTTP API on a real ``distributed.LocalCluster`` with two worker processes."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import dask
+import pytest
+from fastapi.testclient import TestClient
+
+from tests.app.conftest import probe_request, wait_for
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[Any]:
+    from distributed import LocalCluster
+
+    # A crashing planner must fail its task, not be retried on the next worker (as compose configures).
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as c:
+        yield c
+
+
+def test_plans_and_jobs_on_dask(cluster: Any, make_client: Callable[..., TestClient]) -> None:
+    # Generous limit: Dask workers on 2 busy cores are slow; the time limit is tested on its own app below.
+    c = make_client(executor=cluster.scheduler_address, job_time_limit_s=120.0)
+    assert c.get("/readyz").json()["checks"]["executor"] == "ok"
+    plan = c.post("/v1/plans", json=probe_request())
+    assert plan.status_code == 200, plan.text
+    local = make_client(workers=1).post("/v1/plans", json=probe_request()).json()
+    # The same planner on a Dask worker or a local worker gives the same plan.
+    assert plan.json()["summary"] == local["summary"]
+
+    job = c.post("/v1/jobs", json=probe_request(sleep_s=3.0)).json()
+    seen = []
+    while (body := c.get(f"/v1/jobs/{job['id']}").json())["status"] not in ("succeeded", "failed"):
+        if 0 < body["progress"] < 1:
+            seen.append(body["progress"])
+    assert body["status"] == "succeeded" and seen, "progress from the Dask worker did not arrive"
+
+    crash = c.post("/v1/jobs", json=probe_request(fail="exit")).json()
+    done = wait_for(c, crash["id"], timeout_s=60)
+    assert done["status"] == "failed" and done["error"]["type"].endswith("worker-crashed")
+
+    short = make_client(executor=cluster.scheduler_address, job_time_limit_s=2.0)
+    hang = short.post("/v1/jobs", json=probe_request(fail="hang")).json()
+    done = wait_for(short, hang["id"], timeout_s=60)
+    assert done["status"] == "failed" and done["error"]["type"].endswith("time-limit")
+
+    slow = c.post("/v1/jobs", json=probe_request(sleep_s=30)).json()
+    wait_for(c, slow["id"], ("running",), timeout_s=30)
+    assert c.delete(f"/v1/jobs/{slow['id']}").json()["status"] == "cancelled"
+
+    # After a crash, a kill at the time limit and a cancel, the cluster still serves.
+    after = [c.post("/v1/jobs", json=probe_request()).json()["id"] for _ in range(3)]
+    for i in after:
+        assert wait_for(c, i, timeout_s=60)["status"] == "succeeded"
