@@ -2,6 +2,17 @@
 
 Goals: the WLTC eco-cycle (segmentation, closed forms, sampling, evaluation) <= 5 ms median on
 one core; a single sub-trip <= 0.1 ms; at least 1000x faster than the DP planner in the same run.
+
+Every time is recorded as wall time and as CPU time of this process (``time.process_time``): the
+machine is shared, so wall time carries other people's load and CPU time is the one-core figure.
+
+The DP comparison (``docs/analytical.md`` Sec. 7): the paper's Table IV times computing *the
+eco-cycle of a standard cycle*, i.e. a plan driving the cycle's distance in the cycle's time, with
+DP at ds = 4 m, dv = 0.02 m/s. So the goal ratio is DP at that grid, tuned to the cycle's duration
+(``target_trip_time_s``), against ``plan(problem, "analytical")`` with its own epsilon tuning to the
+same duration (both complete plans: fit, baseline, tuning, evaluation). The ratio of one DP solve
+at the analytical plan's beta to one eco-cycle pass at that beta (no tuning on either side) is
+recorded too.
 """
 
 from __future__ import annotations
@@ -16,21 +27,36 @@ from solvers.evaluate import evaluate
 from solvers.planners import available_planners
 from solvers.planners._analytical_fit import CruiseTable, fit_simplified_model, optimal_cruise_speed_mps
 from solvers.planners._analytical_modes import solve_subtrip
-from solvers.planners.analytical import prepare_legs, sample_profile, solve_eco_cycle
+from solvers.planners.analytical import AnalyticalOptions, prepare_legs, sample_profile, solve_eco_cycle
 
 GOAL_CYCLE_MS = 5.0
 GOAL_SUBTRIP_MS = 0.1
 GOAL_DP_RATIO = 1000.0
 KMH = 1 / 3.6
+# The paper's DP grid (Wulf Ribelles et al., Sec. VII).
+DP_PAPER_GRID = {"ds_m": 4.0, "dv_mps": 0.02}
 
 
-def _median_ms(fn: Callable[[], object], repeat: int) -> float:
-    times = []
+def _median_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
+    """Median wall and CPU time (ms) of ``fn`` over ``repeat`` calls, after one warm-up call."""
+    fn()
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return statistics.median(times)
+        cpu.append((time.process_time() - c0) * 1e3)
+        wall.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def _once_ms(fn: Callable[[], Any]) -> tuple[Any, float, float]:
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
+
+
+def _pair(wall_cpu: tuple[float, float], digits: int = 3) -> dict[str, float]:
+    return {"wall": round(wall_cpu[0], digits), "cpu": round(wall_cpu[1], digits)}
 
 
 def run() -> dict[str, Any]:
@@ -47,13 +73,14 @@ def run() -> dict[str, Any]:
     v_top = float(route.effective_speed_limit_mps.max())
     model = fit_simplified_model(veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2)
     table = CruiseTable.build(veh, v_hi_mps=v_top)
+    ds_default = AnalyticalOptions().ds_m
 
-    def one_pass() -> None:
-        """Segmentation, eq. (22), closed forms, sampling at 1 m and the evaluation, at the tuned beta."""
+    def one_pass(ds_m: float) -> None:
+        """Segmentation, eq. (22), closed forms, sampling at ds_m and the evaluation, at the tuned beta."""
         legs = prepare_legs(problem, model)
         vc = optimal_cruise_speed_mps(table, beta)
         cycle = solve_eco_cycle(problem, legs, model, beta, [min(leg.limit_mps, vc) for leg in legs], vc)
-        s, v = sample_profile(cycle, 1.0)
+        s, v = sample_profile(cycle, ds_m)
         evaluate(veh, route, s, v, max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2)
 
     legs = prepare_legs(problem, model)
@@ -61,49 +88,76 @@ def run() -> dict[str, Any]:
     caps = [min(leg.limit_mps, vc) for leg in legs]
     cycle = solve_eco_cycle(problem, legs, model, beta, caps, vc)
     s_nodes, v_nodes = sample_profile(cycle, 1.0)
-    cycle_ms = _median_ms(one_pass, 21)
+    cycle_1m = _median_ms(lambda: one_pass(1.0), 41)
+    cycle_default = _median_ms(lambda: one_pass(ds_default), 41)
+    cycle_2m = _median_ms(lambda: one_pass(2.0), 41)
+
+    def evaluation() -> None:
+        evaluate(veh, route, s_nodes, v_nodes, max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2)
+
     parts = {
-        "fit_ms": _median_ms(
-            lambda: fit_simplified_model(veh, 130 * KMH, pref.max_accel_mps2, pref.max_decel_mps2), 11
-        ),
-        "segmentation_ms": _median_ms(lambda: prepare_legs(problem, model), 21),
-        "closed_forms_ms": _median_ms(lambda: solve_eco_cycle(problem, legs, model, beta, caps, vc), 21),
-        "sampling_ms": _median_ms(lambda: sample_profile(cycle, 1.0), 21),
-        "evaluation_ms": _median_ms(lambda: evaluate(veh, route, s_nodes, v_nodes), 21),
+        "fit": _median_ms(lambda: fit_simplified_model(veh, 130 * KMH, pref.max_accel_mps2, pref.max_decel_mps2), 11),
+        "segmentation": _median_ms(lambda: prepare_legs(problem, model), 41),
+        "closed_forms": _median_ms(lambda: solve_eco_cycle(problem, legs, model, beta, caps, vc), 41),
+        "sampling_1m": _median_ms(lambda: sample_profile(cycle, 1.0), 41),
+        "evaluation_1m": _median_ms(evaluation, 41),
     }
-    plan_ms = _median_ms(lambda: plan(problem, "analytical"), 5)
+    plan_ms = _median_ms(lambda: plan(problem, "analytical"), 7)
     # One sub-trip: the WLTC's sub-trips on average, and the fully constrained Fig. 3 trip.
-    per_subtrip_ms = parts["closed_forms_ms"] / len(legs)
+    per_subtrip = (parts["closed_forms"][0] / len(legs), parts["closed_forms"][1] / len(legs))
     k = beta / model.b3 + model.c0_mps2**2
-    fig3_ms = _median_ms(lambda: [solve_subtrip(500.0, 0.0, 0.0, 50 * KMH, 1.3, 1.3, k) for _ in range(100)], 11) / 100
+    fig3 = _median_ms(lambda: [solve_subtrip(500.0, 0.0, 0.0, 50 * KMH, 1.3, 1.3, k) for _ in range(100)], 11)
+    fig3 = (fig3[0] / 100, fig3[1] / 100)
     out: dict[str, Any] = {
-        "what": "analytical planner on WLTC class 3b, compact-ev, 1 m output grid",
+        "what": "analytical planner on WLTC class 3b, compact-ev; times in ms as wall and CPU (process_time)",
         "subtrips": len(legs),
-        "profile_nodes": int(s_nodes.size),
+        "profile_nodes_1m": int(s_nodes.size),
+        "default_ds_m": ds_default,
         "time_weight_w": round(beta, 2),
         "tuning_solves": full.solver.iterations,
-        "eco_cycle_median_ms": round(cycle_ms, 3),
-        "eco_cycle_parts_ms": {key: round(val, 3) for key, val in parts.items()},
-        "plan_with_tuning_median_ms": round(plan_ms, 2),
-        "subtrip_mean_ms": round(per_subtrip_ms, 4),
-        "subtrip_fig3_ms": round(fig3_ms, 4),
+        "eco_cycle_1m_median_ms": _pair(cycle_1m),
+        "eco_cycle_default_ds_median_ms": _pair(cycle_default),
+        "eco_cycle_2m_median_ms": _pair(cycle_2m),
+        "eco_cycle_parts_median_ms": {key: _pair(val) for key, val in parts.items()},
+        "plan_with_tuning_median_ms": _pair(plan_ms, 2),
+        "subtrip_mean_ms": _pair(per_subtrip, 4),
+        "subtrip_fig3_ms": _pair(fig3, 4),
         "fit_rmse_kw": round(float(extras["fit_rmse_kw"]), 4),
         "energy_kwh": round(full.evaluation.summary.energy_j / 3.6e6, 4) if full.evaluation else None,
+        "trip_time_s": round(full.evaluation.summary.trip_time_s, 2) if full.evaluation else None,
         "baseline_energy_kwh": round(full.baseline.summary.energy_j / 3.6e6, 4) if full.baseline else None,
         "goal_cycle_ms": GOAL_CYCLE_MS,
         "goal_subtrip_ms": GOAL_SUBTRIP_MS,
-        "meets_cycle_goal": cycle_ms <= GOAL_CYCLE_MS,
-        "meets_subtrip_goal": max(per_subtrip_ms, fig3_ms) <= GOAL_SUBTRIP_MS,
+        # The goal is one core's time: CPU time (wall time adds the other users' load).
+        "meets_cycle_goal_1m_cpu": cycle_1m[1] <= GOAL_CYCLE_MS,
+        "meets_cycle_goal_default_ds_cpu": cycle_default[1] <= GOAL_CYCLE_MS,
+        "meets_cycle_goal_1m_wall": cycle_1m[0] <= GOAL_CYCLE_MS,
+        "meets_subtrip_goal": max(per_subtrip[1], fig3[1]) <= GOAL_SUBTRIP_MS,
     }
     if "dp" in available_planners():
-        # DP at the same beta (one solve, no tuning), on the same route, in the same run.
-        dp_problem = PlanningProblem(veh, route, Preferences(time_weight_w=beta))
-        t0 = time.perf_counter()
-        dp = plan(dp_problem, "dp")
-        dp_ms = (time.perf_counter() - t0) * 1e3
-        out["dp_ms"] = round(dp_ms, 1)
-        out["dp_energy_kwh"] = round(dp.evaluation.summary.energy_j / 3.6e6, 4) if dp.evaluation else None
-        out["dp_over_eco_cycle"] = round(dp_ms / cycle_ms, 1)
-        out["dp_over_plan_with_tuning"] = round(dp_ms / plan_ms, 1)
-        out["meets_dp_ratio_goal"] = dp_ms / cycle_ms >= GOAL_DP_RATIO
+        # 1. The paper's comparison: DP at its grid tuned to the cycle's duration, against the
+        # analytical plan tuned to the same duration (both complete plans, same route, same run).
+        duration = float(cyc.time_s[-1] - cyc.time_s[0])
+        dp_problem = PlanningProblem(veh, route, Preferences(target_trip_time_s=duration))
+        dp, dp_wall, dp_cpu = _once_ms(lambda: plan(dp_problem, "dp", DP_PAPER_GRID))
+        # 2. No tuning on either side: one DP solve at the analytical plan's beta, one eco-cycle pass.
+        fixed = PlanningProblem(veh, route, Preferences(time_weight_w=beta))
+        dp1, dp1_wall, dp1_cpu = _once_ms(lambda: plan(fixed, "dp", DP_PAPER_GRID))
+        out["dp_paper_grid"] = DP_PAPER_GRID
+        out["dp_tuned_to_cycle_time_ms"] = {"wall": round(dp_wall, 1), "cpu": round(dp_cpu, 1)}
+        out["dp_tuned_solves"] = dp.solver.iterations
+        out["dp_tuned_trip_time_s"] = round(dp.evaluation.summary.trip_time_s, 2) if dp.evaluation else None
+        out["dp_tuned_energy_kwh"] = round(dp.evaluation.summary.energy_j / 3.6e6, 4) if dp.evaluation else None
+        out["dp_one_solve_at_beta_ms"] = {"wall": round(dp1_wall, 1), "cpu": round(dp1_cpu, 1)}
+        out["dp_one_solve_energy_kwh"] = round(dp1.evaluation.summary.energy_j / 3.6e6, 4) if dp1.evaluation else None
+        ratio_cpu = dp_cpu / plan_ms[1]
+        out["dp_tuned_over_plan_with_tuning"] = {"wall": round(dp_wall / plan_ms[0], 1), "cpu": round(ratio_cpu, 1)}
+        out["dp_one_solve_over_eco_cycle_1m"] = {
+            "wall": round(dp1_wall / cycle_1m[0], 1), "cpu": round(dp1_cpu / cycle_1m[1], 1)
+        }
+        out["dp_one_solve_over_eco_cycle_default_ds"] = {
+            "wall": round(dp1_wall / cycle_default[0], 1), "cpu": round(dp1_cpu / cycle_default[1], 1)
+        }
+        out["goal_dp_ratio"] = GOAL_DP_RATIO
+        out["meets_dp_ratio_goal_cpu"] = ratio_cpu >= GOAL_DP_RATIO
     return out

@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +17,7 @@ import numpy.typing as npt
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import Evaluation, evaluate, evaluate_trace
 from solvers.problem import PlanningProblem
+from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, Vehicle
 
 __all__ = ["baseline", "cycle_baseline", "heuristic_baseline", "heuristic_profile"]
 
@@ -23,6 +25,18 @@ FloatArray = npt.NDArray[np.float64]
 # The actuator bound is met on the interval's mean speed, where the power limit is lower than at
 # its start; this margin keeps the heuristic inside the envelope after the fixed-point update.
 _ACTUATOR_MARGIN = 0.999
+
+
+def _max_wheel_force(vehicle: Vehicle) -> Callable[[float], float]:
+    """``F_max(v)`` (N) as a scalar function; exact for the electric powertrain's envelope."""
+    pt = vehicle.powertrain
+    if isinstance(pt, ElectricPowertrain):
+        d, m = pt.driveline, pt.motor
+        k_omega = d.gear_ratio / d.wheel_radius_m
+        k_force = m.count * d.gear_ratio * d.efficiency / d.wheel_radius_m
+        t_peak, p_peak = m.max_torque_nm, m.max_power_w
+        return lambda v: k_force * min(t_peak, p_peak / (v * k_omega))
+    return lambda v: float(pt.max_wheel_force_n(np.array([v]))[0])
 
 
 def _default_step(length_m: float) -> float:
@@ -50,20 +64,24 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
     cap[0], cap[-1] = problem.v0, problem.vf
     cap[grid.stop_nodes] = 0.0
     m_eff = veh.effective_mass_kg
-    pt = veh.powertrain
-    v = np.empty(n)
-    v[0] = problem.v0
+    max_force = _max_wheel_force(veh)
+    rl = veh.road_load
+    f0, f1, f2, mg = rl.f0_n, rl.f1_n_per_mps, rl.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2
+    sin_g, cos_g, ds_l, cap_l = grid.sin_grade.tolist(), grid.cos_grade.tolist(), ds.tolist(), cap.tolist()
+    v_l = [0.0] * n
+    v_l[0] = problem.v0
     a_comf = pref.max_accel_mps2
+    # Plain floats: this loop is sequential, and NumPy scalar calls would cost ~50x more.
     for k in range(n - 1):
-        vk = v[k]
+        vk = v_l[k]
         v_next = vk
         for _ in range(3):  # fixed point on the interval's mean speed
             vb = 0.5 * (vk + v_next)
-            f_max = float(pt.max_wheel_force_n(np.array([max(vb, 1e-3)]))[0]) * _ACTUATOR_MARGIN
-            f_res = float(veh.resistance_force_n(np.array([vb]), grid.sin_grade[k], grid.cos_grade[k])[0])
+            f_max = max_force(max(vb, 1e-3)) * _ACTUATOR_MARGIN
+            f_res = f0 * cos_g[k] + vb * (f1 + f2 * vb) + mg * sin_g[k]
             a = min(a_comf, (f_max - f_res) / m_eff)
-            sq = vk * vk + 2 * a * ds[k]
-            v_next = min(cap[k + 1], math.sqrt(sq)) if sq > 0 else 0.0
+            sq = vk * vk + 2 * a * ds_l[k]
+            v_next = min(cap_l[k + 1], math.sqrt(sq)) if sq > 0 else 0.0
         if v_next <= 0 and cap[k + 1] > 0:
             raise InfeasibleRouteError(
                 f"the motors cannot climb the grade at s_m={s[k]:.1f}: the road needs {f_res:.0f} N at "
@@ -74,7 +92,8 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
                 limit=f_max,
                 segment_index=int(grid.segment_index[k]),
             )
-        v[k + 1] = v_next
+        v_l[k + 1] = v_next
+    v = np.array(v_l)
     if v[-1] < problem.vf - 1e-9:
         raise InfeasibleRouteError(
             f"the final speed {problem.vf * 3.6:.2f} km/h cannot be reached; the most the comfort and "
@@ -86,8 +105,8 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
         )
     d = pref.max_decel_mps2
     for k in range(n - 2, -1, -1):
-        bound = math.sqrt(v[k + 1] ** 2 + 2 * d * ds[k])
-        if v[k] > bound:
+        bound = math.sqrt(v_l[k + 1] ** 2 + 2 * d * ds_l[k])
+        if v_l[k] > bound:
             if k == 0 and problem.v0 > bound + 1e-9:
                 # Which fixed point ahead forces it: the first node where the speed is lowest.
                 j = int(np.argmax(v <= 1e-9)) if np.any(v[1:] <= 1e-9) else n - 1
@@ -102,7 +121,8 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
                     limit=d,
                     loc=("preferences", "max_decel_mps2"),
                 )
-            v[k] = bound
+            v_l[k] = bound
+    v = np.array(v_l)
     v[0] = problem.v0
     return s, v
 

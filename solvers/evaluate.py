@@ -12,6 +12,10 @@ one interval kernel (:func:`interval_response`):
 Both give ``a = dv/dt`` and ``a ds = (v_{k+1}^2 - v_k^2) / 2`` exactly, so the energy balance of
 vehicle-model.md holds to rounding. A demand beyond the torque envelope is never clipped: it is
 flagged (policy ``"flag"``) or raised (``"raise"``).
+
+Speed: for the single-gear electric powertrain with a quadratic or polynomial loss, both front
+doors run a fused compiled pass (Numba) that mirrors ``interval_response`` operation for operation
+(bit-identical interval arrays; see "fused kernel" below); other models take the NumPy path.
 """
 
 from __future__ import annotations
@@ -21,12 +25,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import ProblemError, TraceMissError
 from solvers.route import Route
-from solvers.vehicle import Vehicle
+from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, PolynomialLoss, QuadraticLoss, Vehicle
 
 __all__ = [
     "Evaluation",
@@ -41,6 +46,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 TraceMissPolicy = Literal["flag", "raise"]
 J_PER_KWH = 3.6e6
 
@@ -115,6 +121,264 @@ def interval_response(
         energy_j=p_batt * dt,
         miss=pt.miss & moving,
     )
+
+
+# --- fused kernel --------------------------------------------------------------------------
+# ``evaluate``/``evaluate_trace`` on a single-gear electric powertrain with a quadratic or
+# polynomial loss run one compiled pass instead of ~60 NumPy passes (a 23 000-node WLTC profile:
+# ~0.3 ms instead of ~6 ms CPU). The pass evaluates the very expressions of
+# ``interval_response``, ``Vehicle.resistance_force_n``, ``ElectricPowertrain.respond`` and the
+# loss models in the same order (no fast-math, so no reassociation or FMA contraction): the
+# interval arrays are bit-identical; only the totals of ``Summary`` are summed in order instead of
+# NumPy's pairwise order (~1e-15 relative). Any other powertrain or loss model takes the NumPy path.
+_NO_STOPS = np.zeros(0, dtype=np.int64)
+_LOSS_QUADRATIC = 0
+_LOSS_POLYNOMIAL = 1
+# Rows of the kernel's float output block, one per IntervalResponse field (the kernel writes
+# them by these numbers; the parameter vector's order is _fused_params').
+(_R_DT, _R_DS, _R_VBAR, _R_ACC, _R_FRES, _R_FW, _R_BRAKE, _R_TORQUE, _R_OMEGA, _R_TMAX, _R_PEL, _R_PBATT,
+ _R_E) = range(13)
+_N_ROWS = 13
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fused_intervals(
+    v: FloatArray,
+    s_nodes: FloatArray,
+    dt_in: FloatArray,
+    ds_in: FloatArray,
+    sin_in: FloatArray,
+    cos_in: FloatArray,
+    from_nodes: bool,
+    flat: bool,
+    ins_pos: IntArray,
+    ins_dwell: FloatArray,
+    par: FloatArray,
+    loss_kind: int,
+    loss_c: FloatArray,
+    out: FloatArray,
+    miss: BoolArray,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """Interval physics of the node speeds ``v`` into ``out`` (rows ``_R_*``) and ``miss``; a
+    standing interval of ``ins_dwell[q]`` s is put before original interval ``ins_pos[q]``
+    (``np.insert`` order). ``from_nodes``: ``ds = diff(s_nodes)``, ``dt = 2 ds / (v_k + v_k+1)``
+    (as ``evaluate`` computes them) instead of ``dt_in``/``ds_in``; ``flat``: sin 0, cos 1."""
+    n = v.size - 1
+    m = ins_pos.size
+    m_eff, mg, f0, f1, f2 = par[0], par[1], par[2], par[3], par[4]
+    omega_per_v, scale, eff, count = par[5], par[6], par[7], par[8]
+    t_cap, p_cap, t_regen, p_regen, aux = par[9], par[10], par[11], par[12], par[13]
+    q = 0
+    i = 0
+    # One call site for _one_interval (half the code to compile): output o is either the next
+    # standing interval (inserted before original interval ins_pos[q]) or original interval i.
+    for o in range(n + m):
+        if q < m and ins_pos[q] == i:
+            # A standing interval: the same expressions with v = 0, ds = 0, flat.
+            x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
+            q += 1
+        else:
+            x0 = v[i]
+            x1 = v[i + 1]
+            if from_nodes:
+                ds = s_nodes[i + 1] - s_nodes[i]
+                dt = 2 * ds / (x0 + x1)
+            else:
+                ds = ds_in[i]
+                dt = dt_in[i]
+            if flat:
+                sg, cg = 0.0, 1.0
+            else:
+                sg, cg = sin_in[i], cos_in[i]
+            i += 1
+        _one_interval(x0, x1, dt, ds, sg, cg, m_eff, mg, f0, f1, f2, omega_per_v, scale, eff, count, t_cap, p_cap,
+                      t_regen, p_regen, aux, loss_kind, loss_c, out, miss, o)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _one_interval(
+    x0: float, x1: float, dt: float, ds: float, sg: float, cg: float, m_eff: float, mg: float, f0: float,
+    f1: float, f2: float, omega_per_v: float, scale: float, eff: float, count: float, t_cap: float,
+    p_cap: float, t_regen: float, p_regen: float, aux: float, loss_kind: int, loss_c: FloatArray,
+    out: FloatArray, miss: BoolArray, o: int,
+) -> None:  # pragma: no cover - compiled
+    v_bar = 0.5 * (x0 + x1)
+    moving = v_bar > STANDSTILL_MPS
+    accel = (x1 - x0) / dt if dt > 0 else 0.0
+    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
+    f_w = (m_eff * accel + f_res) if moving else 0.0
+    v = v_bar if moving else 0.0
+    omega = v * omega_per_v
+    t_req = f_w * scale / eff if f_w >= 0 else f_w * scale * eff
+    w = max(omega, 1e-12)
+    t_max = count * min(t_cap, p_cap / w)
+    t_min = -count * min(t_regen, p_regen / w)
+    over = t_req > t_max * (1 + 1e-9) + 1e-9
+    torque = max(t_req, t_min)
+    brake = (torque - t_req) / (scale * eff)
+    if v > 0:
+        tq = torque / count
+        if loss_kind == 0:
+            lw = loss_c[0] + omega * (loss_c[1] + loss_c[2] * omega) + loss_c[3] * tq * tq
+        else:
+            # np.polynomial.polynomial.polyval's Horner order, per power of T (rows of 6 x 3).
+            b0 = loss_c[15] + omega * 0.0
+            b1 = loss_c[16] + omega * 0.0
+            b2 = loss_c[17] + omega * 0.0
+            for r in range(4, -1, -1):
+                b0 = loss_c[3 * r] + b0 * omega
+                b1 = loss_c[3 * r + 1] + b1 * omega
+                b2 = loss_c[3 * r + 2] + b2 * omega
+            lw = b0 + tq * (b1 + tq * b2)
+        loss = count * lw
+        p_el = omega * torque + loss
+    else:
+        p_el = 0.0 + 0.0
+    p_batt = p_el + aux
+    out[0, o] = dt
+    out[1, o] = ds
+    out[2, o] = v_bar
+    out[3, o] = accel
+    out[4, o] = f_res
+    out[5, o] = f_w
+    out[6, o] = brake if moving else 0.0
+    out[7, o] = torque if moving else 0.0
+    out[8, o] = omega
+    out[9, o] = t_max
+    out[10, o] = p_el
+    out[11, o] = p_batt
+    out[12, o] = p_batt * dt
+    miss[o] = over and moving
+
+
+def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None:
+    """Kernel parameters of ``vehicle``, or None when its model is not one the kernel mirrors."""
+    pt = vehicle.powertrain
+    if type(vehicle) is not Vehicle or type(pt) is not ElectricPowertrain:
+        return None
+    loss = pt.motor.loss
+    if type(loss) is QuadraticLoss:
+        kind = _LOSS_QUADRATIC
+        coef = np.array([loss.k0_w, loss.k1_w_per_radps, loss.k2_w_per_radps2, loss.kt_w_per_nm2])
+    elif type(loss) is PolynomialLoss:
+        kind, coef = _LOSS_POLYNOMIAL, np.ascontiguousarray(loss.coefficients, dtype=float).ravel()
+    else:
+        return None
+    d, m, r = pt.driveline, pt.motor, vehicle.road_load
+    par = np.array(
+        [
+            vehicle.effective_mass_kg,
+            vehicle.mass_kg * GRAVITY_MPS2,
+            r.f0_n,
+            r.f1_n_per_mps,
+            r.f2_n_per_mps2,
+            d.gear_ratio / d.wheel_radius_m,
+            d.wheel_radius_m / d.gear_ratio,
+            d.efficiency,
+            float(m.count),
+            m.max_torque_nm,
+            m.max_power_w,
+            m.max_regen_torque_nm,
+            m.max_regen_power_w,
+            vehicle.battery.auxiliary_power_w,
+        ]
+    )
+    return par, kind, coef
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _NodeArrays:
+    """Output arrays on nodes (``n + 1``) and the jerk (``n - 1``), filled by the callers."""
+
+    t_s: FloatArray
+    energy_j: FloatArray
+    soc: FloatArray
+    speed_limit_mps: FloatArray
+    grade_pct: FloatArray
+    jerk_mps3: FloatArray
+
+
+def _response_rows(out: FloatArray, miss: BoolArray) -> IntervalResponse:
+    return IntervalResponse(
+        dt_s=out[_R_DT],
+        ds_m=out[_R_DS],
+        v_bar_mps=out[_R_VBAR],
+        accel_mps2=out[_R_ACC],
+        resistance_force_n=out[_R_FRES],
+        wheel_force_n=out[_R_FW],
+        brake_force_n=out[_R_BRAKE],
+        torque_nm=out[_R_TORQUE],
+        omega_radps=out[_R_OMEGA],
+        max_torque_nm=out[_R_TMAX],
+        electric_power_w=out[_R_PEL],
+        battery_power_w=out[_R_PBATT],
+        energy_j=out[_R_E],
+        miss=miss,
+    )
+
+
+def _responses(
+    vehicle: Vehicle,
+    v: FloatArray,
+    s_nodes: FloatArray | None,
+    dt: FloatArray | None,
+    ds: FloatArray | None,
+    sin_g: FloatArray | None,
+    cos_g: FloatArray | None,
+    ins_pos: IntArray,
+    ins_dwell: FloatArray,
+) -> tuple[IntervalResponse, _NodeArrays]:
+    """:func:`interval_response` over the intervals between the node speeds ``v`` (m/s), with
+    standing intervals of ``ins_dwell`` (s) inserted before ``ins_pos`` (sorted), through the
+    fused kernel when the vehicle's model allows it, and the node output arrays to fill.
+
+    ``dt``/``ds`` None: derived from ``s_nodes`` as :func:`evaluate` does; ``sin_g``/``cos_g``
+    None: a flat road. All outputs share one allocation: a 23 000-node profile needs ~4 MB of
+    output, and one block (instead of ~20) is recycled by the allocator from call to call
+    instead of being returned to the OS and faulted in again (that cost ~2 ms per WLTC pass).
+    """
+    n = v.size - 1 + ins_pos.size
+    j = max(n - 1, 0)
+    buf = np.empty(_N_ROWS * n + 5 * (n + 1) + j)
+    k = _N_ROWS * n
+    rows = [buf[k + r * (n + 1) : k + (r + 1) * (n + 1)] for r in range(5)]
+    nodes = _NodeArrays(rows[0], rows[1], rows[2], rows[3], rows[4], buf[k + 5 * (n + 1) :])
+    fused = _fused_params(vehicle)
+    if fused is None:
+        if ds is None or dt is None:
+            assert s_nodes is not None
+            ds = np.diff(s_nodes)
+            dt = 2 * ds / (v[:-1] + v[1:])
+        if sin_g is None or cos_g is None:
+            sin_g, cos_g = np.zeros(ds.size), np.ones(ds.size)
+        v_a, v_b = v[:-1], v[1:]
+        if ins_pos.size:
+            v_a = np.insert(v_a, ins_pos, 0.0)
+            v_b = np.insert(v_b, ins_pos, 0.0)
+            dt = np.insert(dt, ins_pos, ins_dwell)
+            ds = np.insert(ds, ins_pos, 0.0)
+            sin_g = np.insert(sin_g, ins_pos, 0.0)
+            cos_g = np.insert(cos_g, ins_pos, 1.0)
+        return interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g), nodes
+    par, kind, coef = fused
+    out = buf[:k].reshape(_N_ROWS, n)
+    miss = np.empty(n, dtype=np.bool_)
+    f64 = np.float64
+    c = np.ascontiguousarray
+    empty = np.zeros(0)
+    from_nodes = dt is None or ds is None
+    flat = sin_g is None or cos_g is None
+    _fused_intervals(
+        c(v, dtype=f64),
+        c(s_nodes, dtype=f64) if s_nodes is not None else empty,
+        empty if from_nodes else c(dt, dtype=f64),
+        empty if from_nodes else c(ds, dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(sin_g, (v.size - 1,)), dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(cos_g, (v.size - 1,)), dtype=f64),
+        from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64),
+        par, kind, coef, out, miss,
+    )
+    return _response_rows(out, miss), nodes
 
 
 @dataclass(frozen=True, slots=True)
@@ -243,9 +507,62 @@ def _violations(
     return out
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _totals(
+    dt: FloatArray,
+    energy: FloatArray,
+    accel: FloatArray,
+    v_bar: FloatArray,
+    p_trac: FloatArray,
+    brake: FloatArray,
+    ds: FloatArray,
+    initial_soc: float,
+    capacity_j: float,
+    t: FloatArray,
+    e: FloatArray,
+    soc: FloatArray,
+    jerk: FloatArray,
+    sums: FloatArray,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy formulas is tested
+    """One pass for the node series (``t``, ``e``, ``soc``: running sums in ``np.cumsum``'s order),
+    the jerk and the totals ``sums`` = (sum dt_mid, sum jerk^2 dt_mid, distance, regen, friction,
+    traction, max accel, max decel while moving, min soc)."""
+    n = dt.size
+    t[0] = 0.0
+    e[0] = 0.0
+    for i in range(n):
+        t[i + 1] = t[i] + dt[i]
+        e[i + 1] = e[i] + energy[i]
+    min_soc = np.inf
+    for i in range(n + 1):
+        soc[i] = initial_soc - e[i] / capacity_j
+        min_soc = min(min_soc, soc[i])
+    total_mid = 0.0
+    jerk_sq = 0.0
+    for i in range(n - 1):
+        dm = 0.5 * (dt[i + 1] + dt[i])
+        jk = (accel[i + 1] - accel[i]) / dm if dm > 0 else 0.0
+        jerk[i] = jk
+        total_mid += dm
+        jerk_sq += jk**2 * dm
+    dist = regen = fric = trac = 0.0
+    a_max = d_max = 0.0
+    for i in range(n):
+        dist += ds[i]
+        regen += max(-p_trac[i], 0.0) * dt[i]
+        fric += brake[i] * ds[i]
+        trac += p_trac[i] * dt[i]
+        if v_bar[i] > STANDSTILL_MPS:
+            a_max = max(a_max, accel[i])
+            d_max = max(d_max, -accel[i])
+    sums[0], sums[1], sums[2], sums[3], sums[4] = total_mid, jerk_sq, dist, regen, fric
+    sums[5], sums[6], sums[7], sums[8] = trac, a_max, d_max, min_soc
+
+
 def _assemble(
     vehicle: Vehicle,
     r: IntervalResponse,
+    nodes: _NodeArrays,
     s_nodes: FloatArray,
     v_nodes: FloatArray,
     limit_nodes: FloatArray,
@@ -257,47 +574,54 @@ def _assemble(
     max_jerk_mps3: float | None,
     warnings: Sequence[str],
 ) -> Evaluation:
-    t = np.concatenate([[0.0], np.cumsum(r.dt_s)])
-    e = np.concatenate([[0.0], np.cumsum(r.energy_j)])
-    soc = vehicle.battery.initial_soc - e / vehicle.battery.capacity_j
+    t, e, soc, jerk = nodes.t_s, nodes.energy_j, nodes.soc, nodes.jerk_mps3
+    sums = np.empty(9)
+    c = np.ascontiguousarray
+    _totals(
+        c(r.dt_s), c(r.energy_j), c(r.accel_mps2), c(r.v_bar_mps), c(r.electric_power_w), c(r.brake_force_n),
+        c(r.ds_m), float(vehicle.battery.initial_soc), float(vehicle.battery.capacity_j), t, e, soc, jerk, sums,
+    )
+    total_mid, jerk_sq, dist, regen, fric, trac, a_max, d_max, min_soc = sums.tolist()
     # Jerk between consecutive intervals, over the time between their midpoints.
-    dt_mid = 0.5 * (r.dt_s[1:] + r.dt_s[:-1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        jerk = np.where(dt_mid > 0, np.diff(r.accel_mps2) / dt_mid, 0.0)
-    total_mid = float(dt_mid.sum())
-    rms_jerk = math.sqrt(float(np.sum(jerk**2 * dt_mid)) / total_mid) if total_mid > 0 else 0.0
-    moving = r.v_bar_mps > STANDSTILL_MPS
-    p_trac = r.electric_power_w
+    rms_jerk = math.sqrt(jerk_sq / total_mid) if total_mid > 0 else 0.0
     summary = Summary(
         energy_j=float(e[-1]),
-        distance_m=float(r.ds_m.sum()),
+        distance_m=dist,
         trip_time_s=float(t[-1]),
-        regen_j=float(np.sum(np.maximum(-p_trac, 0.0) * r.dt_s)),
-        friction_brake_j=float(np.sum(r.brake_force_n * r.ds_m)),
-        traction_j=float(np.sum(p_trac * r.dt_s)),
+        regen_j=regen,
+        friction_brake_j=fric,
+        traction_j=trac,
         auxiliary_j=float(vehicle.battery.auxiliary_power_w * t[-1]),
-        max_accel_mps2=float(max(0.0, r.accel_mps2[moving].max(initial=0.0))),
-        max_decel_mps2=float(max(0.0, -r.accel_mps2[moving].min(initial=0.0))),
+        max_accel_mps2=a_max,
+        max_decel_mps2=d_max,
         rms_jerk_mps3=rms_jerk,
         final_soc=float(soc[-1]),
-        min_soc=float(soc.min()),
+        min_soc=min_soc,
     )
     s_a, s_b, t_a = s_nodes[:-1], s_nodes[1:], t[:-1]
     viol = list(extra_violations)
+    # Each check builds its value arrays only when its mask has a hit (most profiles have none).
     over = v_nodes > limit_nodes + SPEED_TOL_MPS
-    viol += _violations("speed_limit", over, v_nodes * 3.6, limit_nodes * 3.6, "km/h", s_nodes, s_nodes, t)
-    viol += _violations("torque_envelope", r.miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
+    if over.any():
+        viol += _violations("speed_limit", over, v_nodes * 3.6, limit_nodes * 3.6, "km/h", s_nodes, s_nodes, t)
+    if r.miss.any():
+        viol += _violations("torque_envelope", r.miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
     if max_accel_mps2 is not None:
         m = r.accel_mps2 > max_accel_mps2 + ACCEL_TOL_MPS2
-        viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
+        if m.any():
+            viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
     if max_decel_mps2 is not None:
-        m = -r.accel_mps2 > max_decel_mps2 + ACCEL_TOL_MPS2
-        viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
+        m = r.accel_mps2 < -(max_decel_mps2 + ACCEL_TOL_MPS2)  # -a > D + tol, without negating the array
+        if m.any():
+            viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
     if max_jerk_mps3 is not None and jerk.size:
-        m = np.abs(jerk) > max_jerk_mps3 + ACCEL_TOL_MPS2
-        viol += _violations("max_jerk", m, np.abs(jerk), max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
-    low = soc < 0
-    viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
+        abs_jerk = np.abs(jerk)
+        m = abs_jerk > max_jerk_mps3 + ACCEL_TOL_MPS2
+        if m.any():
+            viol += _violations("max_jerk", m, abs_jerk, max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
+    if min_soc < 0:
+        low = soc < 0
+        viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
     if miss_policy == "raise" and r.miss.any():
         first = next(v for v in viol if v.constraint == "torque_envelope")
         raise TraceMissError(
@@ -321,6 +645,61 @@ def _assemble(
         violations=tuple(viol),
         warnings=tuple(warnings),
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan_profile(s: FloatArray, v: FloatArray) -> tuple[bool, int, int, int]:  # pragma: no cover - compiled
+    """(any non-finite, first negative speed, first i with ``s[i+1] - s[i] <= 0``, first i with
+    ``v[i] + v[i+1] <= 0``); -1 for none."""
+    bad = False
+    for i in range(s.size):
+        if not (np.isfinite(s[i]) and np.isfinite(v[i])):
+            bad = True
+            break
+    i_neg = -1
+    for i in range(v.size):
+        if v[i] < 0:
+            i_neg = i
+            break
+    i_step = -1
+    for i in range(s.size - 1):
+        if s[i + 1] - s[i] <= 0:
+            i_step = i
+            break
+    i_stuck = -1
+    for i in range(v.size - 1):
+        if v[i] + v[i + 1] <= 0:
+            i_stuck = i
+            break
+    return bad, i_neg, i_step, i_stuck
+
+
+@numba.njit(cache=True, nogil=True)
+def _node_attributes(
+    s_nodes: FloatArray,
+    breaks_m: FloatArray,
+    limit_mps: FloatArray,
+    limit_at_break_mps: FloatArray,
+    grade_pct: FloatArray,
+    limit_nodes: FloatArray,
+    grade_nodes: FloatArray,
+) -> None:  # pragma: no cover - compiled
+    """Per node: the limit (the lower of both segments at a boundary) and the grade (%) of the
+    segment holding it, i.e. ``Route.segment_at`` (the later one at a boundary, clipped to the
+    route) walked along the sorted nodes."""
+    n_seg = breaks_m.size - 1
+    k = 0
+    for i in range(s_nodes.size):
+        x = s_nodes[i]
+        # searchsorted(breaks, x, "right") - 1, clipped to [0, n_seg - 1]; nodes never decrease.
+        while k + 1 < breaks_m.size and breaks_m[k + 1] <= x:
+            k += 1
+        seg = min(k, n_seg - 1)
+        if breaks_m[seg] == x and seg > 0:
+            limit_nodes[i] = limit_at_break_mps[seg]
+        else:
+            limit_nodes[i] = limit_mps[seg]
+        grade_nodes[i] = grade_pct[seg]
 
 
 def _check_policy(policy: str) -> None:
@@ -354,22 +733,22 @@ def evaluate(
     v = np.asarray(speed_mps, dtype=float)
     if s.ndim != 1 or s.size < 2 or v.shape != s.shape:
         raise ProblemError("needs at least 2 points and one speed per position", ("profile", "s_m"))
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
+    bad_finite, i_neg, i_step, i_stuck = _scan_profile(np.ascontiguousarray(s), np.ascontiguousarray(v))
+    if bad_finite:
         raise ProblemError("positions and speeds must be finite", ("profile",))
-    if np.any(v < 0):
-        i = int(np.argmax(v < 0))
+    if i_neg >= 0:
+        i = i_neg
         raise ProblemError(f"speeds must be >= 0; point {i} is {v[i] * 3.6:g} km/h", ("profile", "speed_kmh"))
-    if np.any(np.diff(s) <= 0):
-        i = int(np.argmax(np.diff(s) <= 0)) + 1
+    if i_step >= 0:
+        i = i_step + 1
         raise ProblemError(f"must increase strictly; point {i} ({s[i]:g} m) follows {s[i - 1]:g} m", ("profile", "s_m"))
     length = route.length_m
     if abs(s[0]) > 1e-6 or abs(s[-1] - length) > 1e-6 * max(1.0, length):
         raise ProblemError(
             f"must run from 0 to the route length {length:g} m; got {s[0]:g} to {s[-1]:g} m", ("profile", "s_m")
         )
-    stuck = (v[:-1] + v[1:]) <= 0
-    if np.any(stuck):
-        i = int(np.argmax(stuck))
+    if i_stuck >= 0:
+        i = i_stuck
         raise ProblemError(
             f"speed is 0 at both ends of the interval {s[i]:g}..{s[i + 1]:g} m: the vehicle cannot cover "
             "distance standing still",
@@ -399,34 +778,31 @@ def evaluate(
     if abs(v[-1] - vf) > SPEED_TOL_MPS:
         extra.append(Violation("final_speed", length, length, math.nan, 1, v[-1] * 3.6, vf * 3.6, "km/h"))
 
-    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
-    ds = np.diff(s)
-    dt = 2 * ds / (v[:-1] + v[1:])
+    # A flat road (every standard cycle) has sin 0 and cos 1 everywhere (Route.mean_sin_cos).
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:]) if route.grade_rad.any() else (None, None)
     # Insert the standing intervals at stops with dwell (node k repeated).
     ins = sorted((k, d) for k, d in stop_idx if d > 0)
+    pos = np.array([k for k, _ in ins], dtype=np.int64)
+    dwell = np.array([d for _, d in ins], dtype=float)
+    r, nodes = _responses(vehicle, v, s, None, None, sin_g, cos_g, pos, dwell)
     if ins:
-        pos = np.array([k for k, _ in ins])
-        dwell = np.array([d for _, d in ins])
-        v_a = np.insert(v[:-1], pos, 0.0)
-        v_b = np.insert(v[1:], pos, 0.0)
-        dt = np.insert(dt, pos, dwell)
-        ds = np.insert(ds, pos, 0.0)
-        sin_g = np.insert(sin_g, pos, 0.0)
-        cos_g = np.insert(cos_g, pos, 1.0)
         s_nodes = np.insert(s, pos, s[pos])
         v_nodes = np.insert(v, pos, 0.0)
     else:
-        v_a, v_b, s_nodes, v_nodes = v[:-1], v[1:], s, v
-    r = interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g)
-    seg = route.segment_at(s_nodes)
+        s_nodes, v_nodes = s, v
     limits = route.effective_speed_limit_mps
     # At a boundary both limits apply: the node also belongs to the segment before it.
-    at_break = (route.breaks_m[seg] == s_nodes) & (seg > 0)
-    limit_nodes = np.where(at_break, np.minimum(limits[seg], limits[np.maximum(seg - 1, 0)]), limits[seg])
-    grade_nodes = 100 * np.tan(route.grade_rad[seg])
+    limit_at_break = np.minimum(limits, limits[np.maximum(np.arange(limits.size) - 1, 0)])
+    limit_nodes, grade_nodes = nodes.speed_limit_mps, nodes.grade_pct
+    _node_attributes(
+        np.ascontiguousarray(s_nodes), np.ascontiguousarray(route.breaks_m, dtype=float),
+        np.ascontiguousarray(limits, dtype=float), limit_at_break, 100 * np.tan(route.grade_rad),
+        limit_nodes, grade_nodes,
+    )
     return _assemble(
         vehicle,
         r,
+        nodes,
         s_nodes,
         v_nodes,
         limit_nodes,
@@ -473,19 +849,23 @@ def evaluate_trace(
                 "segment's attributes are used past the end"
             )
         s_clip = np.minimum(s, route.length_m)
-        sin_g, cos_g = route.mean_sin_cos(s_clip[:-1], s_clip[1:])
+        sin_g: FloatArray | None
+        cos_g: FloatArray | None
+        sin_g, cos_g = route.mean_sin_cos(s_clip[:-1], s_clip[1:]) if route.grade_rad.any() else (None, None)
         seg = route.segment_at(s_clip)
-        limit_nodes = route.effective_speed_limit_mps[seg]
-        grade_nodes = 100 * np.tan(route.grade_rad[seg])
+        r, nodes = _responses(vehicle, v, None, dt, ds, sin_g, cos_g, _NO_STOPS, np.zeros(0))
+        nodes.speed_limit_mps[:] = route.effective_speed_limit_mps[seg]
+        nodes.grade_pct[:] = 100 * np.tan(route.grade_rad[seg])
         warnings += route.warnings
     else:
-        sin_g, cos_g = np.zeros(dt.size), np.ones(dt.size)
-        limit_nodes = np.full(s.size, np.inf)
-        grade_nodes = np.zeros(s.size)
-    r = interval_response(vehicle, v[:-1], v[1:], dt, ds, sin_g, cos_g)
+        r, nodes = _responses(vehicle, v, None, dt, ds, None, None, _NO_STOPS, np.zeros(0))
+        nodes.speed_limit_mps[:] = np.inf
+        nodes.grade_pct[:] = 0.0
+    limit_nodes, grade_nodes = nodes.speed_limit_mps, nodes.grade_pct
     return _assemble(
         vehicle,
         r,
+        nodes,
         s,
         v,
         limit_nodes,

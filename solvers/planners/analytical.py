@@ -17,6 +17,9 @@ Pipeline (``docs/analytical.md`` has the derivations):
    baseline's trip time (plans are compared at equal trip time).
 5. Sample every sub-trip's ``v(t)`` onto a distance grid (``ds_m``) and score it with
    :func:`solvers.evaluate.evaluate`.
+
+Speed (``docs/analytical.md`` Sec. 7): the closed forms, the sampling and the evaluation run as
+compiled passes over arrays; Python objects per arc are made only for the final plan.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -44,18 +48,25 @@ from solvers.planners._analytical_fit import (
     optimal_cruise_speed_mps,
     time_weight_from_mean_speed_w,
 )
-from solvers.planners._analytical_modes import SubTripInfeasibleError, SubTripSolution, solve_subtrip
+from solvers.planners._analytical_modes import (
+    SubTripInfeasibleError,
+    SubTripSolution,
+    SubTripTable,
+    solve_subtrip,
+    solve_subtrips_table,
+)
 from solvers.planners._options import parse_options
 from solvers.planners._time_weight import TRIP_TIME_RTOL, tune_time_weight
 from solvers.problem import PlanningProblem
 from solvers.status import Status
-from solvers.vehicle import GRAVITY_MPS2
+from solvers.vehicle import GRAVITY_MPS2, Vehicle
 
 NAME = "analytical"
 
 __all__ = ["NAME", "AnalyticalOptions", "EcoCycle", "Leg", "plan", "prepare_legs", "solve_eco_cycle"]
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 BRAKING_MODES = ("closed_form", "dehkordi")
 # Boundary speeds are made reachable over this share of a sub-trip, so that no sub-trip sits at
 # the minimum-time limit (where the family parameter runs to infinity).
@@ -164,17 +175,27 @@ class Leg:
         return self.end_m - self.start_m
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class EcoCycle:
-    """The closed-form plan: per-leg solutions, boundary speeds (m/s), caps (m/s), beta (W)."""
+    """The closed-form plan: per-leg solutions (``table``, as arrays; ``solutions`` as objects),
+    boundary speeds (m/s), caps (m/s), beta (W), the cruise speed (m/s) and the trip time (s)."""
 
     legs: tuple[Leg, ...]
-    solutions: tuple[SubTripSolution, ...]
+    table: SubTripTable
     boundary_speed_mps: tuple[float, ...]
     cap_mps: tuple[float, ...]
     time_weight_w: tuple[float, ...]
     cruise_speed_mps: float | None
     trip_time_s: float
+    # The SubTripSolution objects, built on first use: a tuning solve needs only the trip time.
+    _solutions: list[tuple[SubTripSolution, ...]] = field(default_factory=list, init=False, repr=False)
+
+    @property
+    def solutions(self) -> tuple[SubTripSolution, ...]:
+        """One :class:`SubTripSolution` per leg (what ``solve_subtrip`` gives for it)."""
+        if not self._solutions:
+            self._solutions.append(tuple(self.table.solutions()))
+        return self._solutions[0]
 
 
 class _CancelledError(Exception):
@@ -182,6 +203,45 @@ class _CancelledError(Exception):
 
 
 # --- preparation ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _MotorReach:
+    """The acceleration (m/s^2) the motors have in hand up to each speed ``v`` (m/s, 64 points up
+    to a limit) on a grade, capped at the comfort limit, and what follows from it alone."""
+
+    v: FloatArray
+    acc: FloatArray
+    f_need: float  # road load at standstill (N)
+    f_give: float  # traction at standstill (N)
+    ok: npt.NDArray[np.bool_]  # enough acceleration in hand, and moving
+    any_ok: bool
+    comfort_binds: bool  # at the limit itself the comfort limit binds
+    v_top: float
+    a_top: float
+
+    @classmethod
+    def build_all(
+        cls, veh: Vehicle, keys: Sequence[tuple[float, float]], traction_margin: float, max_accel_mps2: float
+    ) -> dict[tuple[float, float], _MotorReach]:
+        """One vectorised pass for all ``(limit_mps, sin_max)`` keys (row k is what a pass for
+        key k alone gives: the same elementwise operations)."""
+        m_eff = veh.effective_mass_kg
+        lim = np.array([k[0] for k in keys], dtype=float)
+        sin_max = np.array([k[1] for k in keys], dtype=float)[:, None]
+        v = np.linspace(np.zeros(lim.size), lim, 64, axis=1)
+        f_max = veh.powertrain.max_wheel_force_n(np.maximum(v, 1e-3)) * traction_margin
+        f_res = veh.resistance_force_n(v, sin_max, np.sqrt(1.0 - sin_max * sin_max))
+        acc = np.minimum(np.minimum.accumulate((f_max - f_res) / m_eff, axis=1), max_accel_mps2)
+        ok = (acc >= _MIN_MOTOR_ACCEL_MPS2) & (v > 0)
+        any_ok = [bool(x) for x in np.asarray(ok.any(axis=1)).ravel()]
+        binds = [bool(x) for x in ok[:, -1] & (acc[:, -1] >= max_accel_mps2 - 1e-12)]
+        f_need, f_give = f_res[:, 0].tolist(), f_max[:, 0].tolist()
+        v_top, a_top = v[:, -1].tolist(), acc[:, -1].tolist()
+        return {
+            key: cls(v[n], acc[n], f_need[n], f_give[n], ok[n], any_ok[n], binds[n], v_top[n], a_top[n])
+            for n, key in enumerate(keys)
+        }
 
 
 def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_margin: float = 0.98) -> tuple[Leg, ...]:
@@ -197,23 +257,21 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     seg_a = route.segment_at(starts)
     seg_b = route.segment_at(np.maximum(ends - 1e-6, starts))
     sin_seg = np.sin(route.grade_rad).tolist()
-    motor_acc: dict[tuple[float, float], tuple[FloatArray, FloatArray, float, float]] = {}
+    seg_a_l, seg_b_l, sin_mean_l = seg_a.tolist(), seg_b.tolist(), sin_mean.tolist()
+    # Per (limit, steepest grade): the envelope and what does not depend on the sub-trip's length
+    # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
+    keys = [(sub.speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, sub in enumerate(subs)]
+    motor_acc = _MotorReach.build_all(veh, list(dict.fromkeys(keys)), traction_margin, pref.max_accel_mps2)
     legs: list[Leg] = []
+    n_subs = len(subs)
     for i, sub in enumerate(subs):
-        sin_max = max(sin_seg[int(seg_a[i]) : int(seg_b[i]) + 1])
-        key = (sub.speed_limit_mps, sin_max)
-        if key not in motor_acc:
-            # The least acceleration the motors have in hand up to each speed, steepest grade.
-            v = np.linspace(0.0, sub.speed_limit_mps, 64)
-            f_max = veh.powertrain.max_wheel_force_n(np.maximum(v, 1e-3)) * traction_margin
-            f_res = veh.resistance_force_n(v, sin_max, math.sqrt(1.0 - sin_max * sin_max))
-            acc = np.minimum(np.minimum.accumulate((f_max - f_res) / m_eff), pref.max_accel_mps2)
-            motor_acc[key] = (v, acc, float(f_res[0]), float(f_max[0]))
-        v, acc, f_need, f_give = motor_acc[key]
+        reach = motor_acc[keys[i]]
+        v, acc, f_need, f_give = reach.v, reach.acc, reach.f_need, reach.f_give
         # Speeds the sub-trip must reach (a fixed start or end speed) bound its cap from below.
-        need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == len(subs) - 1 else 0.0)
-        ok = (acc >= _MIN_MOTOR_ACCEL_MPS2) & (v >= need - 1e-9) & (v > 0)
-        if not ok.any() and need > 0 and bool(np.any((acc >= _MIN_MOTOR_ACCEL_MPS2) & (v > 0))):
+        need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == n_subs - 1 else 0.0)
+        ok = reach.ok if need <= 0.0 else reach.ok & (v >= need - 1e-9)
+        any_ok = reach.any_ok if need <= 0.0 else bool(ok.any())
+        if not any_ok and need > 0 and reach.any_ok:
             k_need = int(np.searchsorted(v, need - 1e-9))
             raise InfeasibleRouteError(
                 f"the boundary speed {need * 3.6:.1f} km/h of the sub-trip s_m={sub.start_m:.1f}..{sub.end_m:.1f} "
@@ -224,7 +282,7 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
                 needed=_MIN_MOTOR_ACCEL_MPS2,
                 limit=float(acc[min(k_need, acc.size - 1)]),
             )
-        if not ok.any():
+        if not any_ok:
             raise InfeasibleRouteError(
                 f"the motors cannot climb the grade between s_m={sub.start_m:.1f} and {sub.end_m:.1f}: at "
                 f"standstill the road needs {f_need:.0f} N, the powertrain gives {f_give:.0f} N",
@@ -233,8 +291,8 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
                 needed=f_need,
                 limit=f_give,
             )
-        if bool(ok[-1]) and float(acc[-1]) >= pref.max_accel_mps2 - 1e-12:
-            v_cap, a_cap = float(v[-1]), float(acc[-1])  # the comfort limit binds: nothing to trade
+        if reach.comfort_binds and reach.v_top >= need - 1e-9:  # i.e. ok[-1] with the need
+            v_cap, a_cap = reach.v_top, reach.a_top  # the comfort limit binds: nothing to trade
         else:
             # One acceleration limit per sub-trip: trade the cap against the acceleration it
             # allows, by the minimum time to cover the sub-trip from rest (accelerate, cruise).
@@ -252,7 +310,7 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
                 limit_mps=v_cap,
                 accel_mps2=a_cap,
                 decel_mps2=pref.max_decel_mps2,
-                c0_mps2=model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * float(sin_mean[i]) / m_eff,
+                c0_mps2=model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean_l[i] / m_eff,
                 ends_at_stop=sub.ends_at_stop,
                 dwell_s=sub.dwell_s,
             )
@@ -324,28 +382,148 @@ def solve_eco_cycle(
     caps[-1] = max(caps[-1], problem.vf)
     b = _boundary_speeds(problem, legs, caps)
     b3 = model.b3
-    sols: list[SubTripSolution] = []
+    lengths = [leg.length_m for leg in legs]
+    ks = [max(betas[i] / b3 + leg.c0_mps2 * leg.c0_mps2, 1e-9) for i, leg in enumerate(legs)]
+    try:
+        # All legs in one compiled pass (solve_subtrip leg by leg gives the same, ~10x slower).
+        table = solve_subtrips_table(
+            lengths, b[:-1], b[1:], caps, [leg.accel_mps2 for leg in legs], [leg.decel_mps2 for leg in legs], ks
+        )
+    except SubTripInfeasibleError:  # the boundary pass should make this unreachable; name the leg
+        for i, leg in enumerate(legs):
+            try:
+                solve_subtrip(lengths[i], b[i], b[i + 1], caps[i], leg.accel_mps2, leg.decel_mps2, ks[i])
+            except SubTripInfeasibleError as err:
+                raise InfeasibleRouteError(
+                    f"sub-trip s_m={leg.start_m:.1f}..{leg.end_m:.1f}: {err}",
+                    s_m=leg.start_m,
+                    constraint="distance",
+                    needed=err.needed_m,
+                    limit=err.length_m,
+                ) from None
+        raise
     total = problem.route.initial_dwell_s
-    for i, leg in enumerate(legs):
-        k = betas[i] / b3 + leg.c0_mps2 * leg.c0_mps2
-        try:
-            sol = solve_subtrip(leg.length_m, b[i], b[i + 1], caps[i], leg.accel_mps2, leg.decel_mps2, max(k, 1e-9))
-        except SubTripInfeasibleError as err:  # the boundary pass should make this unreachable
-            raise InfeasibleRouteError(
-                f"sub-trip s_m={leg.start_m:.1f}..{leg.end_m:.1f}: {err}",
-                s_m=leg.start_m,
-                constraint="distance",
-                needed=err.needed_m,
-                limit=err.length_m,
-            ) from None
-        sols.append(sol)
-        total += sol.trip_time_s + leg.dwell_s
-    return EcoCycle(tuple(legs), tuple(sols), tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total)
+    for t_leg, leg in zip(table.scalars[:, 0].tolist(), legs, strict=True):
+        total += t_leg + leg.dwell_s
+    return EcoCycle(tuple(legs), table, tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _expand_arcs(
+    dur: FloatArray,
+    v0s: FloatArray,
+    a0s: FloatArray,
+    jks: FloatArray,
+    counts: IntArray,
+    starts: FloatArray,
+    scale: FloatArray,
+    caps: FloatArray,
+    end_arc: IntArray,
+    end_s: FloatArray,
+    end_v: FloatArray,
+    v_start: float,
+    s_out: FloatArray,
+    v_out: FloatArray,
+) -> int:  # pragma: no cover - compiled; the sampling tests cover it
+    """Nodes of every arc (``counts[a]`` uniform in time, the last at the arc's end) after a first
+    node ``(0, v_start)``; the last node of arc ``end_arc[l]`` is leg ``l``'s end ``(end_s, end_v)``.
+    Interior nodes within 1e-7 m of the next are dropped (rounding). Returns the node count."""
+    n_tot = s_out.size
+    s_tmp = np.empty(n_tot)
+    v_tmp = np.empty(n_tot)
+    is_end = np.zeros(n_tot, dtype=np.bool_)
+    s_tmp[0] = 0.0
+    v_tmp[0] = v_start
+    o = 1
+    leg = 0
+    for arc in range(dur.size):
+        d, vs, a, j, c = dur[arc], v0s[arc], a0s[arc], jks[arc], counts[arc]
+        st, f, cap = starts[arc], scale[arc], caps[arc]
+        for i in range(c):
+            q = (i + 1) / c
+            tau = d * q
+            s_tmp[o] = st + f * tau * (vs + tau * (0.5 * a + tau * j / 6.0))
+            x = vs + tau * (a + 0.5 * j * tau)
+            v_tmp[o] = min(max(x, 0.0), cap)
+            o += 1
+        if leg < end_arc.size and end_arc[leg] == arc:
+            s_tmp[o - 1] = end_s[leg]
+            v_tmp[o - 1] = end_v[leg]
+            is_end[o - 1] = True
+            leg += 1
+    n = 0
+    for i in range(o):
+        # keep the first node, every leg end and each node clear of the next one
+        if i == 0 or i == o - 1 or is_end[i] or s_tmp[i + 1] - s_tmp[i] > 1e-7:
+            s_out[n] = s_tmp[i]
+            v_out[n] = v_tmp[i]
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _arcs_from_table(
+    arcs: FloatArray,
+    n_arcs: IntArray,
+    leg_start: FloatArray,
+    leg_length: FloatArray,
+    leg_cap: FloatArray,
+    ds_m: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray]:
+    """The per-arc inputs of :func:`_expand_arcs` from the arc table, as ``sample_profile``'s
+    Python loop computes them (same expressions, same summation order)."""  # pragma: no cover
+    n_tot = 0
+    for i in range(n_arcs.size):
+        n_tot += n_arcs[i]
+    dur, v0s, a0s, jks = np.empty(n_tot), np.empty(n_tot), np.empty(n_tot), np.empty(n_tot)
+    counts = np.empty(n_tot, dtype=np.int64)
+    starts, scale, caps = np.empty(n_tot), np.empty(n_tot), np.empty(n_tot)
+    end_arc = np.empty(n_arcs.size, dtype=np.int64)
+    o = 0
+    for i in range(n_arcs.size):
+        c = n_arcs[i]
+        total = 0.0
+        for q in range(c):
+            d, vs, a, j = arcs[i, q, 0], arcs[i, q, 1], arcs[i, q, 2], arcs[i, q, 3]
+            total += vs * d + 0.5 * a * d * d + j * d * d * d / 6.0
+        f = leg_length[i] / total if total > 0 else 1.0
+        local = 0.0
+        for q in range(c):
+            d, vs, a, j = arcs[i, q, 0], arcs[i, q, 1], arcs[i, q, 2], arcs[i, q, 3]
+            length = vs * d + 0.5 * a * d * d + j * d * d * d / 6.0
+            dur[o], v0s[o], a0s[o], jks[o] = d, vs, a, j
+            counts[o] = max(1, math.ceil(length / ds_m))
+            starts[o] = leg_start[i] + local * f
+            scale[o] = f
+            caps[o] = leg_cap[i]
+            local += length
+            o += 1
+        end_arc[i] = o - 1
+    return dur, v0s, a0s, jks, counts, starts, scale, caps, end_arc
 
 
 def sample_profile(cycle: EcoCycle, ds_m: float) -> tuple[FloatArray, FloatArray]:
     """Nodes ``(s_m, speed_mps)`` of the closed-form trajectories: each arc is sampled uniformly
     in time with at least one node per ``ds_m`` of its distance; leg ends are exact nodes."""
+    dur_a, v0_a, a0_a, j_a, cnt_a, start_a, scale_a, cap_a, end_a = _arcs_from_table(
+        cycle.table.arcs, cycle.table.n_arcs, np.array([leg.start_m for leg in cycle.legs]),
+        np.array([leg.length_m for leg in cycle.legs]), np.array(cycle.cap_mps, dtype=float), float(ds_m),
+    )
+    n_tot = int(cnt_a.sum()) + 1
+    s_out = np.empty(n_tot)
+    v_out = np.empty(n_tot)
+    n = _expand_arcs(
+        dur_a, v0_a, a0_a, j_a, cnt_a, start_a, scale_a, cap_a, end_a,
+        np.array([leg.end_m for leg in cycle.legs]), np.array(cycle.boundary_speed_mps[1:], dtype=float),
+        float(cycle.boundary_speed_mps[0]), s_out, v_out,
+    )
+    return s_out[:n], v_out[:n]
+
+
+def _arcs_from_solutions(
+    cycle: EcoCycle, ds_m: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray]:
+    """The per-arc inputs of :func:`_expand_arcs` from the solutions' arc tuples."""
     dur: list[float] = []
     v0s: list[float] = []
     a0s: list[float] = []
@@ -354,46 +532,30 @@ def sample_profile(cycle: EcoCycle, ds_m: float) -> tuple[FloatArray, FloatArray
     starts: list[float] = []
     scale: list[float] = []
     caps: list[float] = []
+    end_arc: list[int] = []
+    ceil = math.ceil
     for leg, sol, cap in zip(cycle.legs, cycle.solutions, cycle.cap_mps, strict=True):
-        local = 0.0
-        arc_len = []
-        for _, d, vs, a, j in sol.arcs:
-            arc_len.append(vs * d + 0.5 * a * d * d + j * d * d * d / 6.0)
+        arcs = sol.arcs
+        arc_len = [vs * d + 0.5 * a * d * d + j * d * d * d / 6.0 for _, d, vs, a, j in arcs]
         total = sum(arc_len)
         f = leg.length_m / total if total > 0 else 1.0
-        for (_, d, vs, a, j), length in zip(sol.arcs, arc_len, strict=True):
+        local = 0.0
+        start_m = leg.start_m
+        for (_, d, vs, a, j), length in zip(arcs, arc_len, strict=True):
             dur.append(d)
             v0s.append(vs)
             a0s.append(a)
             jks.append(j)
-            counts.append(max(1, math.ceil(length / ds_m)))
-            starts.append(leg.start_m + local * f)
-            scale.append(f)
-            caps.append(cap)
+            counts.append(max(1, ceil(length / ds_m)))
+            starts.append(start_m + local * f)
             local += length
-    cnt = np.asarray(counts, dtype=np.int64)
-    arc_of = np.repeat(np.arange(cnt.size), cnt)
-    offsets = np.concatenate([[0], np.cumsum(cnt)])
-    q = (np.arange(int(cnt.sum())) - offsets[arc_of] + 1) / cnt[arc_of]
-    d_a = np.asarray(dur)[arc_of]
-    tau = d_a * q
-    v_a, a_a, j_a = np.asarray(v0s)[arc_of], np.asarray(a0s)[arc_of], np.asarray(jks)[arc_of]
-    s = np.asarray(starts)[arc_of] + np.asarray(scale)[arc_of] * tau * (v_a + tau * (0.5 * a_a + tau * j_a / 6.0))
-    v = v_a + tau * (a_a + 0.5 * j_a * tau)
-    v = np.clip(v, 0.0, np.asarray(caps)[arc_of])
-    # Leg ends exactly where the route puts them, at the boundary speed.
-    ends = np.cumsum([len(sol.arcs) for sol in cycle.solutions]) - 1
-    end_nodes = offsets[ends + 1] - 1
-    s[end_nodes] = [leg.end_m for leg in cycle.legs]
-    v[end_nodes] = cycle.boundary_speed_mps[1:]
-    s = np.concatenate([[0.0], s])
-    v = np.concatenate([[cycle.boundary_speed_mps[0]], v])
-    # Drop interior nodes that rounding put on top of the next one (keep the leg ends).
-    keep = np.ones(s.size, dtype=bool)
-    keep[:-1] = np.diff(s) > 1e-7
-    keep[0] = True
-    keep[end_nodes + 1] = True
-    return s[keep], v[keep]
+        scale += [f] * len(arcs)
+        caps += [cap] * len(arcs)
+        end_arc.append(len(dur) - 1)
+    return (
+        np.array(dur), np.array(v0s), np.array(a0s), np.array(jks), np.array(counts, dtype=np.int64),
+        np.array(starts), np.array(scale), np.array(caps), np.array(end_arc, dtype=np.int64),
+    )
 
 
 def apply_dehkordi_braking(

@@ -571,3 +571,178 @@ def test_cycle_the_vehicle_cannot_follow_gives_the_fastest_plan(truck: Vehicle) 
     assert "epsilon_mps" not in result.solver.extras
     assert any("cannot be met" in w for w in result.warnings)
     assert result.evaluation.summary.trip_time_s > 400.0
+
+
+# --- performance pass: the compiled paths give what the reference paths give ---------------
+# The compiled kernels (evaluate's fused interval pass, the closed forms' root finds, the
+# sampling) evaluate the same IEEE operations in the same order as the Python/NumPy code they
+# replace, so the per-element results are compared for equality; only Summary totals are summed
+# in a different order (running sums instead of NumPy's pairwise ones).
+SUM_RTOL = 1e-12  # ~n * eps for 1e5 terms of one sign; the task allows 1e-9
+
+
+def _numpy_reference(vehicle: Vehicle, route: Route, s: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
+    """The evaluation model's interval physics through the NumPy kernel (interval_response)."""
+    from solvers.evaluate import interval_response
+
+    ds = np.diff(s)
+    dt = 2 * ds / (v[:-1] + v[1:])
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
+    r = interval_response(vehicle, v[:-1], v[1:], dt, ds, sin_g, cos_g)
+    return {name: getattr(r, name) for name in r.__slots__}
+
+
+@pytest.mark.parametrize("preset", ["compact_ev", "sports_ev", "truck"])
+def test_fused_evaluation_equals_the_numpy_kernel(preset: str, request: pytest.FixtureRequest) -> None:
+    vehicle: Vehicle = request.getfixturevalue(preset)  # quadratic (compact, truck) and polynomial loss
+    rng = np.random.default_rng(11)
+    segs = [
+        Segment(float(rng.uniform(200, 800)), float(rng.choice([30, 50, 80])) * KMH,
+                grade_rad=float(np.arctan(rng.uniform(-0.06, 0.06))))
+        for _ in range(8)
+    ]
+    route = Route.from_segments(segs, initial_speed_mps=0.0, final_speed_mps=0.0)
+    s = route.discretise(2.0).s_m
+    v = 1.0 + 14.0 * np.sin(np.pi * s / route.length_m) ** 0.5  # over some limits: violations too
+    v[0] = v[-1] = 0.0
+    ev = evaluate(vehicle, route, s, v, max_accel_mps2=0.3, max_decel_mps2=0.3, max_jerk_mps3=0.01)
+    ref = _numpy_reference(vehicle, route, s, v)
+    for name, value in ref.items():
+        np.testing.assert_array_equal(getattr(ev.intervals, name), value, err_msg=name)
+    e = ref["energy_j"]
+    assert ev.summary.energy_j == pytest.approx(float(np.sum(e)), rel=SUM_RTOL)
+    np.testing.assert_array_equal(ev.t_s, np.concatenate([[0.0], np.cumsum(ref["dt_s"])]))
+    assert ev.summary.traction_j == pytest.approx(float(np.sum(ref["electric_power_w"] * ref["dt_s"])), rel=SUM_RTOL)
+    assert ev.summary.friction_brake_j == pytest.approx(float(np.sum(ref["brake_force_n"] * ref["ds_m"])), rel=SUM_RTOL)
+    assert {x.constraint for x in ev.violations} >= {"speed_limit", "max_accel", "max_decel", "max_jerk"}
+
+
+def test_fused_evaluation_with_dwell_equals_the_numpy_kernel(compact_ev: Vehicle) -> None:
+    """Standing intervals at stops are inserted where np.insert puts them, with the same physics."""
+    route0 = Route.from_segments([Segment(600.0, V50), Segment(500.0, 30 * KMH)])
+    s = route0.discretise(1.0).s_m
+    stops = (Stop(float(s[200]), 12.0), Stop(float(s[700]), 0.0), Stop(float(s[900]), 4.0))
+    route = Route.from_segments([Segment(600.0, V50), Segment(500.0, 30 * KMH)], stops=stops)
+    v = np.minimum(8.0, 0.5 + 0.2 * np.abs(s - s[[0, 200, 700, 900, -1]][:, None]).min(axis=0))
+    ev = evaluate(compact_ev, route, s, v)
+    pos = np.array([200, 900])
+    ds, dt = np.diff(s), 2 * np.diff(s) / (v[:-1] + v[1:])
+    from solvers.evaluate import interval_response
+
+    ref = interval_response(
+        compact_ev, np.insert(v[:-1], pos, 0.0), np.insert(v[1:], pos, 0.0), np.insert(dt, pos, [12.0, 4.0]),
+        np.insert(ds, pos, 0.0),
+    )
+    for name in ref.__slots__:
+        np.testing.assert_array_equal(getattr(ev.intervals, name), getattr(ref, name), err_msg=name)
+    np.testing.assert_array_equal(ev.s_m, np.insert(s, pos, s[pos]))
+    assert ev.summary.trip_time_s == pytest.approx(float(np.sum(ref.dt_s)), rel=SUM_RTOL)
+
+
+def test_map_loss_takes_the_numpy_path(compact_ev: Vehicle) -> None:
+    """A loss model the kernel does not mirror is evaluated by interval_response itself."""
+    from dataclasses import replace
+
+    from solvers.vehicle import MapLoss
+
+    w = np.linspace(0.0, 1500.0, 16)
+    t = np.linspace(-400.0, 400.0, 17)
+    table = 200.0 + 0.02 * np.abs(w[:, None] * t[None, :]) + 0.05 * t[None, :] ** 2
+    loss = MapLoss(tuple(w.tolist()), tuple(t.tolist()), loss_w_table=tuple(map(tuple, table.tolist())))
+    motor = replace(compact_ev.powertrain.motor, loss=loss, max_torque_nm=400.0, max_regen_torque_nm=400.0)
+    vehicle = replace(compact_ev, powertrain=replace(compact_ev.powertrain, motor=motor))
+    route = Route.from_segments([Segment(400.0, V50, grade_rad=0.03), Segment(300.0, V50, grade_rad=-0.02)])
+    s = route.discretise(2.0).s_m
+    v = 2.0 + 10.0 * np.sin(np.pi * s / route.length_m)
+    v[-1] = 0.0
+    ev = evaluate(vehicle, route, s, v, initial_speed_mps=2.0)
+    ref = _numpy_reference(vehicle, route, s, v)
+    for name, value in ref.items():
+        np.testing.assert_array_equal(getattr(ev.intervals, name), value, err_msg=name)
+
+
+def test_compiled_closed_forms_equal_the_python_reference() -> None:
+    """solve_subtrip (compiled root finds) and solve_subtrips (all at once) give bit for bit what
+    the Python version with scipy's brentq gives, over every branch of the mode selection."""
+    from solvers.planners._analytical_modes import _solve_subtrip_py, min_distance_m, solve_subtrips
+
+    rng = np.random.default_rng(5)
+    cases = []
+    for _ in range(1500):
+        vmax, amax, dmax = rng.uniform(2, 40), rng.uniform(0.2, 3), rng.uniform(0.2, 4)
+        v0 = float(rng.choice([0.0, vmax, rng.uniform(0, vmax)]))
+        vf = float(rng.choice([0.0, vmax, rng.uniform(0, vmax)]))
+        length = min_distance_m(v0, vf, amax, dmax) * float(rng.choice([1 + 1e-6, 1.01, 1.3, 3, 10, 100])) + 1.0
+        cases.append((length, v0, vf, vmax, amax, dmax, 10 ** rng.uniform(-3, 2)))
+    batch = solve_subtrips(*(list(col) for col in zip(*cases, strict=True)))
+    sequences = set()
+    for case, many in zip(cases, batch, strict=True):
+        ref = _solve_subtrip_py(*case)
+        one = solve_subtrip(*case)
+        for sol in (one, many):
+            assert sol.arcs == ref.arcs
+            assert (sol.trip_time_s, sol.jerk_mps3, sol.k_mps4, sol.accel_sq_integral) == (
+                ref.trip_time_s, ref.jerk_mps3, ref.k_mps4, ref.accel_sq_integral
+            )
+        sequences.add(ref.sequence)
+    assert len(sequences) >= 12  # the cases reach (nearly) every mode sequence
+    with pytest.raises(SubTripInfeasibleError):
+        solve_subtrips([100.0, 10.0], [0.0, 20.0], [10.0, 0.0], [20.0, 20.0], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0])
+
+
+def test_compiled_sampling_equals_the_arc_tuples(compact_ev: Vehicle) -> None:
+    """The sampling inputs from the arc table (compiled) equal those from the solutions' arc
+    tuples (the Python loop), and the solutions built from the table are solve_subtrip's."""
+    from solvers.planners.analytical import (
+        _arcs_from_solutions,
+        _arcs_from_table,
+        prepare_legs,
+        sample_profile,
+        solve_eco_cycle,
+    )
+
+    cyc = load_cycle("nedc")
+    problem = PlanningProblem(compact_ev, route_from_cycle(cyc))
+    pref = problem.preferences
+    model = fit_simplified_model(compact_ev, 120 * KMH, pref.max_accel_mps2, pref.max_decel_mps2)
+    legs = prepare_legs(problem, model)
+    cycle = solve_eco_cycle(problem, legs, model, 3000.0, [leg.limit_mps for leg in legs])
+    b = cycle.boundary_speed_mps
+    for i, (leg, sol) in enumerate(zip(legs, cycle.solutions, strict=True)):
+        k = 3000.0 / model.b3 + leg.c0_mps2**2
+        assert sol == solve_subtrip(leg.length_m, b[i], b[i + 1], cycle.cap_mps[i], leg.accel_mps2, leg.decel_mps2, k)
+    leg_times = [sol.trip_time_s + leg.dwell_s for sol, leg in zip(cycle.solutions, legs, strict=True)]
+    assert cycle.trip_time_s == pytest.approx(problem.route.initial_dwell_s + sum(leg_times), rel=1e-15)
+    for ds in (0.7, 1.0, 2.0):
+        from_table = _arcs_from_table(
+            cycle.table.arcs, cycle.table.n_arcs, np.array([leg.start_m for leg in legs]),
+            np.array([leg.length_m for leg in legs]), np.array(cycle.cap_mps), ds,
+        )
+        for x, y in zip(from_table, _arcs_from_solutions(cycle, ds), strict=True):
+            np.testing.assert_array_equal(x, y)
+        s1, _ = sample_profile(cycle, ds)
+        assert np.all(np.diff(s1) > 0) and s1[-1] == problem.route.length_m
+
+
+# Sampling the closed-form arcs at 2 m instead of 1 m: the evaluated energy of the (re-tuned,
+# equal-trip-time) plan changes by at most 0.003 % on the four standard cycles (measured); the
+# question asked is whether it stays under 0.1 %.
+DS_ENERGY_RTOL = 1e-3
+
+
+@pytest.mark.parametrize("cycle_name", ["eudc", "nedc", "wltc_class3b", "artemis_road"])
+def test_coarser_output_grid_keeps_the_energy(compact_ev: Vehicle, cycle_name: str) -> None:
+    cyc = load_cycle(cycle_name)
+    problem = PlanningProblem(
+        compact_ev, route_from_cycle(cyc),
+        reference_time_s=tuple(cyc.time_s.tolist()), reference_speed_mps=tuple(cyc.speed_mps.tolist()),
+    )
+    fine = plan(problem, "analytical", {"ds_m": 1.0})
+    coarse = plan(problem, "analytical", {"ds_m": 2.0})
+    assert fine.evaluation is not None and coarse.evaluation is not None
+    assert coarse.status == Status.OPTIMAL
+    assert coarse.evaluation.s_m.size < 0.6 * fine.evaluation.s_m.size
+    e1, e2 = fine.evaluation.summary.energy_j, coarse.evaluation.summary.energy_j
+    assert e2 == pytest.approx(e1, rel=DS_ENERGY_RTOL)
+    t1, t2 = fine.evaluation.summary.trip_time_s, coarse.evaluation.summary.trip_time_s
+    assert t2 == pytest.approx(t1, rel=2 * TRIP_TIME_RTOL)
