@@ -133,6 +133,7 @@ class Route:
     warnings: tuple[str, ...] = ()
     _elevation_m: FloatArray = field(init=False, repr=False)
     _horizontal_m: FloatArray = field(init=False, repr=False)
+    _subtrips: tuple[SubTrip, ...] | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         b = np.asarray(self.breaks_m, dtype=float)
@@ -408,6 +409,8 @@ class Route:
         the next limit is not lower; else the next (lower) limit. The last piece ends at the route's
         final speed; each piece starts at the previous one's final speed.
         """
+        if self._subtrips is not None:  # the route is frozen: compute once
+            return list(self._subtrips)
         lim = self.effective_speed_limit_mps
         # Adjacent segments with equal limits are one sub-trip.
         change = np.concatenate([[True], lim[1:] != lim[:-1], [True]])
@@ -449,6 +452,7 @@ class Route:
                 )
             )
             v_start = v_end
+        object.__setattr__(self, "_subtrips", tuple(out))
         return out
 
     @property
