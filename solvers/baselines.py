@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from solvers._feasibility import decel_infeasible
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import Evaluation, evaluate, evaluate_trace
 from solvers.problem import PlanningProblem
@@ -108,18 +109,16 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
         bound = math.sqrt(v_l[k + 1] ** 2 + 2 * d * ds_l[k])
         if v_l[k] > bound:
             if k == 0 and problem.v0 > bound + 1e-9:
-                # Which fixed point ahead forces it: the first node where the speed is lowest.
-                j = int(np.argmax(v <= 1e-9)) if np.any(v[1:] <= 1e-9) else n - 1
-                dist = s[j] - s[0]
-                need = (problem.v0**2 - v[j] ** 2) / (2 * dist) if dist > 0 else math.inf
-                raise InfeasibleRouteError(
-                    f"from {problem.v0 * 3.6:.1f} km/h the vehicle cannot slow to {v[j] * 3.6:.1f} km/h by "
-                    f"s_m={s[j]:.1f}: that needs a deceleration of {need:.2f} m/s^2; max_decel_mps2 is {d:g}",
+                # The fixed point ahead that forces it: the first node the backward pass left alone.
+                j = next((i for i in range(1, n) if v_l[i] >= v[i] - 1e-12), n - 1)
+                what = "final speed" if j == n - 1 else ("stop" if cap_l[j] <= 0 else "speed limit")
+                raise decel_infeasible(
+                    v0_mps=problem.v0,
+                    target_mps=float(v[j]),
                     s_m=float(s[j]),
-                    constraint="max_decel",
-                    needed=need,
-                    limit=d,
-                    loc=("preferences", "max_decel_mps2"),
+                    distance_m=float(s[j] - s[0]),
+                    limit_mps2=d,
+                    what=what,
                 )
             v_l[k] = bound
     v = np.array(v_l)

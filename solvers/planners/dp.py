@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from solvers._feasibility import decel_infeasible
 from solvers.baselines import baseline as baseline_evaluation
 from solvers.errors import InfeasibleRouteError, PlannerError, ProblemError
 from solvers.evaluate import Evaluation, evaluate, interval_response
@@ -176,16 +177,10 @@ def _check_feasible(
         j = 1  # the cap that binds: the first node whose envelope is its own cap
         while j < n and bwd_hi[j] < cap[j] - _SPEED_SLACK_MPS:
             j += 1
-        need = (problem.v0**2 - cap[j] ** 2) / (2 * float(s[j] - s[0]))
         what = "final speed" if j == n else ("stop" if cap[j] <= 0 else "speed limit")
-        raise InfeasibleRouteError(
-            f"from {problem.v0 * 3.6:.1f} km/h the vehicle cannot slow to {cap[j] * 3.6:.1f} km/h ({what}) by "
-            f"s_m={s[j]:.1f}: that needs a deceleration of {need:.2f} m/s^2; max_decel_mps2 is {d:g}",
-            s_m=float(s[j]),
-            constraint="max_decel",
-            needed=need,
-            limit=d,
-            loc=("preferences", "max_decel_mps2"),
+        raise decel_infeasible(
+            v0_mps=problem.v0, target_mps=float(cap[j]), s_m=float(s[j]), distance_m=float(s[j] - s[0]),
+            limit_mps2=d, what=what,
         )
     # Accelerating at a from v0 within the caps (fwd_hi), the final speed must be reachable.
     if problem.vf > math.sqrt(fwd_hi[n - 1] ** 2 + 2 * a * ds[n - 1]) + _SPEED_SLACK_MPS:
