@@ -1,0 +1,129 @@
+"""Path-following MPC (Rocha et al.): solver comparison, Table I and the q_d sweep (Fig. 4).
+
+Goal (issue 6): mean per-step solve <= 7 ms with max <= 2x mean at N = 50 over 50 m. Step times
+are wall-clock per MPC solve (``step_time_ms_*``) and the solving thread's CPU time
+(``step_cpu_ms_*``); on a shared machine the CPU time is the steadier number.
+
+Long: about 25 closed-loop laps of the 1.5 km test track plus a solver comparison on one part.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from solvers import PlanningProblem, Preferences, load_preset
+from solvers.plan import Plan
+from solvers.planners import mpc
+from solvers.tracks import Corner, build_test_track
+
+GOAL_MEAN_MS = 7.0
+GOAL_MAX_OVER_MEAN = 2.0
+# Sec. IV: |a| <= 3 m/s^2 softened; the same numbers as the evaluation's comfort limits.
+PREFS = Preferences(max_accel_mps2=3.0, max_decel_mps2=3.0)
+TABLE_I = ((0.0, 0.0), (0.0, 10.0), (1.0, 0.0), (1.0, 10.0))  # (q_ax, q_e)
+Q_D_SWEEP = tuple(10.0**n for n in range(-4, 3))
+Q_E_SWEEP = (2.0, 5.0, 10.0)
+
+
+def _metrics(plan: Plan, wall_s: float) -> dict[str, Any]:
+    x = plan.solver.extras
+    ev = plan.evaluation
+    out: dict[str, Any] = {"status": plan.status.value, "wall_s": round(wall_s, 1)}
+    if ev is None:
+        return out
+    out.update(
+        {
+            "energy_kwh": round(ev.summary.energy_j / 3.6e6, 5),
+            "model_energy_kwh": round(x["model_battery_energy_kwh"], 5),
+            "mean_speed_kmh": round(x["mean_speed_kmh"], 2),
+            "mad_d_m": round(x["mad_lateral_offset_m"], 4),
+            "max_abs_d_m": round(x["max_abs_lateral_offset_m"], 3),
+            "max_abs_ay_mps2": round(x["max_abs_lateral_accel_mps2"], 3),
+            "step_time_ms_mean": round(x["step_time_ms_mean"], 2),
+            "step_time_ms_max": round(x["step_time_ms_max"], 2),
+            "step_cpu_ms_mean": round(x["step_cpu_ms_mean"], 2),
+            "step_cpu_ms_max": round(x["step_cpu_ms_max"], 2),
+            "failed_steps": x["failed_steps"],
+            "steps": x["steps"],
+            "energy_by_source_kwh": {k: round(v, 5) for k, v in x["energy_by_source_kwh"].items()},
+            "electric_loss_kwh": round(x["electric_loss_kwh"], 5),
+        }
+    )
+    return out
+
+
+def _drive(problem: PlanningProblem, **options: Any) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    plan = mpc.plan(problem, {"mode": "path_following", **options})
+    out = _metrics(plan, time.perf_counter() - t0)
+    print(options, {k: out.get(k) for k in ("status", "energy_kwh", "mean_speed_kmh", "mad_d_m",
+                                            "step_time_ms_mean", "step_cpu_ms_mean", "failed_steps")}, flush=True)
+    return out
+
+
+def _solver_comparison(vehicle: Any) -> dict[str, Any]:
+    # Two corners of the track (80 m and 50 m radius) between short straights: about 400 m.
+    piece = build_test_track(
+        (Corner(80.0, math.radians(90), True), Corner(50.0, math.radians(90), False)), straight_m=60.0
+    )
+    problem = PlanningProblem(vehicle, piece.route, PREFS)
+    variants = {
+        "sqp_rti/hpipm/cost_hessian": {"solver": "sqp_rti", "qp_solver": "hpipm", "hessian": "cost"},
+        "sqp_rti/hpipm/exact_hessian": {"solver": "sqp_rti", "qp_solver": "hpipm", "hessian": "exact"},
+        "sqp_rti/qrqp/cost_hessian": {"solver": "sqp_rti", "qp_solver": "qrqp", "hessian": "cost"},
+        "fatrop": {"solver": "fatrop"},
+        "ipopt": {"solver": "ipopt"},
+    }
+    return {name: _drive(problem, **opts) for name, opts in variants.items()}
+
+
+def run() -> dict[str, Any]:
+    vehicle = load_preset("sports-ev-4wd")
+    track = build_test_track()
+    problem = PlanningProblem(vehicle, track.route, PREFS)
+
+    table: dict[str, Any] = {}
+    for q_ax, q_e in TABLE_I:
+        table[f"q_ax={q_ax:g},q_e={q_e:g}"] = _drive(problem, q_d=10.0, q_ax=q_ax, q_e=q_e)
+    base = table["q_ax=0,q_e=0"].get("energy_kwh")
+    base_model = table["q_ax=0,q_e=0"].get("model_energy_kwh")
+    for row in table.values():
+        if base and "energy_kwh" in row:
+            row["relative_energy_saving_pct"] = round(100 * (1 - row["energy_kwh"] / base), 2)
+            row["relative_model_energy_saving_pct"] = round(100 * (1 - row["model_energy_kwh"] / base_model), 2)
+
+    solvers = _solver_comparison(vehicle)
+    sweep: dict[str, Any] = {}
+    for q_e in Q_E_SWEEP:
+        for q_d in Q_D_SWEEP:
+            r = _drive(problem, q_d=q_d, q_ax=1.0, q_e=q_e)
+            sweep[f"q_e={q_e:g},q_d={q_d:g}"] = {
+                k: r.get(k) for k in ("status", "energy_kwh", "model_energy_kwh", "mean_speed_kmh", "mad_d_m",
+                                      "step_time_ms_mean", "step_cpu_ms_mean")
+            }
+    # Fig. 4 trend: less penalty on d -> higher mean speed and more energy (per q_e).
+    trend = {}
+    for q_e in Q_E_SWEEP:
+        lo, hi = sweep[f"q_e={q_e:g},q_d=0.0001"], sweep[f"q_e={q_e:g},q_d=100"]
+        trend[f"q_e={q_e:g}"] = {
+            "mean_speed_up_kmh": round((lo["mean_speed_kmh"] or 0) - (hi["mean_speed_kmh"] or 0), 2),
+            "energy_up_pct": round(100 * ((lo["energy_kwh"] or 0) / (hi["energy_kwh"] or 1) - 1), 2),
+            "mad_d_up_m": round((lo["mad_d_m"] or 0) - (hi["mad_d_m"] or 0), 3),
+        }
+    chosen = table["q_ax=1,q_e=10"]
+    mean, mx = chosen.get("step_time_ms_mean", math.inf), chosen.get("step_time_ms_max", math.inf)
+    cpu_mean, cpu_max = chosen.get("step_cpu_ms_mean", math.inf), chosen.get("step_cpu_ms_max", math.inf)
+    return {
+        "what": "closed-loop spatial economic MPC on the 1.5 km test track, sports-ev-4wd, N=50 over 50 m",
+        "default_solver": "sqp_rti (one SQP iteration per step), HPIPM, cost-only Hessian",
+        "solver_comparison_two_corners": solvers,
+        "table_i": table,
+        "q_d_sweep": sweep,
+        "fig4_trend_low_vs_high_q_d": trend,
+        "goal_mean_ms": GOAL_MEAN_MS,
+        "goal_max_over_mean": GOAL_MAX_OVER_MEAN,
+        "meets_goal_wall": bool(mean <= GOAL_MEAN_MS and mx <= GOAL_MAX_OVER_MEAN * mean),
+        "meets_goal_cpu": bool(cpu_mean <= GOAL_MEAN_MS and cpu_max <= GOAL_MAX_OVER_MEAN * cpu_mean),
+    }
