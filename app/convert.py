@@ -388,6 +388,38 @@ def _extras(extras: Mapping[str, Any]) -> dict[str, Any]:
     return _clean(conv(dict(extras)))  # type: ignore[no-any-return]
 
 
+# Planner extras that api.md puts in the profile: (source block or None for top level, source key,
+# public key, factor). They sit on the planner's own nodes (its ``s_m``), held to the output grid.
+_PROFILE_EXTRAS: tuple[tuple[str | None, str, str, float], ...] = (
+    ("following", "lead_speed_mps", "lead_speed_kmh", KMH_PER_MPS),
+    ("following", "gap_m", "gap_m", 1.0),
+    ("following", "tiv_s", "tiv_s", 1.0),
+    ("following", "ttc_s", "ttc_s", 1.0),
+    (None, "lateral_offset_m", "lateral_offset_m", 1.0),
+    (None, "heading_error_rad", "heading_error_rad", 1.0),
+    (None, "steering_rad", "steering_rad", 1.0),
+    (None, "lateral_accel_mps2", "lateral_accel_mps2", 1.0),
+)
+_SUMMARY_EXTRAS = ("mad_lateral_offset_m", "energy_by_source_kwh")
+
+
+def _mode_profile(extras: Mapping[str, Any], pos: list[float]) -> dict[str, list[float | None]]:
+    """The car-following and path-following profile columns of api.md on the output positions."""
+    out: dict[str, list[float | None]] = {}
+    at = np.asarray(pos, dtype=float)
+    for block, key, public, factor in _PROFILE_EXTRAS:
+        src = extras.get(block) if block else extras
+        if not isinstance(src, Mapping) or key not in src or "s_m" not in src:
+            continue
+        s_src = np.asarray(src["s_m"], dtype=float)
+        values = list(src[key])
+        if s_src.size == 0 or len(values) != s_src.size:
+            continue
+        idx = np.clip(np.searchsorted(s_src, at + 1e-9, side="right") - 1, 0, s_src.size - 1)
+        out[public] = [None if values[i] is None else float(values[i]) * factor for i in idx.tolist()]
+    return out
+
+
 def plan_response(plan: Plan, problem: PlanningProblem, step_m: float) -> dict[str, Any]:
     """The ``Plan`` shape of api.md, or an :class:`ApiProblem` for a run without a usable plan."""
     ev = plan.evaluation
@@ -414,6 +446,10 @@ def plan_response(plan: Plan, problem: PlanningProblem, step_m: float) -> dict[s
         "warnings": list(dict.fromkeys([*plan.warnings, *ev.warnings])),
         "baseline_profile": None,
     }
+    out["profile"].update(_clean(_mode_profile(plan.solver.extras, out["profile"]["s_m"])))
+    for key in _SUMMARY_EXTRAS:
+        if key in plan.solver.extras:
+            out["summary"][key] = _clean(_extras({key: plan.solver.extras[key]}))[key]
     if plan.baseline is not None:
         b = _profile_core(plan.baseline, step_m)
         out["baseline_profile"] = _clean(

@@ -119,6 +119,14 @@ class SummaryResponse(BaseModel):
     final_soc: float
     min_soc: float
     baseline: BaselineResponse | None = None
+    mad_lateral_offset_m: float | None = Field(
+        None, description="Path following: mean absolute lateral offset from the centre line (m)."
+    )
+    energy_by_source_kwh: dict[str, float] | None = Field(
+        None,
+        description="Path following: dissipated energy by source (inertial, longitudinal_slip, lateral_slip, "
+        "rolling, drag) (kWh).",
+    )
 
 
 class ProfileResponse(BaseModel):
@@ -140,6 +148,16 @@ class ProfileResponse(BaseModel):
     battery_power_kw: list[float]
     energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
     soc: list[float]
+    lead_speed_kmh: list[float] | None = Field(None, description="Car following: the lead vehicle's speed (km/h).")
+    gap_m: list[float] | None = Field(None, description="Car following: bumper-to-bumper gap to the lead (m).")
+    tiv_s: list[float | None] | None = Field(None, description="Car following: time gap (TIV), gap / ego speed (s).")
+    ttc_s: list[float | None] | None = Field(
+        None, description="Car following: time to collision (s); null when not closing in."
+    )
+    lateral_offset_m: list[float] | None = Field(None, description="Path following: offset d from the centre line (m).")
+    heading_error_rad: list[float] | None = Field(None, description="Path following: heading error (rad).")
+    steering_rad: list[float] | None = Field(None, description="Path following: front-wheel steering angle (rad).")
+    lateral_accel_mps2: list[float] | None = Field(None, description="Path following: lateral acceleration (m/s^2).")
 
 
 class ViolationResponse(BaseModel):
