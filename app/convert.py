@@ -40,6 +40,7 @@ from solvers import (
     route_from_cycle,
     vehicle_from_spec,
 )
+from solvers.centerline import route_from_centreline
 
 __all__ = [
     "Limits",
@@ -187,6 +188,24 @@ def route_from_spec(spec: RouteSpec, limits: Limits = Limits()) -> tuple[Route, 
             n = max(len(pts.s_m) - 1, 0)
             lim = _kmh_list(pts.speed_limit_kmh, n, ("points", "speed_limit_kmh"))
             route = Route.from_elevation(pts.s_m, pts.elevation_m, lim, stops)
+            cycle = None
+        elif kind == "centerline":
+            cl = spec.centerline
+            assert cl is not None
+            if len(cl.x_m) > limits.max_route_points:
+                raise _too_large("route.centerline", len(cl.x_m), limits.max_route_points, ("route", "centerline"))
+            if stops:
+                raise ProblemError("a centre-line route takes no stops", ("stops",))
+            kwargs: dict[str, Any] = {}
+            if cl.smoothing_length_m is not None:
+                kwargs["smoothing_length_m"] = cl.smoothing_length_m
+            try:
+                route = route_from_centreline(
+                    cl.x_m, cl.y_m, speed_limit_mps=cl.speed_limit_kmh / KMH_PER_MPS, half_width_m=cl.half_width_m,
+                    step_m=cl.step_m, max_lateral_accel_mps2=spec.max_lateral_accel_mps2, **kwargs,
+                )
+            except ProblemError as err:
+                raise err.prefixed("centerline") from None
             cycle = None
         else:
             feat = spec.geojson

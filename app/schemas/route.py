@@ -41,6 +41,19 @@ class ElevationProfileSpec(StrictModel):
     speed_limit_kmh: float | list[float] = Field(description="One limit (km/h), or one per piece between points.")
 
 
+class CenterlineSpec(StrictModel):
+    """A track as centre-line points in a plane (m); curvature comes from a smoothing spline."""
+
+    x_m: list[float] = Field(description="East coordinate of each centre-line point (m), at least 4 points.")
+    y_m: list[float] = Field(description="North coordinate of each centre-line point (m).")
+    speed_limit_kmh: float = Field(gt=0, le=300, description="The speed limit along the track (km/h).")
+    half_width_m: float | None = Field(None, gt=0, description="Half the usable track width (m); none: no edge.")
+    smoothing_length_m: float | None = Field(
+        None, gt=0, description="Length scale of the curvature smoothing (m); default: the library's (see docs)."
+    )
+    step_m: float = Field(2.0, gt=0, le=100, description="Length of the route pieces the curvature is averaged on (m).")
+
+
 class GeoJSONLineString(StrictModel):
     """GeoJSON geometry; coordinates are ``[longitude_deg, latitude_deg, elevation_m]`` (RFC 7946 order)."""
 
@@ -66,8 +79,11 @@ class GeoJSONFeatureSpec(StrictModel):
     properties: GeoJSONProperties
 
 
+_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline")
+
+
 class RouteSpec(StrictModel):
-    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points`` or ``geojson``."""
+    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson`` or ``centerline``."""
 
     cycle: str | None = Field(None, description="A built-in reference cycle id (`GET /v1/cycles`).",
                               examples=["wltc_class3b"])
@@ -75,6 +91,7 @@ class RouteSpec(StrictModel):
     segments: list[SegmentSpec] | None = None
     points: ElevationProfileSpec | None = None
     geojson: GeoJSONFeatureSpec | None = None
+    centerline: CenterlineSpec | None = None
     stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
     speed_limit_steps_kmh: list[float] | None = Field(
         None, description="Cycle or trace -> limits mapping (km/h); default [0, 35, 50, 70, 100, 130]."
@@ -84,15 +101,15 @@ class RouteSpec(StrictModel):
 
     @model_validator(mode="after")
     def _one_kind(self) -> RouteSpec:
-        given = [k for k in ("cycle", "trace", "segments", "points", "geojson") if getattr(self, k) is not None]
+        given = [k for k in _ROUTE_KINDS if getattr(self, k) is not None]
         if len(given) != 1:
-            raise ValueError(f"give exactly one of cycle, trace, segments, points, geojson; got {given or 'none'}")
+            raise ValueError(f"give exactly one of {', '.join(_ROUTE_KINDS)}; got {given or 'none'}")
         return self
 
     @property
     def kind(self) -> str:
         """Which description the route uses."""
-        return next(k for k in ("cycle", "trace", "segments", "points", "geojson") if getattr(self, k) is not None)
+        return next(k for k in _ROUTE_KINDS if getattr(self, k) is not None)
 
 
 ROUTE_EXAMPLES: list[dict[str, Any]] = [

@@ -35,3 +35,22 @@ def test_schemas_document_the_mode_fields() -> None:
         assert name in ProfileResponse.model_fields
     for name in ("mad_lateral_offset_m", "energy_by_source_kwh"):
         assert name in SummaryResponse.model_fields
+
+
+def test_centerline_route_through_simulate(client) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    # A circle of radius 100 m: the route's curvature must come out as 1/100 1/m.
+    th = np.linspace(0.0, np.pi, 200)
+    body = {
+        "vehicle": "compact-ev",
+        "route": {"centerline": {"x_m": (100 * np.sin(th)).tolist(), "y_m": (100 - 100 * np.cos(th)).tolist(),
+                                 "speed_limit_kmh": 50, "half_width_m": 3.5}},
+    }
+    r = client.post("/v1/simulate", json=body)
+    assert r.status_code == 200, r.text
+    assert r.json()["summary"]["distance_m"] == pytest.approx(100 * np.pi, rel=1e-3)
+    bad = client.post("/v1/simulate", json={**body, "route": {"centerline": {"x_m": [0, 1], "y_m": [0, 1],
+                                                                             "speed_limit_kmh": 50}}})
+    assert bad.status_code == 422
+    assert any("centerline" in ".".join(map(str, e["loc"])) for e in bad.json()["errors"])
