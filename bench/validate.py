@@ -367,6 +367,124 @@ def _dehkordi_fig9(report: Report, veh: sv.Vehicle) -> None:
     report.add("![Fig. 9](validation/dehkordi_fig9.png)\n")
 
 
+# --- part 4: Rocha et al. Table I and Fig. 4 ------------------------------------------------------
+
+
+def part_rocha(report: Report) -> None:
+    report.add("## 4. Rocha et al., Table I and Fig. 4 trends: path following on the test track\n")
+    if "path_following" not in _mpc_modes():
+        report.add("**Not run:** the mpc mode `path_following` is not built in this checkout.\n")
+        report.missing.append("Part 4 (Rocha): mode path_following not built")
+        return
+    import math as _math
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bench.bench_mpc_path_following import PREFS, Q_D_SWEEP, Q_E_SWEEP, TABLE_I
+    from solvers.tracks import Corner, build_test_track
+
+    veh = sv.load_preset("sports-ev-4wd")
+    if report.smoke:
+        track = build_test_track((Corner(80.0, _math.radians(90), True),), straight_m=40.0)
+        table_cases: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 10.0))
+        sweep_q_e: tuple[float, ...] = ()
+    else:
+        track = build_test_track()
+        table_cases, sweep_q_e = TABLE_I, Q_E_SWEEP
+    problem = sv.PlanningProblem(veh, track.route, PREFS)
+    report.add(
+        "Vehicle `sports-ev-4wd` (4 motors, polynomial loss), closed loop on the "
+        f"{track.route.length_m:.0f} m test track of `solvers/tracks.py` (clothoid-arc-clothoid corners), "
+        "N = 50 over 50 m, one SQP iteration per step (HPIPM). The plant is the same single-track model "
+        "integrated finer, not a high-fidelity simulator. Energy is the evaluation model's battery energy of the "
+        "executed speed profile; saving relative to {q_ax, q_e} = {0, 0}.\n"
+    )
+    rows: list[list[Any]] = []
+    plans: dict[tuple[float, float], Any] = {}
+    for q_ax, q_e in table_cases:
+        plan, _ = _timed(
+            lambda q_ax=q_ax, q_e=q_e: sv.plan(
+                problem, "mpc", {"mode": "path_following", "q_d": 10.0, "q_ax": q_ax, "q_e": q_e}
+            )
+        )
+        plans[(q_ax, q_e)] = plan
+    base = plans[table_cases[0]].evaluation
+    for (q_ax, q_e), plan in plans.items():
+        ev, x = plan.evaluation, plan.solver.extras
+        if ev is None or base is None:
+            rows.append([f"{{{q_ax:g}, {q_e:g}}}", plan.status.value, "", "", "", "", ""])
+            continue
+        rows.append(
+            [
+                f"{{{q_ax:g}, {q_e:g}}}",
+                plan.status.value,
+                100 * (1 - ev.summary.energy_j / base.summary.energy_j),
+                ev.summary.mean_speed_mps * KMH,
+                x.get("mad_lateral_offset_m", float("nan")),
+                x.get("step_time_ms_mean", float("nan")),
+                x.get("step_time_ms_max", float("nan")),
+            ]
+        )
+    report.add(
+        _table(
+            ["{q_ax, q_e}", "status", "energy saving %", "mean speed km/h", "MAD(d) m", "step mean ms", "step max ms"],
+            rows,
+        )
+    )
+    report.add(
+        "Paper (Table I): savings 0.0 / 12.1 / 14.2 % for {0,10}, {1,0}, {1,10}; mean step 7.7–15 ms (acados).\n"
+    )
+    chosen = plans[table_cases[-1]]
+    if chosen.evaluation is not None:
+        x = chosen.solver.extras
+        fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+        ev = chosen.evaluation
+        axes[0].plot(ev.s_m, ev.speed_mps * KMH, label="speed")
+        axes[0].step(ev.s_m, ev.speed_limit_mps * KMH, where="post", color="k", lw=0.6, ls="--", label="limit")
+        axes[0].set_ylabel("speed [km/h]")
+        axes[0].legend(fontsize=8)
+        axes[1].plot(x["s_m"], x["lateral_offset_m"], label="lateral offset d")
+        axes[1].set_ylabel("d [m]")
+        axes[1].set_xlabel("distance [m]")
+        q_ax_c, q_e_c = table_cases[-1]
+        fig.suptitle(f"Path following, {{q_ax, q_e}} = {{{q_ax_c:g}, {q_e_c:g}}} (cf. Rocha et al. Fig. 3)")
+        fig.tight_layout()
+        fig.savefig(report.figure("rocha_lap.png"), dpi=110)
+        plt.close(fig)
+        by_src = x.get("energy_by_source_kwh", {})
+        report.add(_table(["source", "energy kWh"], [[k, float(v)] for k, v in by_src.items()]))
+        report.add("![lap](validation/rocha_lap.png)\n")
+    if not sweep_q_e:
+        report.add("(smoke run: one corner, two weightings, no q_d sweep)\n")
+        return
+    sweep_rows = []
+    for q_e in sweep_q_e:
+        for q_d in Q_D_SWEEP:
+            plan = sv.plan(problem, "mpc", {"mode": "path_following", "q_d": q_d, "q_ax": 1.0, "q_e": q_e})
+            ev, x = plan.evaluation, plan.solver.extras
+            sweep_rows.append(
+                [q_e, q_d, plan.status.value]
+                + (
+                    [ev.summary.energy_j / 3.6e6, ev.summary.mean_speed_mps * KMH, x.get("mad_lateral_offset_m")]
+                    if ev is not None
+                    else ["", "", ""]
+                )
+            )
+    report.add("q_d sweep (Fig. 4: less penalty on d should give higher mean speed and more energy):\n")
+    report.add(_table(["q_e", "q_d", "status", "energy kWh", "mean speed km/h", "MAD(d) m"], sweep_rows))
+
+
+def _mpc_modes() -> list[str]:
+    if "mpc" not in sv.available_planners():
+        return []
+    from solvers.planners import mpc
+
+    return mpc.available_modes()
+
+
 # --- part 5: all planners side by side -----------------------------------------------------------
 
 
@@ -443,12 +561,12 @@ def part_side_by_side(report: Report) -> None:
 PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("wulf", part_wulf),
     ("dehkordi", part_dehkordi),
+    ("rocha", part_rocha),
     ("side_by_side", part_side_by_side),
 ]
 NOT_YET = [
     ("## 2. Hamednia et al., Table II and Figs. 15–17 (long-horizon MPC, 118 km hilly route)\n", "Part 2 (Hamednia)"),
     ("## 3b. Dehkordi et al., Table 2 (τ sweep behind a lead vehicle)\n", "Part 3b (Dehkordi Table 2)"),
-    ("## 4. Rocha et al., Table I and Fig. 4 trends (path following on the test track)\n", "Part 4 (Rocha)"),
 ]
 
 
