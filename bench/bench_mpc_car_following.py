@@ -1,0 +1,135 @@
+"""EcoSafe car following (Dehkordi et al., Sec. VI-C) on a 10-minute highway-urban mix.
+
+Measures: ego energy against the lead vehicle's own energy on the same vehicle model (their 5 %
+headline), the time per MPC step (goal: mean <= 10 ms; paper 64 ms in MATLAB), the QP solvers,
+the speed-reduction sweep (their Table 2 shape) and the safety scenarios (a lead braking at
+6 m/s^2 from 80 km/h, a cut-in): minimum gap, TIV and TTC.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from solvers import PlanningProblem, Preferences, Route, Segment, load_preset, plan
+from solvers.planners import mpc_car_following as cf
+
+GOAL_MEAN_MS = 10.0
+KMH = 1 / 3.6
+
+
+def hat_route() -> Route:
+    """About 10 km with a hat-shaped limit: 50, 70, 100, 70, 50 km/h (their Fig. 10 shape)."""
+    limits_kmh = [50, 70, 100, 70, 50]
+    lengths_m = [1500.0, 2000.0, 4000.0, 1500.0, 1000.0]
+    return Route.from_segments([Segment(length, lim * KMH) for length, lim in zip(lengths_m, limits_kmh, strict=True)])
+
+
+def human_lead(route: Route, gap_m: float, dt_s: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """A lead driver: brisk acceleration (up to 1.8 m/s^2), +-6 % speed wander around the limit,
+    late braking (2.5 m/s^2, looking 40 m ahead) at limit drops, a stop 50 m past the route's end."""
+    t, s, v = 0.0, gap_m, 0.0
+    ts, vs = [0.0], [0.0]
+    end = route.length_m + 50.0
+    while s < end and t < 3600.0:
+        look = min(s + 40.0, route.length_m)
+        lim = float(min(route.speed_limit_at(min(s, route.length_m)), route.speed_limit_at(look)))
+        want = lim * (1.0 + 0.06 * math.sin(2 * math.pi * t / 45.0))
+        room = end - s
+        want = min(want, math.sqrt(max(2 * 2.0 * (room - 5.0), 0.0)))
+        a = float(np.clip(0.6 * (want - v), -2.5, 1.8))
+        v_new = max(v + a * dt_s, 0.0)
+        s += 0.5 * (v + v_new) * dt_s
+        v = v_new
+        t += dt_s
+        ts.append(t)
+        vs.append(v)
+        if room < 5.0 and v < 0.05:
+            break
+    ts.append(t + 600.0)
+    vs.append(0.0)
+    return np.asarray(ts), np.asarray(vs)
+
+
+def _options(route: Route, **extra: Any) -> dict[str, Any]:
+    t, v = human_lead(route, 25.0)
+    return {"mode": "car_following", "lead_vehicle": {"trace": {"time_s": t.tolist(), "speed_kmh": (v * 3.6).tolist()},
+                                                      "initial_gap_m": 25.0}, **extra}
+
+
+def scenario(qp_solver: str = "piqp", tau: float = 0.0) -> dict[str, Any]:
+    route = hat_route()
+    pb = PlanningProblem(load_preset("compact-ev"), route, Preferences(speed_reduction=tau))
+    p = plan(pb, "mpc", _options(route, qp_solver=qp_solver))
+    ex = p.solver.extras
+    ev = p.evaluation
+    return {
+        "qp_solver": qp_solver,
+        "status": p.status.value,
+        "target": ex["target"],
+        "steps": ex["steps"],
+        "step_time_ms_mean": ex["step_time_ms_mean"],
+        "step_time_ms_max": ex["step_time_ms_max"],
+        "qp_fallbacks": ex["qp_fallbacks"],
+        "energy_wh_per_km": ex["energy_wh_per_km"],
+        "lead_energy_wh_per_km": ex["lead_energy_wh_per_km"],
+        "savings_vs_lead_pct": ex["savings_vs_lead_pct"],
+        "trip_time_s": ev.summary.trip_time_s if ev else None,
+        "friction_brake_kwh": ev.summary.friction_brake_j / 3.6e6 if ev else None,
+        "min_gap_m": ex["min_gap_m"],
+        "min_tiv_s": ex["min_tiv_s"],
+        "min_ttc_s": ex["min_ttc_s"],
+    }
+
+
+def safety() -> dict[str, Any]:
+    veh = load_preset("compact-ev")
+    route = Route.from_segments([Segment(1500.0, 90 * KMH)], initial_speed_mps=80 * KMH, final_speed_mps=0.0)
+    t = np.arange(0.0, 60.0, 0.1)
+    v_lead = np.where(t < 5.0, 80 * KMH, np.maximum(80 * KMH - 6.0 * (t - 5.0), 0.0))
+    out: dict[str, Any] = {}
+    for decel in (2.5, 4.0):
+        pb = PlanningProblem(veh, route, Preferences(max_decel_mps2=decel))
+        run = cf.run_closed_loop(pb, {
+            "lead_vehicle": {"trace": {"time_s": t.tolist(), "speed_kmh": (v_lead * 3.6).tolist()},
+                             "initial_gap_m": 80 * KMH * 2 + 6.0},
+            "max_time_s": 30.0,
+        })
+        out[f"lead_brakes_6mps2_ego_decel_{decel:g}"] = _safety_row(run)
+    pb = PlanningProblem(veh, route, Preferences())
+    run = cf.run_closed_loop(pb, {
+        "lead_vehicle": {"speed_kmh": 80.0, "initial_gap_m": 200.0},
+        "cut_in": {"time_s": 10.0, "gap_m": 15.0, "speed_kmh": 60.0},
+        "max_time_s": 40.0,
+    })
+    out["cut_in_15m_at_60kmh"] = _safety_row(run)
+    return out
+
+
+def _safety_row(run: cf.CarFollowingRun) -> dict[str, Any]:
+    tiv = [x for x in run.tiv_s if x is not None]
+    ttc = [x for x in run.ttc_s if x is not None]
+    return {
+        "min_gap_m": float(run.gap_m.min()),
+        "min_tiv_s": min(tiv) if tiv else None,
+        "min_ttc_s": min(ttc) if ttc else None,
+        "max_decel_mps2": float(-run.accel_mps2.min()),
+        "qp_fallbacks": len(run.fallbacks),
+        "collision": bool(run.gap_m.min() <= 0.0),
+    }
+
+
+def run() -> dict[str, Any]:
+    res: dict[str, Any] = {"solvers": [scenario(s) for s in ("piqp", "osqp", "proxqp")]}
+    res["table_2_tau_sweep"] = [scenario("piqp", tau) for tau in (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)]
+    res["safety"] = safety()
+    res["goal_mean_ms"] = GOAL_MEAN_MS
+    res["goal_met"] = bool(res["solvers"][0]["step_time_ms_mean"] <= GOAL_MEAN_MS)
+    return res
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))

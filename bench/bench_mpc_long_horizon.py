@@ -1,0 +1,270 @@
+"""Long-horizon MPC (Hamednia et al., EV case) on the 118 km hilly route.
+
+Measures: the median/max time per MPC update at N = 400 (goal: median <= 3 ms), the QP solvers
+CasADi offers on that QP, the computation time vs N table (their Fig. 17), the Table II
+comparison (heuristic driver vs no jerk penalty vs jerk penalty), the SQP convergence (first
+RTI iterate vs converged cost, their Fig. 16) and the arrival-time change (their Fig. 15).
+
+``make_hilly_route_data()`` regenerates ``solvers/data/routes/hilly_118km.json`` exactly
+(``python -m bench.bench_mpc_long_horizon --write-route`` rewrites it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solvers import PlanningProblem, Preferences, evaluate, heuristic_profile, load_preset, plan
+from solvers.planners import mpc_long_horizon as lh
+
+GOAL_MEDIAN_MS = 3.0
+ROUTE_PATH = Path(__file__).resolve().parents[1] / "solvers" / "data" / "routes" / "hilly_118km.json"
+J_PER_KWH = 3.6e6
+PRICE_PER_KWH = 0.18  # EUR/kWh, Hamednia Table I
+
+
+def make_hilly_route_data() -> dict[str, Any]:
+    """The 118 km hilly route: sum of six sinusoids in elevation (wavelengths 1.3-23 km, seeded
+    random phases), scaled so the steepest 100 m piece is 4.5 %; limit 90 km/h with a 70 km/h
+    town passage at 52-56 km; starts and ends at 80 km/h (the paper's cruise speed)."""
+    rng = np.random.default_rng(118)
+    s = np.arange(0.0, 118_000.0 + 1, 100.0)
+    wavelengths = np.array([23_000.0, 11_000.0, 6_500.0, 3_700.0, 2_100.0, 1_300.0])
+    amps = np.array([40.0, 25.0, 14.0, 8.0, 4.5, 2.5])
+    phases = rng.uniform(0, 2 * np.pi, wavelengths.size)
+    z = sum(a * np.sin(2 * np.pi * s / w + p) for a, w, p in zip(amps, wavelengths, phases, strict=True))
+    z = np.asarray(z) - float(np.asarray(z)[0])
+    steep = float(np.abs(np.diff(z) / np.diff(s)).max())
+    z = 60.0 + np.concatenate([[0.0], np.cumsum(np.diff(z) * min(1.0, 0.045 / steep))])
+    lim = np.full(s.size - 1, 90.0)
+    lim[(s[:-1] >= 52_000) & (s[:-1] < 56_000)] = 70.0
+    return {
+        "name": "hilly-118km",
+        "description": make_hilly_route_data.__doc__.replace("\n    ", " ") if make_hilly_route_data.__doc__ else "",
+        "generator": "bench/bench_mpc_long_horizon.py: make_hilly_route_data()",
+        "s_m": s.tolist(),
+        "elevation_m": np.round(z, 3).tolist(),
+        "speed_limit_kmh": lim.tolist(),
+        "initial_speed_kmh": 80.0,
+        "final_speed_kmh": 80.0,
+    }
+
+
+def _problem(jerk_weight: float = 0.0) -> PlanningProblem:
+    # Cruise at 80 km/h under a 90 km/h limit, as the paper's v_cru; comfort limits of a truck.
+    pref = Preferences(speed_reduction=1 - 80 / 90, max_accel_mps2=0.5, max_decel_mps2=1.0,
+                       jerk_weight=jerk_weight, energy_price_per_kwh=PRICE_PER_KWH)
+    return PlanningProblem(load_preset("ev-truck-40t"), lh.load_hilly_route(), pref)
+
+
+def _row(ev: Any, jerk_weight: float) -> dict[str, Any]:
+    su = ev.summary
+    # Table II's ||F_brk + min(F, 0)||: all braking at the wheel, friction and regeneration.
+    braking = np.maximum(-ev.intervals.wheel_force_n, 0.0)
+    energy_cost = su.energy_j / J_PER_KWH * PRICE_PER_KWH
+    jerk_cost = jerk_weight * float(np.sum(ev.jerk_mps3**2 * 0.5 * (ev.intervals.dt_s[1:] + ev.intervals.dt_s[:-1])))
+    return {
+        "energy_kwh": su.energy_j / J_PER_KWH,
+        "energy_cost_eur": energy_cost,
+        "drivability_cost_eur": jerk_cost / J_PER_KWH * PRICE_PER_KWH,
+        "trip_time_s": su.trip_time_s,
+        "rms_jerk_mps3": su.rms_jerk_mps3,
+        "friction_brake_kwh": su.friction_brake_j / J_PER_KWH,
+        "braking_norm_kn": float(np.linalg.norm(braking)) / 1e3,
+    }
+
+
+def table_ii() -> dict[str, Any]:
+    """Heuristic vs Case 1 (no jerk penalty) vs Case 2 (jerk penalty), all at the heuristic's time."""
+    pb = _problem()
+    out: dict[str, Any] = {}
+    p1 = plan(pb, "mpc", {"intervals": 400})
+    m = lh.build_model(pb, lh.LongHorizonOptions(intervals=400))
+    s_h, v_h = heuristic_profile(pb)
+    v_grid = np.interp(m.grid.s_m, s_h, v_h)
+    ev_h = evaluate(pb.vehicle, pb.route, m.grid.s_m, v_grid, initial_speed_mps=pb.v0, final_speed_mps=pb.vf)
+    out["heuristic_on_mpc_grid"] = _row(ev_h, 0.0)
+    out["heuristic_1m"] = _row(p1.baseline, 0.0) if p1.baseline else {}
+    assert p1.evaluation is not None
+    out["case1_no_jerk_penalty"] = _row(p1.evaluation, 0.0)
+    # Case 2: the smallest jerk weight (decades) whose RMS jerk is at most 60 % of the heuristic's.
+    target = 0.6 * out["heuristic_on_mpc_grid"]["rms_jerk_mps3"]
+    case2: dict[str, Any] = {}
+    sweep = []
+    for w in (1e5, 1e6, 1e7, 1e8, 1e9):
+        p2 = plan(_problem(w), "mpc", {"intervals": 400})
+        assert p2.evaluation is not None
+        row = _row(p2.evaluation, w)
+        row["jerk_weight"] = w
+        sweep.append(row)
+        if not case2 and row["rms_jerk_mps3"] <= target:
+            case2 = row
+    out["jerk_weight_sweep"] = sweep
+    out["case2_jerk_penalty"] = case2 or sweep[-1]
+    base = out["heuristic_on_mpc_grid"]["energy_cost_eur"]
+    for key in ("case1_no_jerk_penalty", "case2_jerk_penalty"):
+        c = out[key]
+        c["improvement_pct_vs_heuristic"] = 100 * (1 - (c["energy_cost_eur"] + c["drivability_cost_eur"]) / base)
+    return out
+
+
+def update_times(solver: str, intervals: int, updates: int | None = None) -> dict[str, Any]:
+    """Per-update QP time (ms) of the closed loop on the hilly route."""
+    pb = _problem()
+    t0 = time.perf_counter()
+    p = plan(pb, "mpc", {"intervals": intervals, "qp_solver": solver})
+    wall = time.perf_counter() - t0
+    per = p.solver.extras["per_update"]["qp_time_ms"]
+    ev = p.evaluation
+    return {
+        "solver": solver,
+        "intervals": intervals,
+        "median_ms": statistics.median(per),
+        "max_ms": max(per),
+        "mean_iterations": statistics.mean(p.solver.extras["per_update"]["qp_iterations"]),
+        "closed_loop_s": wall,
+        "energy_kwh": ev.summary.energy_j / J_PER_KWH if ev else math.nan,
+        "trip_time_s": ev.summary.trip_time_s if ev else math.nan,
+        "status": p.status.value,
+    }
+
+
+def convergence() -> dict[str, Any]:
+    """Fig. 16: open-loop SQP cost per iteration at the closed loop's final lambda_t."""
+    pb = _problem()
+    p = plan(pb, "mpc", {"intervals": 400, "record_updates": False})
+    lam = float(p.solver.extras["time_costate"])
+    r = lh.solve_sqp(pb, lam, {"intervals": 400})
+    costs = list(r.costs_j)
+    return {
+        "time_costate_w": lam,
+        "costs_kwh": [c / J_PER_KWH for c in costs],
+        "first_iterate_gap_pct": 100 * (costs[1] - costs[-1]) / costs[-1],
+        "initial_guess_gap_pct": 100 * (costs[0] - costs[-1]) / costs[-1],
+        "iterations": r.iterations,
+    }
+
+
+def arrival_change() -> dict[str, Any]:
+    """Fig. 15: at 33 km the allowed arrival grows by 5 %; lambda_t re-converges."""
+    pb = _problem()
+    p0 = plan(pb, "mpc", {"intervals": 400})
+    t_allowed = p0.solver.extras["max_trip_time_s"]
+    new_t = 1.05 * t_allowed
+    p = plan(pb, "mpc", {"intervals": 400, "new_max_trip_time_s": new_t, "new_max_trip_time_at_m": 33_000.0})
+    per = p.solver.extras["per_update"]
+    ev = p.evaluation
+    assert ev is not None
+    return {
+        "allowed_before_s": t_allowed,
+        "allowed_after_s": new_t,
+        "arrival_s": ev.summary.trip_time_s,
+        "time_costate_w_every_20_updates": per["time_costate_w"][::20],
+        "energy_kwh_before_change": p0.evaluation.summary.energy_j / J_PER_KWH if p0.evaluation else math.nan,
+        "energy_kwh_after_change": ev.summary.energy_j / J_PER_KWH,
+    }
+
+
+def dp_check() -> dict[str, Any]:
+    """Converged SQP vs DP at the same trip time (5 % slower than the heuristic) on a 3 km hilly road."""
+    from solvers import Route, Segment, baseline
+    from solvers.planners._time_weight import tune_time_weight
+
+    kmh = 1 / 3.6
+    route = Route.from_segments([Segment(1000.0, 70 * kmh), Segment(1000.0, 70 * kmh, grade_rad=0.03),
+                                 Segment(1000.0, 70 * kmh, grade_rad=-0.03)])
+    veh = load_preset("compact-ev")
+    pb = PlanningProblem(veh, route, Preferences(speed_reduction=0.1))
+    target = 1.05 * baseline(pb).summary.trip_time_s
+    out: dict[str, Any] = {"target_trip_time_s": target}
+    for n in (60, 150):
+        grid_s = lh.build_model(pb, lh.LongHorizonOptions(intervals=n)).grid.s_m
+
+        def sqp_at(beta: float, n: int = n) -> tuple[float, lh.SQPResult]:
+            r = lh.solve_sqp(pb, beta, {"intervals": n})
+            return r.trip_time_s, r
+
+        tuned = tune_time_weight(sqp_at, target, beta_lo_w=100.0, beta_hi_w=1e5)
+        ev = evaluate(veh, route, grid_s, tuned.result.speed_mps, initial_speed_mps=pb.v0, final_speed_mps=pb.vf)
+        out[f"sqp_n{n}_energy_kj"] = ev.summary.energy_j / 1e3
+    pt = PlanningProblem(veh, route, Preferences(speed_reduction=0.1, target_trip_time_s=target))
+    dp = plan(pt, "dp")
+    assert dp.evaluation is not None
+    out["dp_energy_kj"] = dp.evaluation.summary.energy_j / 1e3
+    out["dp_trip_time_s"] = dp.evaluation.summary.trip_time_s
+    out["sqp_n60_vs_dp_pct"] = 100 * (out["sqp_n60_energy_kj"] / out["dp_energy_kj"] - 1)
+    return out
+
+
+def qp_solver_trial(solver: str, intervals: int = 400, repeats: int = 6) -> dict[str, Any]:
+    """The first update's QP (heuristic linearisation, lambda_t = 73 kW), solved ``repeats`` times
+    in sequence as the RTI does (each from the previous solution); wall time per solve (ms)."""
+    pb = _problem()
+    m = lh.build_model(pb, lh.LongHorizonOptions(intervals=intervals))
+    lin = lh._initial_guess(pb, m)
+    try:
+        builder = lh._QPBuilder(m, m.n, solver)
+    except Exception as err:  # the backend refuses the QP: record why
+        return {"solver": solver, "error": str(err)[:300]}
+    times, cost = [], math.nan
+    cur = lin
+    for _ in range(repeats):
+        try:
+            sol, _, ms = builder.solve(0, cur, 73_000.0, 0, True, cur)
+        except Exception as err:  # a failed solve is a result of the trial
+            return {"solver": solver, "error": str(err)[:300], "solves_ms": times}
+        times.append(ms)
+        cost = lh.nlp_cost_j(m, sol, 73_000.0) / J_PER_KWH
+        cur = sol
+        if ms > 20_000:  # one slow solve tells enough
+            break
+    warm = statistics.median(times[1:] or times)
+    return {"solver": solver, "intervals": intervals, "solves_ms": times, "warm_median_ms": warm, "cost_kwh": cost}
+
+
+def _cache_reference() -> None:
+    """Bench-only: the heuristic driver on 118 km takes ~30 s in pure Python; every plan here
+    shares it (same vehicle, route, speed reduction and comfort limits)."""
+    original = lh._reference
+    cache: dict[tuple[Any, ...], Any] = {}
+
+    def cached(problem: PlanningProblem) -> Any:
+        pref = problem.preferences
+        key = (problem.route.name, problem.vehicle.name, pref.speed_reduction, pref.max_accel_mps2,
+               pref.max_decel_mps2, problem.v0, problem.vf)
+        if key not in cache:
+            cache[key] = original(problem)
+        return cache[key]
+
+    lh._reference = cached  # type: ignore[assignment]
+
+
+def run() -> dict[str, Any]:
+    _cache_reference()
+    res: dict[str, Any] = {}
+    res["qp_solvers_n400"] = [qp_solver_trial(s) for s in ("osqp", "piqp", "qrqp", "daqp", "hpipm", "proxqp")]
+    res["closed_loop_osqp"] = [update_times("osqp", n) for n in (100, 200, 400, 800)]
+    res["fig17_single_qp_osqp"] = [qp_solver_trial("osqp", n, 4) for n in (100, 200, 400, 800, 1600)]
+    n400 = next(r for r in res["closed_loop_osqp"] if r["intervals"] == 400)
+    res["goal_median_ms"] = GOAL_MEDIAN_MS
+    res["goal_met"] = bool(n400["median_ms"] <= GOAL_MEDIAN_MS)
+    res["table_ii"] = table_ii()
+    res["fig16_convergence"] = convergence()
+    res["fig15_arrival_change"] = arrival_change()
+    res["sqp_vs_dp"] = dp_check()
+    return res
+
+
+if __name__ == "__main__":
+    if "--write-route" in sys.argv:
+        ROUTE_PATH.write_text(json.dumps(make_hilly_route_data()) + "\n")
+        print(f"written {ROUTE_PATH}")
+    else:
+        print(json.dumps(run(), indent=2))
