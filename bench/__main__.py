@@ -43,7 +43,10 @@ def main(argv: list[str]) -> int:
         }
         results["runs"][name] = res
         print(json.dumps(res, indent=2), flush=True)
-    out_path.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    # Re-read before writing: another bench may have finished meanwhile; keep its entries.
+    latest = json.loads(out_path.read_text()) if out_path.exists() else {}
+    latest.setdefault("runs", {}).update(results["runs"])
+    out_path.write_text(json.dumps(latest, indent=2, sort_keys=True) + "\n")
     print(f"written to {out_path}")
     return 0
 
