@@ -230,6 +230,139 @@ def _plot_cycle(report: Report, name: str, base: Evaluation, ana: Evaluation, dp
     plt.close(fig)
 
 
+# --- part 2: Hamednia et al. Table II, Figs. 15-17 -----------------------------------------------
+
+
+def part_hamednia(report: Report) -> None:
+    report.add("## 2. Hamednia et al., Table II and Figs. 15–17: long-horizon MPC on the 118 km hilly route\n")
+    if "long_horizon" not in _mpc_modes():
+        report.add("**Not run:** the mpc mode `long_horizon` is not built in this checkout.\n")
+        report.missing.append("Part 2 (Hamednia): mode long_horizon not built")
+        return
+    if report.smoke:
+        report.add("(smoke run: the 118 km studies take minutes; run `make validate` for them)\n")
+        return
+    from bench import bench_mpc_long_horizon as lhb
+
+    report.add(
+        "Vehicle `ev-truck-40t`, route `solvers/data/routes/hilly_118km.json` (made by "
+        "`bench.bench_mpc_long_horizon.make_hilly_route_data`), cruise 80 km/h, electricity 0.18 EUR/kWh, "
+        "N = 400 intervals of about 300 m, shrinking horizon, OSQP; all cases at the heuristic's trip time.\n"
+    )
+    t2 = lhb.table_ii()
+    rows = []
+    for key, label in (
+        ("heuristic_on_mpc_grid", "heuristic (Case hg)"),
+        ("case1_no_jerk_penalty", "Case 1: no jerk penalty"),
+        ("case2_jerk_penalty", "Case 2: jerk penalty"),
+    ):
+        r = t2[key]
+        rows.append(
+            [
+                label,
+                r["energy_cost_eur"],
+                r["drivability_cost_eur"],
+                r.get("improvement_pct_vs_heuristic", 0.0),
+                r["rms_jerk_mps3"],
+                r["braking_norm_kn"],
+                r["trip_time_s"],
+            ]
+        )
+    report.add(
+        _table(
+            [
+                "case",
+                "energy cost EUR",
+                "drivability cost EUR",
+                "improvement %",
+                "RMS jerk m/s^3",
+                "||braking|| kN",
+                "trip time s",
+            ],
+            rows,
+        )
+    )
+    report.add(
+        "Paper (EV): Case 1 -5.20 %, Case 2 -3.11 % total cost against the heuristic; RMS jerk 0.0037 -> 0.0022.\n"
+    )
+    conv = lhb.convergence()
+    report.add(
+        f"Fig. 16 (SQP convergence at the final lambda_t = {conv['time_costate_w']:.0f} W): the first RTI iterate is "
+        f"{conv['first_iterate_gap_pct']:.3f} % above the converged cost after {conv['iterations']} iterations "
+        "(paper: 0.4 %).\n"
+    )
+    arr = lhb.arrival_change()
+    report.add(
+        f"Fig. 15 (arrival-time disturbance at 33 km, allowed time {arr['allowed_before_s']:.0f} -> "
+        f"{arr['allowed_after_s']:.0f} s): arrival {arr['arrival_s']:.1f} s; lambda_t every 20 updates: "
+        + ", ".join(f"{x:.0f}" for x in arr["time_costate_w_every_20_updates"])
+        + " W.\n"
+    )
+    times = [lhb.update_times("osqp", n) for n in (100, 200, 400, 800)]
+    report.add("Fig. 17 (time per update against N, closed loop, OSQP through CasADi):\n")
+    report.add(
+        _table(
+            ["N", "median ms", "max ms", "closed loop s", "energy kWh", "status"],
+            [
+                [t["intervals"], t["median_ms"], t["max_ms"], t["closed_loop_s"], t["energy_kwh"], t["status"]]
+                for t in times
+            ],
+        )
+    )
+
+
+# --- part 3b: Dehkordi et al. Table 2 -------------------------------------------------------------
+
+
+def part_dehkordi_table2(report: Report) -> None:
+    report.add("## 3b. Dehkordi et al., Table 2: the speed-reduction (τ) sweep behind a lead vehicle\n")
+    if "car_following" not in _mpc_modes():
+        report.add("**Not run:** the mpc mode `car_following` is not built in this checkout.\n")
+        report.missing.append("Part 3b (Dehkordi Table 2): mode car_following not built")
+        return
+    from bench import bench_mpc_car_following as cfb
+
+    taus = (0.0, 0.1) if report.smoke else (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)
+    report.add(
+        "Vehicle `compact-ev` behind a synthetic human lead on the 10 km 50-70-100-70-50 km/h route of "
+        "`bench.bench_mpc_car_following.hat_route`; EcoSafe MPC (PIQP) with TIV >= 2 s, TTC >= 6 s; the lead's "
+        "energy is its own trace on the same vehicle model.\n"
+    )
+    rows = []
+    for tau in taus:
+        r = cfb.scenario("piqp", tau)
+        rows.append(
+            [
+                tau,
+                r["status"],
+                r["trip_time_s"],
+                r["energy_wh_per_km"],
+                r["lead_energy_wh_per_km"],
+                r["savings_vs_lead_pct"],
+                r["min_gap_m"],
+                r["min_tiv_s"],
+                r["step_time_ms_mean"],
+            ]
+        )
+    report.add(
+        _table(
+            [
+                "τ",
+                "status",
+                "trip time s",
+                "ego Wh/km",
+                "lead Wh/km",
+                "saving vs lead %",
+                "min gap m",
+                "min TIV s",
+                "step mean ms",
+            ],
+            rows,
+        )
+    )
+    report.add("Paper: about 10 % saving for τ = 0.1 at about 5 % more travel time.\n")
+
+
 # --- part 3: Dehkordi et al. Figs. 8-9 ------------------------------------------------------------
 
 
@@ -560,13 +693,11 @@ def part_side_by_side(report: Report) -> None:
 
 PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("wulf", part_wulf),
+    ("hamednia", part_hamednia),
     ("dehkordi", part_dehkordi),
+    ("dehkordi_table2", part_dehkordi_table2),
     ("rocha", part_rocha),
     ("side_by_side", part_side_by_side),
-]
-NOT_YET = [
-    ("## 2. Hamednia et al., Table II and Figs. 15–17 (long-horizon MPC, 118 km hilly route)\n", "Part 2 (Hamednia)"),
-    ("## 3b. Dehkordi et al., Table 2 (τ sweep behind a lead vehicle)\n", "Part 3b (Dehkordi Table 2)"),
 ]
 
 
@@ -580,10 +711,6 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for _, fn in PARTS:
         fn(report)
-    for heading, part in NOT_YET:
-        report.add(heading)
-        report.add("**Not run:** this study is not wired into the report yet.\n")
-        report.missing.append(part)
     elapsed = time.perf_counter() - t0
     cmd = "make validate" if not args.smoke else "python -m bench.validate --smoke"
     head = [

@@ -13,7 +13,8 @@ def test_smoke_report_is_written(tmp_path: Path) -> None:
     text = (tmp_path / "validation.md").read_text()
     assert text.startswith("# Validation report")
     assert "commit" in text and "Every number below comes from this run" in text
-    for heading in ("## 1. Wulf Ribelles", "## 3. Dehkordi", "## 4. Rocha", "## 5. All planners"):
+    for heading in ("## 1. Wulf Ribelles", "## 2. Hamednia", "## 3. Dehkordi", "## 3b. Dehkordi", "## 4. Rocha",
+                    "## 5. All planners"):
         assert heading in text
     if {"analytical", "dp"} <= set(sv.available_planners()):
         assert (tmp_path / "validation" / "eudc_speed.png").stat().st_size > 10_000
