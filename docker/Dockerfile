@@ -19,10 +19,18 @@ COPY app ./app
 COPY openapi ./openapi
 RUN pip install --no-deps --no-build-isolation . \
     && useradd --system --uid 10001 --home-dir /srv/ecoplan --shell /usr/sbin/nologin ecoplan \
-    && mkdir -p /var/lib/ecoplan \
-    && chown ecoplan /var/lib/ecoplan
+    && mkdir -p /var/lib/ecoplan /srv/ecoplan/.numba-cache \
+    && chown ecoplan /var/lib/ecoplan /srv/ecoplan/.numba-cache
 
 USER ecoplan
+
+# Numba compiles the evaluation, DP and closed-form kernels on first use (10-20 s); compile them
+# once here into a cache the non-root user can write, so no worker pays it on its first request.
+ENV NUMBA_CACHE_DIR=/srv/ecoplan/.numba-cache
+RUN python -c "import solvers as sv; c = sv.load_cycle('ece15'); \
+p = sv.PlanningProblem(sv.load_preset('compact-ev'), sv.route_from_cycle(c), \
+reference_time_s=tuple(c.time_s), reference_speed_mps=tuple(c.speed_mps)); \
+[sv.plan(p, n) for n in ('analytical', 'dp')]"
 
 ENV ECOPLAN_HOST=0.0.0.0 \
     ECOPLAN_PORT=8000 \
