@@ -547,8 +547,8 @@ def part_rocha(report: Report) -> None:
     base = plans[table_cases[0]].evaluation
     for (q_ax, q_e), plan in plans.items():
         ev, x = plan.evaluation, plan.solver.extras
-        if ev is None or base is None:
-            rows.append([f"{{{q_ax:g}, {q_e:g}}}", plan.status.value, "", "", "", "", ""])
+        if ev is None or base is None or not plan.success:
+            rows.append([f"{{{q_ax:g}, {q_e:g}}}", f"{plan.status.value}: {plan.detail}", "", "", "", "", ""])
             continue
         rows.append(
             [
@@ -602,7 +602,7 @@ def part_rocha(report: Report) -> None:
                 [q_e, q_d, plan.status.value]
                 + (
                     [ev.summary.energy_j / 3.6e6, ev.summary.mean_speed_mps * KMH, x.get("mad_lateral_offset_m")]
-                    if ev is not None
+                    if ev is not None and plan.success
                     else ["", "", ""]
                 )
             )
