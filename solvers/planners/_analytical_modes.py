@@ -229,11 +229,10 @@ def _build(
 
 
 @numba.njit(cache=True, nogil=True)
-def _distance_c(
+def _ends_c(
     j: float, sign0: float, signf: float, v0: float, vf: float, k: float, amax: float, dmax: float
-) -> float:  # pragma: no cover - compiled; mirrors _distance
-    if abs(j) < _J_FLOOR:
-        j = math.copysign(_J_FLOOR, j)
+) -> tuple[int, float, float, int, float, float]:  # pragma: no cover - compiled; mirrors _ends
+    """:func:`_ends`, compiled (the same operations, so the same bits)."""
     r0 = k + 2.0 * j * v0
     rf = k + 2.0 * j * vf
     a0u = sign0 * math.sqrt(r0) if r0 > 0.0 else 0.0
@@ -250,6 +249,16 @@ def _distance_c(
         post, v2, a2 = -1, (dmax * dmax - k) / (2.0 * j), -dmax
     else:
         post, v2, a2 = 0, vf, afu
+    return pre, v1, a1, post, v2, a2
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance_c(
+    j: float, sign0: float, signf: float, v0: float, vf: float, k: float, amax: float, dmax: float
+) -> float:  # pragma: no cover - compiled; mirrors _distance
+    if abs(j) < _J_FLOOR:
+        j = math.copysign(_J_FLOOR, j)
+    pre, v1, a1, post, v2, a2 = _ends_c(j, sign0, signf, v0, vf, k, amax, dmax)
     tau = (a2 - a1) / j if a1 * a2 < 0.0 or a1 + a2 == 0.0 else 2.0 * (v2 - v1) / (a1 + a2)
     if tau <= 0.0:
         return (vf * vf - v0 * v0) / (2.0 * amax) if vf >= v0 else (v0 * v0 - vf * vf) / (2.0 * dmax)
@@ -395,22 +404,7 @@ def _build_c(
     if abs(j) < _J_FLOOR:
         j = math.copysign(_J_FLOOR, j)
     has_cs = cs_s >= 0.0
-    r0 = k + 2.0 * j * v0
-    rf = k + 2.0 * j * vf
-    a0u = sign0 * math.sqrt(r0) if r0 > 0.0 else 0.0
-    afu = signf * math.sqrt(rf) if rf > 0.0 else 0.0
-    if a0u > amax:
-        pre, v1, a1 = 1, (amax * amax - k) / (2.0 * j), amax
-    elif a0u < -dmax:
-        pre, v1, a1 = -1, (dmax * dmax - k) / (2.0 * j), -dmax
-    else:
-        pre, v1, a1 = 0, v0, a0u
-    if afu > amax:
-        post, v2, a2 = 1, (amax * amax - k) / (2.0 * j), amax
-    elif afu < -dmax:
-        post, v2, a2 = -1, (dmax * dmax - k) / (2.0 * j), -dmax
-    else:
-        post, v2, a2 = 0, vf, afu
+    pre, v1, a1, post, v2, a2 = _ends_c(j, sign0, signf, v0, vf, k, amax, dmax)
     tau = 0.0
     if not has_cs:
         tau = (a2 - a1) / j if a1 * a2 < 0.0 or a1 + a2 == 0.0 else 2.0 * (v2 - v1) / (a1 + a2)
