@@ -372,6 +372,30 @@ def _braking_problem(vehicle: sv.Vehicle, v0_kmh: float, distance_m: float) -> s
     return sv.PlanningProblem(vehicle, route, sv.Preferences(max_decel_mps2=4.0, time_weight_w=0.0))
 
 
+# Dehkordi Fig. 8 DP grid: dv = 0.02 m/s as in Wulf et al.; near the shortest braking distance the
+# band between "stop in time" and "brake at most 4 m/s^2" is narrower than a few grid steps and the
+# grid's rounding closes it, so such points are re-solved on finer speed grids down to this step.
+_FIG8_DV_MPS = 0.02
+_FIG8_DV_FINEST_MPS = 0.0025
+
+
+def _dp_fine_enough(prob: sv.PlanningProblem, ds_m: float, refined: list[str]) -> sv.Evaluation:
+    """DP on the Fig. 8 grid, halving dv while the grid alone (constraint ``speed_grid``) blocks it."""
+    dv = _FIG8_DV_MPS
+    while True:
+        try:
+            ev = sv.plan(prob, "dp", {"ds_m": ds_m, "dv_mps": dv}).evaluation
+        except sv.InfeasibleRouteError as err:
+            if err.constraint != "speed_grid" or dv / 2 < _FIG8_DV_FINEST_MPS:
+                raise
+            dv /= 2
+            continue
+        if dv < _FIG8_DV_MPS:
+            refined.append(f"{prob.route.length_m:.1f} m from {prob.v0 * 3.6:.0f} km/h: dv = {dv:g} m/s")
+        assert ev is not None
+        return ev
+
+
 def part_dehkordi(report: Report) -> None:
     report.add("## 3. Dehkordi et al., Figs. 8–9: regenerative energy against braking distance; coasting\n")
     if not _need(report, "Part 3 (Dehkordi Figs. 8-9)", ["analytical", "dp"]):
@@ -385,6 +409,7 @@ def part_dehkordi(report: Report) -> None:
     speeds = (30.0, 70.0) if report.smoke else (30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 100.0)
     rows: list[list[Any]] = []
     failures: list[str] = []
+    refined: list[str] = []
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for v_kmh in speeds:
         v0 = v_kmh / KMH
@@ -396,7 +421,7 @@ def part_dehkordi(report: Report) -> None:
             ea = ed = None
             try:
                 ea = sv.plan(prob, "analytical", {"braking": "dehkordi"}).evaluation
-                ed = sv.plan(prob, "dp", {"ds_m": max(0.5, d / 200), "dv_mps": 0.02}).evaluation
+                ed = _dp_fine_enough(prob, max(0.5, d / 200), refined)
             except sv.EcoplanError as err:
                 failures.append(f"{v_kmh:.0f} km/h over {d:.1f} m: {err}")
             if ea is None or ed is None:
@@ -461,6 +486,11 @@ def part_dehkordi(report: Report) -> None:
             rows,
         )
     )
+    if refined:
+        report.add(
+            "DP points solved on a finer speed grid (the 0.02 m/s grid's rounding closes the narrow feasible "
+            "band near the shortest distance):\n\n" + "\n".join(f"- {r}" for r in refined) + "\n"
+        )
     if failures:
         report.add("Points without a plan (left out of the curves):\n\n" + "\n".join(f"- {f}" for f in failures) + "\n")
     report.add("![Fig. 8](validation/dehkordi_fig8.png)\n")
