@@ -74,6 +74,9 @@ _REACH_SHARE = 0.995
 # After tuning on the closed-form trip time, the evaluated (sampled) trip time is checked; a
 # second pass corrects the target when they differ by more than this share of the tolerance.
 _RETUNE_SHARE = 0.5
+# Corrections of that kind at most; Dehkordi braking (time-blind, psi = 0) moves the sampled time
+# furthest from the closed form's, and takes up to about four.
+_RETUNE_ROUNDS = 6
 # The least acceleration (m/s^2) the motors must have in hand at a speed the planner cruises at.
 _MIN_MOTOR_ACCEL_MPS2 = 0.05
 _FASTEST_BETA_W = 1e9  # the top of tune_time_weight's bracket: the minimum-time limit
@@ -561,20 +564,30 @@ def _arcs_from_solutions(
 def apply_dehkordi_braking(
     problem: PlanningProblem, cycle: EcoCycle, model: SimplifiedModel, s: FloatArray, v: FloatArray
 ) -> tuple[FloatArray, FloatArray, list[dict[str, Any]]]:
-    """Replace each deceleration that follows a CS arc by Dehkordi et al.'s braking over the
-    same distance (from the CS end to the leg end); returns the new nodes and a report."""
+    """Replace each deceleration that follows a CS arc, and each leg that is one deceleration
+    from start to end, by Dehkordi et al.'s braking over the same distance (from the CS end, or
+    the leg start, to the leg end); returns the new nodes and a report."""
     route, pref = problem.route, problem.preferences
     pieces_s: list[FloatArray] = []
     pieces_v: list[FloatArray] = []
     report: list[dict[str, Any]] = []
     cursor = 0
-    for leg, sol, cap, vf in zip(cycle.legs, cycle.solutions, cycle.cap_mps, cycle.boundary_speed_mps[1:], strict=True):
+    boundary = cycle.boundary_speed_mps
+    for k, (leg, sol, cap) in enumerate(zip(cycle.legs, cycle.solutions, cycle.cap_mps, strict=True)):
+        v_start, vf = boundary[k], boundary[k + 1]
         last_cs = max((i for i, arc in enumerate(sol.arcs) if arc[0] == "CS"), default=-1)
-        if last_cs < 0 or last_cs == len(sol.arcs) - 1 or vf >= cap - 1e-9:
-            continue
-        lengths = [vs * d + 0.5 * a * d * d + j * d * d * d / 6.0 for _, d, vs, a, j in sol.arcs]
-        f = leg.length_m / sum(lengths)
-        entry = leg.start_m + f * sum(lengths[: last_cs + 1])
+        if last_cs >= 0:
+            if last_cs == len(sol.arcs) - 1 or vf >= cap - 1e-9:
+                continue
+            lengths = [vs * d + 0.5 * a * d * d + j * d * d * d / 6.0 for _, d, vs, a, j in sol.arcs]
+            f = leg.length_m / sum(lengths)
+            entry = leg.start_m + f * sum(lengths[: last_cs + 1])
+        else:
+            # No cruise: only a leg that slows down all the way is a braking manoeuvre of its own.
+            inside = (s >= leg.start_m - 1e-9) & (s <= leg.end_m + 1e-9)
+            if vf >= v_start - 1e-9 or np.any(np.diff(v[inside]) > 1e-9):
+                continue
+            entry, cap = leg.start_m, v_start
         distance = leg.end_m - entry
         if distance <= 1e-6:
             continue
@@ -690,7 +703,7 @@ def plan(
             # Eq. (21b) at the mean speed the target implies: a bracket around the answer.
             moving_s = target - route.initial_dwell_s - sum(leg.dwell_s for leg in legs)
             beta_guess = max(time_weight_from_mean_speed_w(veh, route.length_m / max(moving_s, 1.0)), 10.0)
-            for _ in range(3):  # tune on the closed-form time, then correct for the sampling
+            for _ in range(_RETUNE_ROUNDS):  # tune on the closed-form time, then correct for the sampling
                 try:
                     tuned = tune_time_weight(
                         lambda beta: ((c := solve(beta)).trip_time_s, c), goal,

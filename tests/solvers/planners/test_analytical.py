@@ -498,6 +498,25 @@ def test_coasting_removes_the_low_speed_cruise(compact_ev: Vehicle) -> None:
     assert dec.recovered_j(compact_ev) < plain.recovered_j(compact_ev)  # Fig. 9: a little less energy
 
 
+def test_planner_brakes_a_pure_deceleration_leg_as_dehkordi(compact_ev: Vehicle) -> None:
+    """100 -> 0 km/h over 187 m, nothing else: the leg has no cruise, yet ``braking: dehkordi``
+    must plan it with Algorithm 1 (the closed form recovers only ~85 % of DP's regen here, where
+    regeneration is power-limited) and recover about what DP recovers."""
+    v0, dist = 100 * KMH, 187.0
+    route = Route.from_segments([Segment(dist, v0)], initial_speed_mps=v0)
+    problem = PlanningProblem(compact_ev, route, Preferences(time_weight_w=0.0, max_decel_mps2=4.0))
+    result = plan(problem, "analytical", {"braking": "dehkordi"})
+    assert result.evaluation is not None and result.evaluation.feasible
+    decs = result.solver.extras["decelerations"]
+    assert [d["kind"] for d in decs] == ["blended"] and decs[0]["start_m"] == pytest.approx(0.0)
+    closed = plan(problem, "analytical", {"braking": "closed_form"}).evaluation
+    dp = plan(problem, "dp", {"ds_m": 1.0, "dv_mps": 0.02}).evaluation
+    assert closed is not None and dp is not None
+    regen = result.evaluation.summary.regen_j
+    assert regen >= REGEN_SHARE_OF_DP * dp.summary.regen_j
+    assert regen > 1.05 * closed.summary.regen_j
+
+
 def test_planner_with_dehkordi_braking(compact_ev: Vehicle) -> None:
     problem = _cycle_problem(compact_ev, "nedc")
     result = plan(problem, "analytical", {"braking": "dehkordi"})
