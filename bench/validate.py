@@ -372,28 +372,16 @@ def _braking_problem(vehicle: sv.Vehicle, v0_kmh: float, distance_m: float) -> s
     return sv.PlanningProblem(vehicle, route, sv.Preferences(max_decel_mps2=4.0, time_weight_w=0.0))
 
 
-# Dehkordi Fig. 8 DP grid: dv = 0.02 m/s as in Wulf et al.; near the shortest braking distance the
-# band between "stop in time" and "brake at most 4 m/s^2" is narrower than a few grid steps and the
-# grid's rounding closes it, so such points are re-solved on finer speed grids down to this step.
-_FIG8_DV_MPS = 0.02
-_FIG8_DV_FINEST_MPS = 0.0025
-
-
 def _dp_fine_enough(prob: sv.PlanningProblem, ds_m: float, refined: list[str]) -> sv.Evaluation:
-    """DP on the Fig. 8 grid, halving dv while the grid alone (constraint ``speed_grid``) blocks it."""
-    dv = _FIG8_DV_MPS
-    while True:
-        try:
-            ev = sv.plan(prob, "dp", {"ds_m": ds_m, "dv_mps": dv}).evaluation
-        except sv.InfeasibleRouteError as err:
-            if err.constraint != "speed_grid" or dv / 2 < _FIG8_DV_FINEST_MPS:
-                raise
-            dv /= 2
-            continue
-        if dv < _FIG8_DV_MPS:
-            refined.append(f"{prob.route.length_m:.1f} m from {prob.v0 * 3.6:.0f} km/h: dv = {dv:g} m/s")
-        assert ev is not None
-        return ev
+    """DP on the Fig. 8 grid (dv = 0.02 m/s, as Wulf et al.). Near the shortest braking distance the
+    band between "stop in time" and "brake at most 4 m/s^2" is narrower than a few grid steps; the
+    planner then halves dv itself (option ``refine_speed_grid``) and says so: those are listed."""
+    res = sv.plan(prob, "dp", {"ds_m": ds_m, "dv_mps": 0.02})
+    if any("finer speed grid" in w for w in res.warnings):
+        refined.append(f"{prob.route.length_m:.1f} m from {prob.v0 * 3.6:.0f} km/h: dv = "
+                       f"{res.solver.extras['grid']['dv_mps']:g} m/s")
+    assert res.evaluation is not None
+    return res.evaluation
 
 
 def part_dehkordi(report: Report) -> None:

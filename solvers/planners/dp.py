@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -80,6 +80,12 @@ class DPOptions:
         default=1024.0,
         metadata={"description": "Refuse grids whose transition tables and policy would need more than this (MB)."},
     )
+    refine_speed_grid: int = field(
+        default=3,
+        metadata={"description": "When the speed grid alone leaves no path (a band of feasible speeds narrower "
+                  "than a few grid steps, e.g. a stop close to the shortest braking distance), halve dv_mps and "
+                  "solve again, at most this many times (a warning names the step used); 0 reports the dead end."},
+    )
 
     def __post_init__(self) -> None:
         checks = (
@@ -93,6 +99,9 @@ class DPOptions:
         w = self.accel_weight
         if not (isinstance(w, int | float) and math.isfinite(w) and w >= 0):
             raise ProblemError(f"must be >= 0 J s^3/m^2; got {self.accel_weight!r}", ("accel_weight",))
+        r = self.refine_speed_grid
+        if isinstance(r, bool) or not (isinstance(r, int) and 0 <= r <= 6):
+            raise ProblemError(f"must be an integer in [0, 6]; got {r!r}", ("refine_speed_grid",))
 
 
 class _CancelledError(Exception):
@@ -363,8 +372,37 @@ def plan(
     stages done, ``cancel`` is polled between chunks of stages."""
     opts = parse_options(DPOptions, options, NAME)
     t_start = time.perf_counter()
+    notes: list[str] = []
+    first = opts
+    dead_end: InfeasibleRouteError | None = None
+    while True:
+        try:
+            return _plan_on_grid(problem, opts, progress, cancel, t_start, notes)
+        except InfeasibleRouteError as err:
+            finer = opts.dv_mps / 2
+            refinements = round(math.log2(first.dv_mps / opts.dv_mps))
+            if err.constraint != "speed_grid" or refinements >= first.refine_speed_grid or finer < 1e-3:
+                raise
+            dead_end = dead_end or err
+            opts = replace(opts, dv_mps=finer)
+            notes[:] = [f"dv_mps={first.dv_mps:g} left no path ({dead_end}); solved on a finer speed grid, "
+                        f"dv_mps={finer:g}"]
+        except ProblemError:
+            if dead_end is not None:  # the finer grid does not fit in memory: the dead end is the answer
+                raise dead_end from None
+            raise
+
+
+def _plan_on_grid(
+    problem: PlanningProblem,
+    opts: DPOptions,
+    progress: ProgressCallback | None,
+    cancel: CancelCheck | None,
+    t_start: float,
+    notes: list[str],
+) -> Plan:
     pref = problem.preferences
-    warnings: list[str] = []
+    warnings: list[str] = list(notes)
     if pref.max_jerk_mps3 is not None or pref.jerk_weight > 0:
         warnings.append("the dp planner's state is the speed only: max_jerk_mps3 and jerk_weight are not honoured")
     solves = 0

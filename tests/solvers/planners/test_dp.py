@@ -275,6 +275,29 @@ def test_torque_envelope_dead_end(compact_ev: Vehicle) -> None:
     assert res.status is Status.OPTIMAL and res.evaluation is not None and res.evaluation.trace_misses == ()
 
 
+def test_narrow_band_refines_the_speed_grid(compact_ev: Vehicle) -> None:
+    """60 -> 0 km/h in 1.02x the shortest distance at 4 m/s^2: the feasible band of speeds is
+    narrower than a few 0.02 m/s steps and the grid's rounding closes it. With refinement off
+    that is a dead end naming the speed grid; by default the DP halves dv until it plans, says so,
+    and the plan keeps the deceleration limit."""
+    v0 = 60 * KMH
+    dist = 1.02 * v0**2 / (2 * 4.0)
+    route = Route.from_segments([Segment(dist, v0)], initial_speed_mps=v0)
+    problem = PlanningProblem(compact_ev, route, Preferences(time_weight_w=0.0, max_decel_mps2=4.0))
+    opts = {"ds_m": 0.5, "dv_mps": 0.02}
+    with pytest.raises(InfeasibleRouteError) as err:
+        dp.plan(problem, {**opts, "refine_speed_grid": 0})
+    assert err.value.constraint == "speed_grid" and err.value.loc == ("options", "dv_mps")
+    res = dp.plan(problem, opts)
+    assert res.status is Status.OPTIMAL and res.evaluation is not None and res.evaluation.feasible
+    used = res.solver.extras["grid"]["dv_mps"]
+    assert used < 0.02 and math.log2(0.02 / used) == pytest.approx(round(math.log2(0.02 / used)))
+    assert any(f"dv_mps={used:g}" in w for w in res.warnings)
+    assert res.evaluation.summary.max_decel_mps2 <= 4.0 + 1e-9
+    with pytest.raises(ProblemError, match="integer"):
+        dp.plan(problem, {**opts, "refine_speed_grid": 1.5})
+
+
 def test_final_speed_out_of_reach(compact_ev: Vehicle) -> None:
     route = Route.from_segments([Segment(50.0, 90 * KMH)], final_speed_mps=20.0)
     with pytest.raises(InfeasibleRouteError) as err:
