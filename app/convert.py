@@ -8,6 +8,7 @@ beyond unit conversion, resampling for output and the geodesy of GeoJSON routes 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -75,10 +76,16 @@ def _too_large(what: str, n: int, limit: int, loc: Sequence[str | int]) -> ApiPr
     )
 
 
+@functools.lru_cache(maxsize=64)
+def _preset(preset_id: str) -> Vehicle:
+    # Presets are immutable (frozen dataclasses) and building one from its spec costs ~1 ms a plan.
+    return load_preset(preset_id)
+
+
 def vehicle_from_ref(ref: str | VehicleSpec) -> Vehicle:
     """A preset id or an inline vehicle to a :class:`Vehicle` (errors located under ``vehicle``)."""
     if isinstance(ref, str):
-        return load_preset(ref)
+        return _preset(ref)
     try:
         return vehicle_from_spec(ref.model_dump(exclude_none=True))
     except ProblemError as err:

@@ -16,25 +16,29 @@ from app.store.jobs import JobStore
 
 __all__ = ["JobManagerDep", "JobStoreDep", "SettingsDep", "TenantDep", "WorkerPoolDep"]
 
+# Every dependency is ``async def`` although none awaits: FastAPI runs a plain ``def`` dependency
+# in a worker thread, a hand-off (and GIL switch) per dependency per request that cost more CPU than
+# the dependency itself.
+
 OPEN_TENANT = "public"
 
 
-def get_settings_dep(request: Request) -> Settings:
+async def get_settings_dep(request: Request) -> Settings:
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_store(request: Request) -> JobStore:
+async def get_store(request: Request) -> JobStore:
     store: JobStore = request.app.state.store
     return store
 
 
-def get_pool(request: Request) -> Executor:
+async def get_pool(request: Request) -> Executor:
     pool: Executor = request.app.state.executor
     return pool
 
 
-def get_manager(request: Request) -> JobManager:
+async def get_manager(request: Request) -> JobManager:
     manager: JobManager = request.app.state.manager
     return manager
 
@@ -42,7 +46,7 @@ def get_manager(request: Request) -> JobManager:
 _bearer = HTTPBearer(auto_error=False, description="An API key, when the service has keys configured.")
 
 
-def get_tenant(request: Request, _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> str:
+async def get_tenant(request: Request, _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> str:
     """The tenant of the request's API key (``Authorization: Bearer <key>``); open service: ``public``."""
     keys: dict[str, str] = request.app.state.api_keys
     if not keys:

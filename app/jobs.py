@@ -21,7 +21,7 @@ from typing import Any
 
 from app.metrics import Metrics
 from app.pool import Executor, QueueFullError, TaskFailedError
-from app.pool.tasks import ENCODED, decode
+from app.pool.tasks import ENCODED, decode, encode
 from app.problems import ApiProblem, problem
 from app.settings import Settings
 from app.store.jobs import JobStore
@@ -49,6 +49,10 @@ class JobManager:
         self.metrics = metrics
         self._progress: dict[str, float] = {}
         self._started: dict[str, float] = {}
+        self._sync: set[str] = set()  # ids of the synchronous tasks in flight
+        self.owner = settings.resolved_instance_id
+        self._owned: dict[str, list[str]] = {}  # job id -> its task ids, for the jobs this server runs
+        self._leases: asyncio.Task[None] | None = None
         self._runners: set[asyncio.Task[None]] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._janitor: asyncio.Task[None] | None = None
@@ -56,23 +60,69 @@ class JobManager:
     # --- lifecycle ----------------------------------------------------------------------------
 
     async def start(self) -> int:
-        """Resume unfinished jobs (oldest first) and start the retention janitor; returns how many resumed."""
+        """Resume unfinished jobs (oldest first) and start the retention janitor and the lease
+        keeper; returns how many jobs were resumed.
+
+        Resumed are this server's own jobs (its previous life: same instance id) and jobs whose
+        lease has lapsed or that have none; each is claimed atomically, so of several servers
+        starting at once, each job goes to exactly one.
+        """
         self._loop = asyncio.get_running_loop()
         self.store.purge_finished(older_than_s=self.settings.retention_s)
-        rows = self.store.unfinished()
-        for row in rows:
-            self.store.update(job_id=row.id, status="queued", progress=0.0)
-            log.info("resuming job %s (was %s)", row.id, row.status)
-            self._launch(row)
+        resumed = sum(self._take(row, own=True) for row in self.store.claimable(own=self.owner))
         self._janitor = asyncio.create_task(self._retention_loop())
-        return len(rows)
+        self._leases = asyncio.create_task(self._lease_loop())
+        return resumed
 
     async def stop(self) -> None:
-        for t in [*self._runners, *([self._janitor] if self._janitor else [])]:
+        for t in [*self._runners, *(x for x in (self._janitor, self._leases) if x is not None)]:
             t.cancel()
         for t in list(self._runners):
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
+        # An orderly stop hands the unfinished jobs over at once instead of after a lease.
+        with contextlib.suppress(Exception):
+            self.store.release_leases(owner=self.owner)
+
+    def _take(self, row: JobRow, *, own: bool) -> bool:
+        """Claim an unfinished job for this server and queue it; False if another server was first."""
+        if row.id in self._owned:
+            return False  # running here already (its lease lapsed only because a renewal was late)
+        if not self.store.claim(job_id=row.id, owner=self.owner, lease_s=self.settings.job_lease_s, own=own):
+            return False
+        log.info("resuming job %s (was %s, owner %s)", row.id, row.status, row.owner)
+        self._launch(row)
+        return True
+
+    async def _lease_loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.settings.job_lease_s / 3)
+            try:
+                self.keep_leases()
+            except Exception:
+                log.exception("lease renewal failed")
+
+    def keep_leases(self) -> None:
+        """Renew the leases of the jobs running here, drop those lost, take over lapsed ones.
+
+        The live progress of single-plan jobs is stored too, for the other servers to show.
+        A job is lost when it finished elsewhere (cancelled through another server) or another
+        server took it over (this one could not renew in time): its tasks here are cancelled and
+        whatever they produce is not written (every write names this server as the owner).
+        """
+        self.store.renew_leases(owner=self.owner, lease_s=self.settings.job_lease_s)
+        if self._owned:
+            held = self.store.held(owner=self.owner, job_ids=list(self._owned))
+            for job_id in [j for j in self._owned if j not in held]:
+                log.warning("job %s is no longer this server's (%s); stopping its tasks", job_id, self.owner)
+                for tid in self._owned.pop(job_id, []):
+                    self.executor.cancel(tid)
+        # Progress lives in this process; stored each tick so that the other servers show it too.
+        for job_id in list(self._owned):
+            if job_id in self._progress:
+                self.store.update(job_id=job_id, owner=self.owner, progress=self._progress[job_id])
+        for row in self.store.claimable():
+            self._take(row, own=False)
 
     async def _retention_loop(self) -> None:
         while True:
@@ -113,6 +163,8 @@ class JobManager:
 
     def _on_start(self, task_id: str) -> None:
         self._started[task_id] = time.monotonic()
+        if task_id in self._sync:
+            return  # a synchronous task has no row (one is made, already running, only past the timeout)
         job_id = task_id.split("#", 1)[0]
         if self._loop is not None:
             self._loop.call_soon_threadsafe(self._mark_running, job_id)
@@ -121,7 +173,7 @@ class JobManager:
         try:
             row = self.store.get(job_id=job_id)
             if row is not None and row.status == "queued":
-                self.store.mark_running(job_id=job_id)
+                self.store.mark_running(job_id=job_id, owner=self.owner)
         except Exception:
             log.exception("could not mark job %s running", job_id)
 
@@ -164,16 +216,24 @@ class JobManager:
         (simulate, compare), a timeout cancels the task instead.
         """
         task_id = str(uuid.uuid4())
-        fut = self._submit(kind, request_json, task_id, force=False, encode=True)
+        self._sync.add(task_id)
+        try:
+            fut = self._submit(kind, request_json, task_id, force=False, encode=True)
+        except BaseException:
+            self._sync.discard(task_id)
+            raise
         wrapped = asyncio.wrap_future(fut)
         try:
             result = await asyncio.wait_for(asyncio.shield(wrapped), timeout=self.settings.sync_timeout_s)
         except TimeoutError:
+            self._sync.discard(task_id)
             if not keep_as_job:
                 self.executor.cancel(task_id)
                 raise ApiProblem.of("sync-timeout", f"not done within {self.settings.sync_timeout_s:g} s") from None
             row, _ = self.store.create(tenant=tenant, kind="plan", planner=planner, request=request_json,
-                                       request_hash=request_hash(request_json), status="running", job_id=task_id)
+                                       request_hash=request_hash(request_json), status="running", job_id=task_id,
+                                       owner=self.owner, lease_s=self.settings.job_lease_s)
+            self._owned[task_id] = [task_id]
             self._track(self._settle_plan(task_id, planner, wrapped))
             raise ApiProblem.of(
                 "sync-timeout",
@@ -183,15 +243,18 @@ class JobManager:
                 job_id=row.id, job_url=f"/v1/jobs/{row.id}",
             ) from None
         except TaskFailedError as exc:
+            self._sync.discard(task_id)
             self._observe(task_id, planner, "failed")
             raise ApiProblem(exc.problem) from None
         except asyncio.CancelledError:
             # The client went away: nothing will read this result.
+            self._sync.discard(task_id)
             self.executor.cancel(task_id)
             raise
+        self._sync.discard(task_id)
         self._observe(task_id, planner, "succeeded")
         data = result.get(ENCODED)
-        return data if isinstance(data, bytes) else json.dumps(decode(result)).encode()
+        return data if isinstance(data, bytes) else encode(decode(result))
 
     # --- jobs ---------------------------------------------------------------------------------
 
@@ -212,7 +275,7 @@ class JobManager:
         items = [{"index": i, "status": "queued", "error": None} for i in range(n)] if batch else None
         row, created = self.store.create(tenant=tenant, kind="batch" if batch else "plan", planner=planner,
                                          request=body, request_hash=digest, idempotency_key=idempotency_key,
-                                         items=items)
+                                         items=items, owner=self.owner, lease_s=self.settings.job_lease_s)
         if not created:
             return self._same_body(row, digest), False
         self._launch(row)
@@ -235,9 +298,12 @@ class JobManager:
 
     def _launch(self, row: JobRow) -> None:
         if row.kind == "batch":
+            n = len(row.request["requests"])
+            self._owned[row.id] = [f"{row.id}#{i}" for i in range(n)]
             futs = [self._submit("plan", r, f"{row.id}#{i}", force=True) for i, r in enumerate(row.request["requests"])]
             self._track(self._settle_batch(row.id, row.planner, [asyncio.wrap_future(f) for f in futs]))
         else:
+            self._owned[row.id] = [row.id]
             fut = self._submit("plan", row.request, row.id, force=True)
             self._track(self._settle_plan(row.id, row.planner, asyncio.wrap_future(fut)))
 
@@ -247,10 +313,13 @@ class JobManager:
         except TaskFailedError as exc:
             self._observe(job_id, planner, "failed")
             cancelled = exc.problem.get("type", "").endswith("planner-cancelled")
-            self.store.finish(job_id=job_id, status="cancelled" if cancelled else "failed", error=exc.problem)
+            self.store.finish(job_id=job_id, status="cancelled" if cancelled else "failed", error=exc.problem,
+                              owner=self.owner)
+            self._owned.pop(job_id, None)
             return
         self._observe(job_id, planner, "succeeded")
-        self.store.finish(job_id=job_id, status="succeeded", result=result)
+        self.store.finish(job_id=job_id, status="succeeded", result=result, owner=self.owner)
+        self._owned.pop(job_id, None)
 
     async def _settle_batch(self, job_id: str, planner: str | None, futs: list[asyncio.Future[dict[str, Any]]]) -> None:
         results: list[dict[str, Any] | None] = [None] * len(futs)
@@ -271,13 +340,14 @@ class JobManager:
             for i, it in enumerate(items):
                 if it["status"] == "queued" and f"{job_id}#{i}" in self._started:
                     it["status"] = "running"
-            self.store.update(job_id=job_id, items=items,
+            self.store.update(job_id=job_id, items=items, owner=self.owner,
                               progress=sum(1 for it in items if it["status"] in ("succeeded", "failed")) / len(items))
         if all(it["status"] == "failed" for it in items):
-            self.store.finish(job_id=job_id, status="failed", items=items, result=results,
+            self.store.finish(job_id=job_id, status="failed", items=items, result=results, owner=self.owner,
                               error=problem("planner-failed", "every request of the batch failed; see items"))
         else:
-            self.store.finish(job_id=job_id, status="succeeded", items=items, result=results)
+            self.store.finish(job_id=job_id, status="succeeded", items=items, result=results, owner=self.owner)
+        self._owned.pop(job_id, None)
 
     def cancel(self, row: JobRow) -> JobRow:
         """Cancel a queued or running job (a finished one is left as it is)."""

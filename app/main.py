@@ -173,6 +173,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "problems (`application/problem#json`). See docs/service.md.".replace("#", "+"),
         lifespan=lifespan,
         generate_unique_id_function=_operation_id,
+        # FastAPI's own OpenTelemetry layer: off (logs and Prometheus metrics are ours, above); it
+        # otherwise checks the providers and wraps every request and route in middleware.
+        telemetry={"tracing": False, "metrics": False, "logs": False, "operation_spans": False},
     )
     app.state.settings = settings
     app.state.metrics = metrics

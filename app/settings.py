@@ -7,6 +7,7 @@ environment: what a planner needs arrives as arguments.
 from __future__ import annotations
 
 import os
+import socket
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -72,6 +73,16 @@ class Settings(BaseSettings):
     cancel_grace_s: float = Field(
         2.0, gt=0, le=600, description="After a cancel, a planner that has not stopped by then is killed."
     )
+    instance_id: str | None = Field(
+        None, min_length=1, max_length=64,
+        description="This server's name in the job table (lease owner); unique among servers sharing a database. "
+        "Default `<hostname>:<port>`. On start-up a server takes back its own unfinished jobs at once.",
+    )
+    job_lease_s: float = Field(
+        30.0, gt=0, le=3600,
+        description="A server renews the lease of the jobs it runs every third of this; another server takes over "
+        "a job whose lease has lapsed this long.",
+    )
     retention_s: float = Field(
         7 * 86_400.0, gt=0, description="Finished jobs older than this are deleted (checked hourly)."
     )
@@ -133,6 +144,11 @@ class Settings(BaseSettings):
                 url = "postgresql+psycopg://" + url[len("postgresql://") :]
             return url
         return f"sqlite:///{(self.data_dir / 'ecoplan.db').resolve()}"
+
+    @property
+    def resolved_instance_id(self) -> str:
+        """``instance_id``, or ``<hostname>:<port>`` (a restarted server on the same port is the same owner)."""
+        return self.instance_id or f"{socket.gethostname()}:{self.port}"[:64]
 
     @property
     def dask_address(self) -> str | None:

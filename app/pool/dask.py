@@ -19,10 +19,12 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from app.pool import ProgressHook, QueueFullError, StartHook, TaskFailedError
 from app.problems import problem
 
-__all__ = ["DaskExecutor"]
+__all__ = ["DaskExecutor", "WarmUpPlugin"]
 
 log = logging.getLogger("ecoplan.dask")
 TOPIC = "ecoplan-progress"
@@ -34,10 +36,27 @@ def _cancel_event_name(task_id: str) -> str:
     return f"ecoplan-cancel-{task_id}"
 
 
-def _warm_up() -> bool:
-    import app.pool.tasks  # noqa: F401 - the import is the point
+def _warm() -> None:
+    # The import is the point: the numerics, and a tiny task of each kind (Numba kernels loaded).
+    import app.pool.preload  # noqa: F401
 
-    return True
+
+class WarmUpPlugin(WorkerPlugin):
+    """Warms every worker up when it joins: those there at registration and every one that starts
+    later, a worker the nanny restarts after a crash or a time-limit kill included.
+
+    The worker awaits ``setup`` before it takes tasks, so the first task finds the numerics imported
+    and compiled; the import runs in a thread so that the worker's event loop keeps answering.
+    """
+
+    name = "ecoplan-warm-up"
+
+    async def setup(self, worker: Any) -> None:
+        import asyncio
+
+        t0 = time.perf_counter()
+        await asyncio.to_thread(_warm)
+        log.info("Dask worker %s warmed up in %.1f s", getattr(worker, "address", "?"), time.perf_counter() - t0)
 
 
 def run_on_worker(kind: str, payload: dict[str, Any], task_id: str) -> tuple[bool, dict[str, Any]]:
@@ -46,7 +65,9 @@ def run_on_worker(kind: str, payload: dict[str, Any], task_id: str) -> tuple[boo
 
     from app.pool.tasks import run_task_safely
 
+    _warm()  # normally done by the plugin; a worker without it warms up here, before the clock starts
     worker = get_worker()
+    # The time limit runs from this event: it measures the planner, not imports or compilation.
     worker.log_event(TOPIC, {"task_id": task_id, "event": "start"})
     flag = Event(_cancel_event_name(task_id))  # type: ignore[no-untyped-call]
     last = {"progress": 0.0, "cancel": 0.0, "cancelled": 0.0}
@@ -103,8 +124,9 @@ class DaskExecutor:
         self.client = Client(self.address, timeout=30, set_as_default=False)  # type: ignore[no-untyped-call]
         self.client.subscribe_topic(TOPIC, self._on_event)
         try:
-            # Import the numerics on every worker now, so the first plan's time limit is not spent on imports.
-            self.client.run(_warm_up)
+            # Every worker, present and future (restarted), imports and compiles the numerics before
+            # its first task (registering waits for the workers there now).
+            self.client.register_plugin(WarmUpPlugin(), name=WarmUpPlugin.name)
         except Exception:  # a worker that cannot warm up fails its first task visibly instead
             log.warning("warming up the Dask workers failed", exc_info=True)
         self._watchdog = threading.Thread(target=self._watch, name="ecoplan-dask-watchdog", daemon=True)

@@ -44,11 +44,13 @@ def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
         if msg[0] == "stop":
             return
         _, seq, kind, payload = msg
-        last = [0.0]
+        # The first report goes out PROGRESS_MIN_INTERVAL_S after the start, and none at 1.0 (the
+        # outcome says it): a short task sends no progress at all, one message less per plan.
+        last = [time.monotonic()]
 
         def progress(fraction: float, seq: int = seq, last: list[float] = last) -> None:
             now = time.monotonic()
-            if now - last[0] >= PROGRESS_MIN_INTERVAL_S or fraction >= 1.0:
+            if now - last[0] >= PROGRESS_MIN_INTERVAL_S and fraction < 1.0:
                 last[0] = now
                 conn.send(("progress", seq, float(min(max(fraction, 0.0), 1.0))))
 
@@ -104,8 +106,9 @@ class LocalPool:
         self.cancel_grace_s = cancel_grace_s
         self._ctx: Any = mp.get_context(start_method)
         if start_method == "forkserver":
-            # Workers fork from a server that has the numerics imported: a replacement starts in ms.
-            self._ctx.set_forkserver_preload(["app.pool.tasks"])
+            # Workers fork from a server that has the numerics imported and Numba's kernels loaded
+            # (app.pool.preload runs a tiny task of each kind): a replacement starts warm, in ms.
+            self._ctx.set_forkserver_preload(["app.pool.preload"])
         self._lock = threading.Lock()
         self._queue: deque[_Task] = deque()
         self._by_id: dict[str, _Task] = {}
@@ -176,9 +179,19 @@ class LocalPool:
             idle = sum(1 for w in self._workers if w.task is None)
             if not force and len(self._queue) - idle >= self.queue_size:
                 raise QueueFullError(self._retry_after())
-            self._queue.append(task)
             self._by_id[task_id] = task
-        self._wake()
+            # With nothing waiting and a worker idle, hand the task over here: the dispatcher thread
+            # (which watches every worker's pipe for the outcome) need not wake up just to pass it on.
+            worker = None if self._queue or self._stop.is_set() else next(
+                (w for w in self._workers if w.task is None and w.ready), None)
+            if worker is None:
+                # No wake-up: every worker is busy or starting, and the dispatcher assigns queued work
+                # whenever one reports (an outcome, "ready" or its death), all on pipes it watches.
+                self._queue.append(task)
+            else:
+                self._hand_over(worker, task)
+        if worker is not None and on_start is not None:
+            on_start(task_id)
         return fut
 
     def cancel(self, task_id: str) -> bool:
@@ -245,6 +258,7 @@ class LocalPool:
         for i, w in enumerate(list(self._workers)):
             t = w.task
             if not w.process.is_alive():
+                self._retire(w)
                 self._drain(w)  # a result sent just before exiting still counts
                 code = w.process.exitcode
                 if w.task is not None:
@@ -305,7 +319,13 @@ class LocalPool:
         else:
             t.future.set_result(outcome)
 
+    def _retire(self, w: _Worker) -> None:
+        # From now on ``submit`` hands nothing to this worker (it is about to be replaced).
+        with self._lock:
+            w.ready = False
+
     def _kill(self, w: _Worker) -> None:
+        self._retire(w)
         try:
             w.process.kill()
             w.process.join(timeout=2)
@@ -330,17 +350,23 @@ class LocalPool:
             with self._lock:
                 if not self._queue:
                     return
+                if w.task is not None or not w.ready:
+                    continue  # ``submit`` handed it a task since the check above
                 t = self._queue.popleft()
-                self._seq += 1
-                t.seq = self._seq
-                t.started_at = time.monotonic()
-                w.task = t
-            try:
-                w.conn.send(("run", t.seq, t.kind, t.payload))
-            except OSError:
-                continue  # the dead worker is found on the next step, which fails the task
+                self._hand_over(w, t)
             if t.on_start is not None:
                 t.on_start(t.task_id)
+
+    def _hand_over(self, w: _Worker, t: _Task) -> None:
+        """Start ``t`` on the idle worker ``w`` (called with the lock held, so sends never interleave)."""
+        assert w.task is None, "a worker runs one task at a time"
+        self._seq += 1
+        t.seq = self._seq
+        t.started_at = time.monotonic()
+        w.task = t
+        # A dead worker's OSError is left to the next dispatcher step, which fails the task.
+        with contextlib.suppress(OSError):
+            w.conn.send(("run", t.seq, t.kind, t.payload))
 
 
 def default_size() -> int:

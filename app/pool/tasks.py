@@ -12,6 +12,8 @@ import json
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import orjson
+
 from app.convert import Limits, evaluation_summary, plan_response, problem_from_request, simulate_response
 from app.problems import ApiProblem, _clean, problem, problem_from_exception
 from app.schemas.plan import CompareRequest, PlanRequest, SimulateRequest
@@ -19,15 +21,30 @@ from solvers import Plan, PlanningProblem, baseline
 from solvers import plan as solvers_plan
 from solvers.plan import CancelCheck, ProgressCallback
 
-__all__ = ["ENCODED", "KINDS", "decode", "run_task", "run_task_safely"]
+__all__ = ["ENCODED", "KINDS", "decode", "encode", "run_task", "run_task_safely"]
 
 ENCODED = "json"
+
+
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def encode(result: Any) -> bytes:
+    """Compact JSON bytes; NaN and inf become null (JSON has neither).
+
+    orjson (about 20x faster than ``json`` + :func:`app.problems._clean` on a plan) writes non-finite
+    floats as null by itself; anything it cannot serialise goes the slow, general way.
+    """
+    try:
+        return orjson.dumps(result, option=_ORJSON_OPTIONS)
+    except TypeError:  # orjson.JSONEncodeError: a type orjson does not know
+        return json.dumps(_clean(result), separators=(",", ":"), allow_nan=False).encode()
 
 
 def decode(result: dict[str, Any]) -> dict[str, Any]:
     """The result as a dict, whether or not the worker encoded it."""
     if set(result) == {ENCODED} and isinstance(result[ENCODED], bytes):
-        out: dict[str, Any] = json.loads(result[ENCODED])
+        out: dict[str, Any] = orjson.loads(result[ENCODED])
         return out
     return result
 
@@ -126,11 +143,7 @@ def run_task_safely(
     try:
         result = run_task(kind, payload, progress, cancel)
         if payload.get("encode"):
-            try:
-                data = json.dumps(result, separators=(",", ":"), allow_nan=False)
-            except ValueError:  # a NaN or inf left somewhere: JSON has neither, send null
-                data = json.dumps(_clean(result), separators=(",", ":"), allow_nan=False)
-            return True, {ENCODED: data.encode()}
+            return True, {ENCODED: encode(result)}
         return True, result
     except MemoryError:
         return False, problem("planner-failed", "the planner ran out of memory")

@@ -8,16 +8,17 @@ from collections.abc import Sequence
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import Engine, delete, func, select, update
+from sqlalchemy import Engine, and_, delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
 from app.store.db import make_engine, migrate
 from app.store.models import JobRow
 
-__all__ = ["FINISHED", "JobStore", "decode_cursor", "encode_cursor"]
+__all__ = ["FINISHED", "UNFINISHED", "JobStore", "decode_cursor", "encode_cursor"]
 
 FINISHED = ("succeeded", "failed", "cancelled")
+UNFINISHED = ("queued", "running")
 
 
 def now_utc() -> datetime:
@@ -67,6 +68,7 @@ class JobStore:
             row.created_at = _aware(row.created_at)  # type: ignore[assignment]
             row.started_at = _aware(row.started_at)
             row.finished_at = _aware(row.finished_at)
+            row.lease_expires_at = _aware(row.lease_expires_at)
         return row
 
     def create(
@@ -81,13 +83,17 @@ class JobStore:
         status: str = "queued",
         job_id: str | None = None,
         items: list[dict[str, Any]] | None = None,
+        owner: str | None = None,
+        lease_s: float | None = None,
     ) -> tuple[JobRow, bool]:
-        """Insert a job; with an idempotency key already used by this tenant, return that job and False."""
+        """Insert a job (leased to ``owner`` for ``lease_s`` seconds when given); with an idempotency
+        key already used by this tenant, return that job and False."""
         now = now_utc()
         row = JobRow(
             id=job_id or str(uuid.uuid4()), tenant=tenant, kind=kind, planner=planner, status=status, progress=0.0,
             request=request, request_hash=request_hash, idempotency_key=idempotency_key, items=items, attempts=0,
             created_at=now, started_at=now if status == "running" else None,
+            owner=owner, lease_expires_at=now + timedelta(seconds=lease_s) if owner and lease_s else None,
         )
         with self._session() as s:
             try:
@@ -129,37 +135,103 @@ class JobStore:
     def unfinished(self) -> Sequence[JobRow]:
         """Queued and running jobs, oldest first (to resume after a restart)."""
         with self._session() as s:
-            q = select(JobRow).where(JobRow.status.in_(("queued", "running"))).order_by(JobRow.seq)
+            q = select(JobRow).where(JobRow.status.in_(UNFINISHED)).order_by(JobRow.seq)
             return [r for r in (self._fix(x) for x in s.scalars(q)) if r is not None]
 
-    def update(self, *, job_id: str, only_unfinished: bool = True, **values: Any) -> bool:
-        """Set columns; by default only while the job is not finished (a cancel is final)."""
+    def update(self, *, job_id: str, only_unfinished: bool = True, owner: str | None = None, **values: Any) -> bool:
+        """Set columns; by default only while the job is not finished (a cancel is final); with
+        ``owner``, only while that server holds the job (a server that lost its lease writes nothing)."""
         with self._session() as s:
             q = update(JobRow).where(JobRow.id == job_id)
             if only_unfinished:
-                q = q.where(JobRow.status.in_(("queued", "running")))
+                q = q.where(JobRow.status.in_(UNFINISHED))
+            if owner is not None:
+                q = q.where(JobRow.owner == owner)
             n = s.execute(q.values(**values)).rowcount  # type: ignore[attr-defined]
             s.commit()
             return bool(n)
 
-    def mark_running(self, *, job_id: str) -> bool:
+    def mark_running(self, *, job_id: str, owner: str | None = None) -> bool:
         with self._session() as s:
+            q = update(JobRow).where(JobRow.id == job_id, JobRow.status.in_(UNFINISHED))
+            if owner is not None:
+                q = q.where(JobRow.owner == owner)
             n = s.execute(
-                update(JobRow).where(JobRow.id == job_id, JobRow.status.in_(("queued", "running")))
-                .values(status="running", started_at=now_utc(), attempts=JobRow.attempts + 1)
+                q.values(status="running", started_at=now_utc(), attempts=JobRow.attempts + 1)
             ).rowcount  # type: ignore[attr-defined]
             s.commit()
             return bool(n)
 
     def finish(
-        self, *, job_id: str, status: str, result: Any = None, error: Any = None, items: Any = None
+        self, *, job_id: str, status: str, result: Any = None, error: Any = None, items: Any = None,
+        owner: str | None = None,
     ) -> bool:
         values: dict[str, Any] = {"status": status, "finished_at": now_utc(), "result": result, "error": error}
         if status == "succeeded":
             values["progress"] = 1.0
         if items is not None:
             values["items"] = items
-        return self.update(job_id=job_id, **values)
+        return self.update(job_id=job_id, owner=owner, **values)
+
+    # --- leases (several servers on one database) ----------------------------------------------
+
+    @staticmethod
+    def _takeable(owner: str | None, now: datetime) -> Any:
+        """Unfinished and either unleased, lapsed, or (``owner``: at its start-up) that server's own."""
+        free = or_(JobRow.lease_expires_at.is_(None), JobRow.lease_expires_at < now)
+        if owner is not None:
+            free = or_(free, JobRow.owner == owner)
+        return and_(JobRow.status.in_(UNFINISHED), free)
+
+    def claimable(self, *, own: str | None = None) -> Sequence[JobRow]:
+        """Unfinished jobs another server may take (lease lapsed or none), plus ``own``'s, oldest first."""
+        with self._session() as s:
+            q = select(JobRow).where(self._takeable(own, now_utc())).order_by(JobRow.seq)
+            return [r for r in (self._fix(x) for x in s.scalars(q)) if r is not None]
+
+    def claim(self, *, job_id: str, owner: str, lease_s: float, own: bool = False) -> bool:
+        """Take a job for ``owner`` (queued again, progress 0) if it is still takeable; atomic.
+
+        One ``UPDATE ... WHERE`` the lease has lapsed: of several servers racing for a job, the
+        database lets exactly one change the row (rowcount 1); the others see 0 and leave it.
+        """
+        now = now_utc()
+        with self._session() as s:
+            n = s.execute(
+                update(JobRow).where(JobRow.id == job_id, self._takeable(owner if own else None, now))
+                .values(owner=owner, lease_expires_at=now + timedelta(seconds=lease_s), status="queued", progress=0.0)
+            ).rowcount  # type: ignore[attr-defined]
+            s.commit()
+            return bool(n)
+
+    def renew_leases(self, *, owner: str, lease_s: float) -> int:
+        """Extend the lease of every unfinished job ``owner`` holds; returns how many."""
+        with self._session() as s:
+            n = s.execute(
+                update(JobRow).where(JobRow.owner == owner, JobRow.status.in_(UNFINISHED))
+                .values(lease_expires_at=now_utc() + timedelta(seconds=lease_s))
+            ).rowcount  # type: ignore[attr-defined]
+            s.commit()
+            return int(n or 0)
+
+    def release_leases(self, *, owner: str) -> int:
+        """Let the leases of ``owner``'s unfinished jobs lapse now (an orderly stop): others may take them."""
+        with self._session() as s:
+            n = s.execute(
+                update(JobRow).where(JobRow.owner == owner, JobRow.status.in_(UNFINISHED))
+                .values(lease_expires_at=now_utc())
+            ).rowcount  # type: ignore[attr-defined]
+            s.commit()
+            return int(n or 0)
+
+    def held(self, *, owner: str, job_ids: Sequence[str]) -> set[str]:
+        """Which of ``job_ids`` are unfinished and still held by ``owner``."""
+        if not job_ids:
+            return set()
+        with self._session() as s:
+            q = select(JobRow.id).where(JobRow.id.in_(list(job_ids)), JobRow.owner == owner,
+                                        JobRow.status.in_(UNFINISHED))
+            return {str(x) for x in s.scalars(q)}
 
     def count_by_status(self) -> dict[str, int]:
         with self._session() as s:

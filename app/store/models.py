@@ -21,6 +21,7 @@ class JobRow(Base):
         UniqueConstraint("tenant", "idempotency_key", name="uq_ecoplan_jobs_tenant_idem"),
         Index("ix_ecoplan_jobs_tenant_seq", "tenant", "seq"),
         Index("ix_ecoplan_jobs_status", "status"),
+        Index("ix_ecoplan_jobs_owner", "owner"),
     )
 
     seq: Mapped[int] = mapped_column(BigInteger().with_variant(Integer, "sqlite"), primary_key=True, autoincrement=True)
@@ -40,3 +41,7 @@ class JobRow(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), nullable=False)
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    # The lease: the server running the job (its instance id) and until when it has promised to
+    # renew; another server may take over an unfinished job once the lease has lapsed.
+    owner: Mapped[str | None] = mapped_column(String(64))
+    lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))

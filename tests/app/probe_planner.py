@@ -24,17 +24,22 @@ NAME = "probe"
 class ProbeOptions:
     """``sleep_s``: seconds of fake work, in 20 steps (s, default 0). ``fail``: ``""`` (none),
     ``"raise"`` (PlannerError), ``"exit"`` (``os._exit(3)``), ``"hang"`` (sleep, ignore cancel).
-    ``end_status``: a :class:`Status` value to end with instead of the evaluated one."""
+    ``end_status``: a :class:`Status` value to end with instead of the evaluated one.
+    ``mark``: a file to which each run appends a line (to count how often a job ran)."""
 
     sleep_s: float = 0.0
     fail: str = ""
     end_status: str = ""
+    mark: str = ""
 
 
 def plan(problem: PlanningProblem, options: Mapping[str, Any] | ProbeOptions | None = None, *,
          progress: ProgressCallback | None = None, cancel: CancelCheck | None = None) -> Plan:
     opts = parse_options(ProbeOptions, options, NAME)
     t0 = time.perf_counter()
+    if opts.mark:
+        with open(opts.mark, "a", encoding="utf-8") as f:
+            f.write(f"{os.getpid()}\n")
     if opts.fail == "raise":
         raise PlannerError("probe: the backend failed on purpose")
     if opts.fail == "exit":

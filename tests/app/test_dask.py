@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -20,6 +21,29 @@ def cluster() -> Iterator[Any]:
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
             LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as c:
         yield c
+
+
+def _warmed_up() -> bool:
+    import sys
+
+    # Set at the end of app.pool.preload (the warm-up), so a warm-up still running does not count.
+    return getattr(sys.modules.get("app.pool.preload"), "_WARMED_IN_S", None) is not None
+
+
+def _wait_all_warm(cluster: Any, timeout_s: float = 60.0) -> None:
+    from distributed import Client
+
+    with Client(cluster.scheduler_address, set_as_default=False) as client:  # type: ignore[no-untyped-call]
+        client.wait_for_workers(2, timeout=timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while not all((warm := client.run(_warmed_up)).values()):
+            assert time.monotonic() < deadline, f"Dask workers not warmed up: {warm}"
+            time.sleep(0.2)
+
+
+def test_workers_warm_up_when_they_join(cluster: Any, make_client: Callable[..., TestClient]) -> None:
+    make_client(executor=cluster.scheduler_address)  # registers the warm-up plugin
+    _wait_all_warm(cluster)
 
 
 def test_plans_and_jobs_on_dask(cluster: Any, make_client: Callable[..., TestClient]) -> None:
@@ -42,6 +66,14 @@ def test_plans_and_jobs_on_dask(cluster: Any, make_client: Callable[..., TestCli
     crash = c.post("/v1/jobs", json=probe_request(fail="exit")).json()
     done = wait_for(c, crash["id"], timeout_s=60)
     assert done["status"] == "failed" and done["error"]["type"].endswith("worker-crashed")
+    # The worker the nanny started in its place warms up (imports, Numba kernels) before any task.
+    _wait_all_warm(cluster)
+    # So a tight limit measures the planner alone (a warm probe run takes ~0.1 s; a cold worker
+    # spends ~3 s importing and compiling). Both workers take one of these.
+    tight = make_client(executor=cluster.scheduler_address, job_time_limit_s=1.5)
+    quick = [tight.post("/v1/jobs", json=probe_request(sleep_s=0.2)).json()["id"] for _ in range(4)]
+    for i in quick:
+        assert wait_for(tight, i, timeout_s=60)["status"] == "succeeded"
 
     short = make_client(executor=cluster.scheduler_address, job_time_limit_s=2.0)
     hang = short.post("/v1/jobs", json=probe_request(fail="hang")).json()

@@ -14,8 +14,10 @@ from tests.app.conftest import PROBE, live_server, probe_request, wait_for
 
 
 def _env(data: Path) -> dict[str, str]:
+    # The same instance id after the restart: the server takes its own jobs back at once (another
+    # server would wait for their leases to lapse, tests/app/test_lease.py).
     return {"ECOPLAN_DATA_DIR": str(data), "ECOPLAN_WORKERS": "1", "ECOPLAN_PLANNER_MODULES": PROBE,
-            "ECOPLAN_LOG_LEVEL": "warning"}
+            "ECOPLAN_LOG_LEVEL": "warning", "ECOPLAN_INSTANCE_ID": "restart-test"}
 
 
 @pytest.mark.parametrize("how", ["kill"])

@@ -5,8 +5,11 @@ from __future__ import annotations
 from datetime import timedelta
 from pathlib import Path
 
+from alembic import command
+from alembic.config import Config
 from sqlalchemy import text, update
 
+from app.store.db import MIGRATIONS
 from app.store.jobs import JobStore, decode_cursor, encode_cursor, now_utc
 from app.store.models import JobRow
 
@@ -21,7 +24,28 @@ def test_sqlite_is_in_wal_mode(tmp_path: Path) -> None:
     s = _store(tmp_path)
     with s.engine.connect() as conn:
         assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
-        assert conn.execute(text("select version_num from ecoplan_alembic_version")).scalar() == "0001"
+        assert conn.execute(text("select version_num from ecoplan_alembic_version")).scalar() == "0002"
+
+
+def test_upgrade_keeps_old_jobs_takeable(tmp_path: Path) -> None:
+    # A database of the single-server days (revision 0001) with an unfinished job: after the lease
+    # migration the job has no owner and no lease, so the next server to start takes it.
+    s = JobStore(f"sqlite:///{tmp_path / 'jobs.db'}")
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS))
+    with s.engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.upgrade(cfg, "0001")
+        conn.execute(text(
+            "insert into ecoplan_jobs (id, tenant, kind, status, progress, request, request_hash, attempts, "
+            "created_at) values ('old-job', 't', 'plan', 'running', 0.5, '{}', 'h', 1, '2026-01-01 00:00:00')"))
+    s.migrate()
+    assert [r.id for r in s.claimable()] == ["old-job"]
+    assert s.claim(job_id="old-job", owner="server-a", lease_s=30)
+    row = s.get(job_id="old-job")
+    assert row is not None and row.owner == "server-a" and row.status == "queued"
+    assert row.lease_expires_at is not None and row.lease_expires_at > now_utc()
+    assert s.claimable() == []
 
 
 def test_retention_deletes_only_old_finished_jobs(tmp_path: Path) -> None:
