@@ -9,8 +9,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -18,7 +18,7 @@ from solvers._feasibility import decel_infeasible
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import Evaluation, evaluate, evaluate_trace
 from solvers.problem import PlanningProblem
-from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, Vehicle
+from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain
 
 __all__ = ["baseline", "cycle_baseline", "heuristic_baseline", "heuristic_profile"]
 
@@ -28,16 +28,70 @@ FloatArray = npt.NDArray[np.float64]
 _ACTUATOR_MARGIN = 0.999
 
 
-def _max_wheel_force(vehicle: Vehicle) -> Callable[[float], float]:
-    """``F_max(v)`` (N) as a scalar function; exact for the electric powertrain's envelope."""
-    pt = vehicle.powertrain
+# The traction envelope F_max(v) for the compiled passes, as parameters: kind 0 is the electric
+# envelope, exact, ``(0, k_force, T_peak, P_peak, k_omega)``; kind 1 is any other powertrain's,
+# tabulated ``(1, n, v_1..v_n, F_1..F_n)`` every _TABLE_STEP_MPS and interpolated (the evaluation
+# model then checks the exact envelope, so an overshoot would be reported, not hidden).
+_TABLE_STEP_MPS = 0.01
+
+
+@numba.njit(cache=True, nogil=True)
+def _envelope_force(v: float, p: FloatArray) -> float:
+    """``F_max(v)`` (N) from the parameters above."""
+    if p[0] == 0.0:
+        return float(p[1] * min(p[2], p[3] / (v * p[4])))
+    n = int(p[1])
+    return float(np.interp(v, p[2 : 2 + n], p[2 + n : 2 + 2 * n]))
+
+
+def _envelope_params(problem: PlanningProblem) -> FloatArray:
+    pt = problem.vehicle.powertrain
     if isinstance(pt, ElectricPowertrain):
         d, m = pt.driveline, pt.motor
-        k_omega = d.gear_ratio / d.wheel_radius_m
-        k_force = m.count * d.gear_ratio * d.efficiency / d.wheel_radius_m
-        t_peak, p_peak = m.max_torque_nm, m.max_power_w
-        return lambda v: k_force * min(t_peak, p_peak / (v * k_omega))
-    return lambda v: float(pt.max_wheel_force_n(np.array([v]))[0])
+        return np.array([
+            0.0, m.count * d.gear_ratio * d.efficiency / d.wheel_radius_m, m.max_torque_nm, m.max_power_w,
+            d.gear_ratio / d.wheel_radius_m,
+        ])
+    v_top = float(np.max(problem.route.effective_speed_limit_mps)) + 1.0
+    v = np.arange(1e-3, v_top + _TABLE_STEP_MPS, _TABLE_STEP_MPS)
+    f = np.asarray(pt.max_wheel_force_n(v), dtype=float)
+    return np.concatenate([[1.0, float(v.size)], v, f])
+
+
+@numba.njit(cache=True, nogil=True)
+def _passes(
+    v0: float, cap: FloatArray, ds: FloatArray, sin_g: FloatArray, cos_g: FloatArray, road: FloatArray,
+    a_comf: float, d_comf: float, env_p: FloatArray,
+) -> tuple[FloatArray, FloatArray, int, float, float]:
+    """Eq. (19) forward (comfort and envelope, fixed point on the interval's mean speed) and the
+    backward braking pass at ``d_comf``. ``road = (f0, f1, f2, m g, m_eff)``. Returns (forward
+    speeds, final speeds, the interval where the motors could not go on or -1, its road force
+    and envelope force in N)."""
+    n = cap.size
+    f0, f1, f2, mg, m_eff = road[0], road[1], road[2], road[3], road[4]
+    v = np.empty(n)
+    v[0] = v0
+    for k in range(n - 1):
+        vk = v[k]
+        v_next = vk
+        f_res = 0.0
+        f_max = 0.0
+        for _ in range(3):  # fixed point on the interval's mean speed
+            vb = 0.5 * (vk + v_next)
+            f_max = _envelope_force(max(vb, 1e-3), env_p) * _ACTUATOR_MARGIN
+            f_res = f0 * cos_g[k] + vb * (f1 + f2 * vb) + mg * sin_g[k]
+            a = min(a_comf, (f_max - f_res) / m_eff)
+            sq = vk * vk + 2.0 * a * ds[k]
+            v_next = min(cap[k + 1], math.sqrt(sq)) if sq > 0 else 0.0
+        if v_next <= 0 and cap[k + 1] > 0:
+            return v, v, k, f_res, f_max
+        v[k + 1] = v_next
+    out = v.copy()
+    for k in range(n - 2, -1, -1):
+        bound = math.sqrt(out[k + 1] ** 2 + 2.0 * d_comf * ds[k])
+        if out[k] > bound:
+            out[k] = bound
+    return v, out, -1, 0.0, 0.0
 
 
 def _default_step(length_m: float) -> float:
@@ -64,64 +118,43 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
     cap[fixed] = grid.max_speed_mps[fixed]
     cap[0], cap[-1] = problem.v0, problem.vf
     cap[grid.stop_nodes] = 0.0
-    m_eff = veh.effective_mass_kg
-    max_force = _max_wheel_force(veh)
     rl = veh.road_load
-    f0, f1, f2, mg = rl.f0_n, rl.f1_n_per_mps, rl.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2
-    sin_g, cos_g, ds_l, cap_l = grid.sin_grade.tolist(), grid.cos_grade.tolist(), ds.tolist(), cap.tolist()
-    v_l = [0.0] * n
-    v_l[0] = problem.v0
-    a_comf = pref.max_accel_mps2
-    # Plain floats: this loop is sequential, and NumPy scalar calls would cost ~50x more.
-    for k in range(n - 1):
-        vk = v_l[k]
-        v_next = vk
-        for _ in range(3):  # fixed point on the interval's mean speed
-            vb = 0.5 * (vk + v_next)
-            f_max = max_force(max(vb, 1e-3)) * _ACTUATOR_MARGIN
-            f_res = f0 * cos_g[k] + vb * (f1 + f2 * vb) + mg * sin_g[k]
-            a = min(a_comf, (f_max - f_res) / m_eff)
-            sq = vk * vk + 2 * a * ds_l[k]
-            v_next = min(cap_l[k + 1], math.sqrt(sq)) if sq > 0 else 0.0
-        if v_next <= 0 and cap[k + 1] > 0:
-            raise InfeasibleRouteError(
-                f"the motors cannot climb the grade at s_m={s[k]:.1f}: the road needs {f_res:.0f} N at "
-                f"{vk * 3.6:.1f} km/h, the powertrain gives at most {f_max:.0f} N",
-                s_m=float(s[k]),
-                constraint="traction_force",
-                needed=f_res,
-                limit=f_max,
-                segment_index=int(grid.segment_index[k]),
-            )
-        v_l[k + 1] = v_next
-    v = np.array(v_l)
-    if v[-1] < problem.vf - 1e-9:
+    road = np.array([rl.f0_n, rl.f1_n_per_mps, rl.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg])
+    v_fwd, v, k_fail, f_res, f_max = _passes(
+        problem.v0, cap, ds, grid.sin_grade, grid.cos_grade, road, pref.max_accel_mps2, pref.max_decel_mps2,
+        _envelope_params(problem),
+    )
+    if k_fail >= 0:
+        raise InfeasibleRouteError(
+            f"the motors cannot climb the grade at s_m={s[k_fail]:.1f}: the road needs {f_res:.0f} N at "
+            f"{v_fwd[k_fail] * 3.6:.1f} km/h, the powertrain gives at most {f_max:.0f} N",
+            s_m=float(s[k_fail]),
+            constraint="traction_force",
+            needed=f_res,
+            limit=f_max,
+            segment_index=int(grid.segment_index[k_fail]),
+        )
+    if v_fwd[-1] < problem.vf - 1e-9:
         raise InfeasibleRouteError(
             f"the final speed {problem.vf * 3.6:.2f} km/h cannot be reached; the most the comfort and "
-            f"powertrain limits give at the end is {v[-1] * 3.6:.2f} km/h",
+            f"powertrain limits give at the end is {v_fwd[-1] * 3.6:.2f} km/h",
             s_m=float(s[-1]),
             constraint="final_speed",
             needed=problem.vf,
-            limit=float(v[-1]),
+            limit=float(v_fwd[-1]),
         )
-    d = pref.max_decel_mps2
-    for k in range(n - 2, -1, -1):
-        bound = math.sqrt(v_l[k + 1] ** 2 + 2 * d * ds_l[k])
-        if v_l[k] > bound:
-            if k == 0 and problem.v0 > bound + 1e-9:
-                # The fixed point ahead that forces it: the first node the backward pass left alone.
-                j = next((i for i in range(1, n) if v_l[i] >= v[i] - 1e-12), n - 1)
-                what = "final speed" if j == n - 1 else ("stop" if cap_l[j] <= 0 else "speed limit")
-                raise decel_infeasible(
-                    v0_mps=problem.v0,
-                    target_mps=float(v[j]),
-                    s_m=float(s[j]),
-                    distance_m=float(s[j] - s[0]),
-                    limit_mps2=d,
-                    what=what,
-                )
-            v_l[k] = bound
-    v = np.array(v_l)
+    if problem.v0 > v[0] + 1e-9:
+        # The fixed point ahead that forces it: the first node the backward pass left alone.
+        j = next((i for i in range(1, n) if v[i] >= v_fwd[i] - 1e-12), n - 1)
+        what = "final speed" if j == n - 1 else ("stop" if cap[j] <= 0 else "speed limit")
+        raise decel_infeasible(
+            v0_mps=problem.v0,
+            target_mps=float(v_fwd[j]),
+            s_m=float(s[j]),
+            distance_m=float(s[j] - s[0]),
+            limit_mps2=pref.max_decel_mps2,
+            what=what,
+        )
     v[0] = problem.v0
     return s, v
 

@@ -93,3 +93,30 @@ def test_cycle_baseline_is_the_cycle(compact_ev: Vehicle) -> None:
     ev = baseline(p)
     assert ev.summary.trip_time_s == cyc.duration_s
     assert ev.summary.distance_m == pytest.approx(cyc.distance_m[-1], rel=1e-12)
+
+
+class _WrappedPowertrain:
+    """The compact EV's powertrain behind the bare Powertrain protocol (not an ElectricPowertrain):
+    the heuristic driver must then use the tabulated envelope."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.inner, name)
+
+
+def test_heuristic_driver_on_a_protocol_powertrain(compact_ev: Vehicle) -> None:
+    """On a climb where the power limit binds, the tabulated envelope drives as the exact one."""
+    import dataclasses
+
+    route = Route.from_segments([Segment(400.0, 90 * KMH), Segment(600.0, 90 * KMH, grade_rad=math.atan(0.08))])
+    exact = PlanningProblem(compact_ev, route, Preferences(max_accel_mps2=3.0))
+    wrapped = dataclasses.replace(compact_ev, powertrain=_WrappedPowertrain(compact_ev.powertrain))  # type: ignore[arg-type]
+    s, v = heuristic_profile(exact)
+    s_w, v_w = heuristic_profile(PlanningProblem(wrapped, route, Preferences(max_accel_mps2=3.0)))
+    assert np.array_equal(s, s_w)
+    # The envelope binds somewhere (else this test would not compare it): below the comfort limit.
+    a = np.diff(v**2) / (2 * np.diff(s))
+    assert np.any((a > 0.05) & (a < 3.0 - 1e-6) & (v[1:] < 90 * KMH - 1e-6))
+    assert np.max(np.abs(v - v_w)) < 1e-4
