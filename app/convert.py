@@ -386,7 +386,17 @@ def evaluation_profile(ev: Evaluation, step_m: float, route: Route | None = None
         "energy_kwh": core["e"] / J_PER_KWH,
         "soc": core["soc"],
     }
-    return {key: _clean(np.asarray(val, dtype=float).tolist()) for key, val in out.items()}
+    return {key: _finite_list(val) for key, val in out.items()}
+
+
+def _finite_list(values: Any) -> list[float | None]:
+    """A float array as a JSON-safe list: NaN and inf become None (vectorised; ``_clean`` walks
+    element by element, which cost ~0.5 ms a plan)."""
+    a = np.asarray(values, dtype=float)
+    finite = np.isfinite(a)
+    if finite.all():
+        return a.tolist()  # type: ignore[no-any-return]
+    return np.where(finite, a, None).tolist()  # type: ignore[no-any-return]
 
 
 def _violations(ev: Evaluation) -> list[dict[str, Any]]:
