@@ -2,7 +2,8 @@
 
 Goal (issue 6): mean per-step solve <= 7 ms with max <= 2x mean at N = 50 over 50 m. Step times
 are wall-clock per MPC solve (``step_time_ms_*``) and the solving thread's CPU time
-(``step_cpu_ms_*``); on a shared machine the CPU time is the steadier number.
+(``step_cpu_ms_*``); on a shared machine the CPU time is the steadier number. The one-off compile
+of the RTI's stage function (cached per machine) is reported separately (``compile_time_s``).
 
 Long: about 25 closed-loop laps of the 1.5 km test track plus a solver comparison on one part.
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 import math
 import time
 from typing import Any
+
+import numpy as np
 
 from solvers import PlanningProblem, Preferences, load_preset
 from solvers.plan import Plan
@@ -46,12 +49,25 @@ def _metrics(plan: Plan, wall_s: float) -> dict[str, Any]:
             "step_cpu_ms_mean": round(x["step_cpu_ms_mean"], 2),
             "step_cpu_ms_max": round(x["step_cpu_ms_max"], 2),
             "failed_steps": x["failed_steps"],
+            "stage_function": x.get("stage_function"),
+            "compile_time_s": round(x.get("compile_time_s", 0.0), 1),
+            "mad_speed_error_kmh": round(x["mad_speed_error_kmh"], 3),
             "steps": x["steps"],
             "energy_by_source_kwh": {k: round(v, 5) for k, v in x["energy_by_source_kwh"].items()},
             "electric_loss_kwh": round(x["electric_loss_kwh"], 5),
         }
     )
     return out
+
+
+def _reference_speed(track: Any) -> float:
+    """Lap time-mean (km/h) of eq. (10) on the centre line: length over the time at v_ref."""
+    r = track.route
+    lengths = np.diff(r.breaks_m)
+    kappa = np.abs(r.curvature_1pm)
+    corner = np.sqrt(3.0 / np.maximum(kappa, 1e-12))  # a_y,max = 3 m/s^2 (Sec. IV)
+    v = np.minimum(r.effective_speed_limit_mps, corner)
+    return float(3.6 * lengths.sum() / (lengths / v).sum())
 
 
 def _drive(problem: PlanningProblem, **options: Any) -> dict[str, Any]:
@@ -70,9 +86,11 @@ def _solver_comparison(vehicle: Any) -> dict[str, Any]:
     )
     problem = PlanningProblem(vehicle, piece.route, PREFS)
     variants = {
-        "sqp_rti/hpipm/cost_hessian": {"solver": "sqp_rti", "qp_solver": "hpipm", "hessian": "cost"},
-        "sqp_rti/hpipm/exact_hessian": {"solver": "sqp_rti", "qp_solver": "hpipm", "hessian": "exact"},
-        "sqp_rti/qrqp/cost_hessian": {"solver": "sqp_rti", "qp_solver": "qrqp", "hessian": "cost"},
+        "sqp_rti/hpipm/exact_hessian/compiled (default)": {"solver": "sqp_rti", "qp_solver": "hpipm"},
+        "sqp_rti/hpipm/cost_hessian/compiled": {"solver": "sqp_rti", "qp_solver": "hpipm", "hessian": "cost"},
+        "sqp_rti/hpipm/exact_hessian/virtual_machine": {"solver": "sqp_rti", "qp_solver": "hpipm", "codegen": "off"},
+        "sqp_rti/hpipm/exact_hessian/undamped": {"solver": "sqp_rti", "qp_solver": "hpipm", "rti_input_damping": 0.0},
+        "sqp_rti/qrqp/exact_hessian/compiled": {"solver": "sqp_rti", "qp_solver": "qrqp"},
         "fatrop": {"solver": "fatrop"},
         "ipopt": {"solver": "ipopt"},
     }
@@ -101,7 +119,8 @@ def run() -> dict[str, Any]:
             r = _drive(problem, q_d=q_d, q_ax=1.0, q_e=q_e)
             sweep[f"q_e={q_e:g},q_d={q_d:g}"] = {
                 k: r.get(k) for k in ("status", "energy_kwh", "model_energy_kwh", "mean_speed_kmh", "mad_d_m",
-                                      "step_time_ms_mean", "step_cpu_ms_mean")
+                                      "mad_speed_error_kmh", "max_abs_ay_mps2", "step_time_ms_mean",
+                                      "step_cpu_ms_mean")
             }
     # Fig. 4 trend: less penalty on d -> higher mean speed and more energy (per q_e).
     trend = {}
@@ -112,12 +131,16 @@ def run() -> dict[str, Any]:
             "energy_up_pct": round(100 * ((lo["energy_kwh"] or 0) / (hi["energy_kwh"] or 1) - 1), 2),
             "mad_d_up_m": round((lo["mad_d_m"] or 0) - (hi["mad_d_m"] or 0), 3),
         }
+    # The lap time-mean speed of eq. (10) itself: what a car exactly on the reference would average.
+    v_ref = _reference_speed(track)
     chosen = table["q_ax=1,q_e=10"]
     mean, mx = chosen.get("step_time_ms_mean", math.inf), chosen.get("step_time_ms_max", math.inf)
     cpu_mean, cpu_max = chosen.get("step_cpu_ms_mean", math.inf), chosen.get("step_cpu_ms_max", math.inf)
     return {
         "what": "closed-loop spatial economic MPC on the 1.5 km test track, sports-ev-4wd, N=50 over 50 m",
-        "default_solver": "sqp_rti (one SQP iteration per step), HPIPM, cost-only Hessian",
+        "default_solver": "sqp_rti (one SQP iteration per step), HPIPM, exact Hessian, input damping 1, "
+                          "stage function compiled to C",
+        "reference_mean_speed_kmh": round(v_ref, 2),
         "solver_comparison_two_corners": solvers,
         "table_i": table,
         "q_d_sweep": sweep,

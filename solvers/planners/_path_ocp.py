@@ -31,30 +31,42 @@ it, bounds from the paper's 3 m/s^2 and the comfort limits), ``|a_y| <= a_y,max`
 route's limit is not negotiable), ``xi_0`` fixed to the measured state.
 
 Solvers: ``ipopt`` and ``fatrop`` through ``nlpsol`` (exact Hessian, solved to convergence every
-step); ``sqp_rti`` is our own real-time iteration (:class:`_RtiStep`): the gradient, constraints
-and their Jacobian from one CasADi function, the Hessian assembled stage block by stage block
-(cost-only or exact Lagrangian, eigenvalues clipped), one QP with HPIPM (given the stage
-structure) or qrqp, the full step. CasADi's ``sqpmethod`` with ``max_iter = 1`` was tried first:
-when its QP or line search failed it returned the stale initial guess with a "maximum
-iterations" status, which the closed loop could not tell from a good step.
+step); ``sqp_rti`` is our own real-time iteration (:class:`_RtiStep`): one stage function mapped
+over the horizon gives every stage's cost gradient, constraints, Jacobian and Hessian block
+(exact Lagrangian by default), compiled to C once per machine when a C compiler is available
+(:func:`compile_function`); the blocks are convexified in scaled variables, the input steps
+damped (Levenberg-Marquardt), one QP is solved with HPIPM (given the stage structure) or qrqp
+and the full step taken. CasADi's ``sqpmethod`` with ``max_iter = 1`` was tried first: when its
+QP or line search failed it returned the stale initial guess with a "maximum iterations" status,
+which the closed loop could not tell from a good step.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import shutil
+import subprocess
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse
 
 from solvers.errors import PlannerError
 from solvers.planners._bicycle import N_SPATIAL_STATES, BicycleParams, power_terms, rk4_spatial, spatial_dynamics
 
-__all__ = ["NU", "NZ", "OcpSettings", "OcpSolution", "PathOcp", "SolverName"]
+__all__ = [
+    "NU", "NZ", "CompiledFunction", "OcpSettings", "OcpSolution", "PathOcp", "SolverName", "cache_dir",
+    "compile_function", "variable_scales",
+]
 
 FloatArray = npt.NDArray[np.float64]
 SolverName = Literal["sqp_rti", "ipopt", "fatrop"]
@@ -96,7 +108,92 @@ class OcpSettings:
     qp_solver: Literal["qrqp", "hpipm"]
     sqp_iterations: int
     max_iterations: int
-    hessian: Literal["exact", "cost"] = "cost"
+    hessian: Literal["exact", "cost"] = "exact"
+    codegen: Literal["auto", "off"] = "auto"
+    rti_input_damping: float = 1.0
+
+
+# Entries of the weight vector the stage and terminal functions take (scaled as in Sec. III-B):
+# q_d, q_v, q_steer_rate, q_torque_rate, q_ax, q_e (over v_ref), slack quadratic, slack linear,
+# auxiliary power (W), terminal kinetic credit.
+N_WEIGHTS = 10
+
+
+def stage_weights(st: OcpSettings, p: BicycleParams) -> FloatArray:
+    """The weight vector of the stage functions (see ``N_WEIGHTS``) from the tilde weights."""
+    force_scale = p.motor_speed_per_wheel_speed_1pm * st.max_torque_nm  # C_E T_max (N)
+    return np.array(
+        [
+            st.q_d / st.lateral_scale_m**2,
+            st.q_v / st.speed_error_scale_mps**2,
+            st.q_steer_rate / st.max_steer_rate_radps**2,
+            st.q_torque_rate / st.max_torque_rate_nmps**2,
+            st.q_ax / st.max_long_accel_mps2**2,
+            st.q_e / force_scale,  # over v_ref,i per node (eq. 9 scaling)
+            st.slack_weight_quadratic,
+            st.slack_weight_linear,
+            st.auxiliary_power_w,
+            st.terminal_kinetic_credit,
+        ],
+        dtype=float,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class CompiledFunction:
+    """A CasADi function compiled to C and loaded: the function, its shared library and the
+    seconds spent compiling it in this process (0 when it came from the cache)."""
+
+    function: ca.Function
+    library: str
+    compile_s: float
+
+
+def cache_dir() -> Path:
+    """Where compiled functions are kept: ``$ECOPLAN_CASADI_CACHE`` or ``~/.cache/ecoplan/casadi``."""
+    env = os.environ.get("ECOPLAN_CASADI_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "ecoplan" / "casadi"
+
+
+_CFLAGS = ("-O1", "-shared", "-fPIC")  # -O2 compiles 1.5x longer and runs no faster (measured)
+
+
+def compile_function(fn: ca.Function) -> CompiledFunction | None:
+    """``fn`` generated as C, compiled with the machine's C compiler (``$CC`` or gcc) and loaded.
+
+    The library is cached under :func:`cache_dir`, named by a hash of the serialised function
+    (which includes every constant baked into it, e.g. the vehicle's parameters) and the flags,
+    so each distinct function compiles once per machine. Returns ``None`` (the caller keeps
+    CasADi's virtual machine) when there is no compiler or the compile fails.
+    """
+    compiler = shutil.which(os.environ.get("CC", "gcc"))
+    if compiler is None:
+        return None
+    key = hashlib.sha256((fn.serialize() + " ".join(_CFLAGS)).encode()).hexdigest()[:20]
+    name = fn.name()
+    folder = cache_dir()
+    library = folder / f"{name}_{key}.so"
+    t0 = time.perf_counter()
+    compiled_now = not library.exists()
+    if compiled_now:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+                gen.add(fn)
+                gen.generate(tmp + os.sep)
+                built = Path(tmp) / f"{name}.so"
+                subprocess.run([compiler, *_CFLAGS, str(Path(tmp) / f"{name}.c"), "-o", str(built), "-lm"],
+                               check=True, capture_output=True, timeout=600)
+                os.replace(built, library)  # atomic: a concurrent process sees all or nothing
+        except (OSError, subprocess.SubprocessError):
+            return None
+    compile_s = time.perf_counter() - t0 if compiled_now else 0.0
+    try:
+        loaded = ca.external(name, str(library))
+    except RuntimeError:
+        return None
+    return CompiledFunction(loaded, str(library), compile_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +221,7 @@ class PathOcp:
         self._stage = NX + NU + NZ
         self._nw = n * self._stage + NX
         self._ng = n * (NX + NG_PATH)
+        self.codegen: CompiledFunction | None = None
         try:
             self._build()
         except RuntimeError as err:  # CasADi reports a solver it cannot set up as RuntimeError
@@ -142,26 +240,21 @@ class PathOcp:
         v_ref = ca.SX.sym("v_ref", n + 1)
         d_bound = ca.SX.sym("d_bound", n)
         params = ca.vertcat(kappa, v_ref, d_bound)
-        force_scale = p.motor_speed_per_wheel_speed_1pm * st.max_torque_nm  # C_E T_max (N)
-        q_d = st.q_d / st.lateral_scale_m**2
-        q_v = st.q_v / st.speed_error_scale_mps**2
-        q_sr = st.q_steer_rate / st.max_steer_rate_radps**2
-        q_tr = st.q_torque_rate / st.max_torque_rate_nmps**2
-        q_ax = st.q_ax / st.max_long_accel_mps2**2
-        q_e = st.q_e / force_scale  # over v_ref,i per node (eq. 9 scaling)
-        # One stage's cost and constraints as a function of its own variables, built once and
-        # called N times (it also gives the stage Hessian blocks of the RTI).
+        self.weights = stage_weights(st, p)
+        # One stage's cost and constraints as a function of its own variables and the weights
+        # (symbolic, so that one compiled function serves every weighting), called N times.
         zs, xn_s = ca.SX.sym("stage", self._stage), ca.SX.sym("xi_next", NX)
         k_s, vr_s, db_s = ca.SX.sym("kappa"), ca.SX.sym("v_ref"), ca.SX.sym("d_bound")
+        q = ca.SX.sym("q", N_WEIGHTS)
         xi, u, z = zs[:NX], zs[NX : NX + NU], zs[NX + NU :]
         pw = power_terms(p, xi, k_s)
         dxi_ds = spatial_dynamics(p, xi, u, k_s)
         a_l = xi[2] * dxi_ds[2]  # v_x dv_x/ds: what the evaluation model calls acceleration
-        energy = (pw.mechanical_w + pw.electric_loss_w + st.auxiliary_power_w) * ds / pw.s_dot
+        energy = (pw.mechanical_w + pw.electric_loss_w + q[8]) * ds / pw.s_dot
         stage_cost = (
-            q_d * xi[0] ** 2 + q_v * (xi[2] - vr_s) ** 2 + q_sr * u[0] ** 2 + q_tr * u[1] ** 2
-            + q_ax * pw.accel_x**2 + q_e / vr_s * energy
-            + st.slack_weight_quadratic * ca.sumsqr(z) + st.slack_weight_linear * ca.sum1(z)
+            q[0] * xi[0] ** 2 + q[1] * (xi[2] - vr_s) ** 2 + q[2] * u[0] ** 2 + q[3] * u[1] ** 2
+            + q[4] * pw.accel_x**2 + q[5] / vr_s * energy
+            + q[6] * ca.sumsqr(z) + q[7] * ca.sum1(z)
         )
         stage_con = ca.vertcat(
             xn_s - rk4_spatial(p, xi, u, k_s, ds),
@@ -172,26 +265,41 @@ class PathOcp:
             xi[0] - z[2] - db_s,  # <= 0
             xi[0] + z[2] + db_s,  # >= 0
         )
-        f_stage = ca.Function("stage", [zs, xn_s, k_s, vr_s, db_s], [stage_cost, stage_con])
-        lam_s = ca.SX.sym("lam", NX + NG_PATH)
-        lagrangian = stage_cost if st.hessian == "cost" else stage_cost + ca.dot(lam_s, stage_con)
-        hess_stage = ca.hessian(lagrangian, zs)[0]
-        self.stage_hessian = ca.Function("stage_hess", [zs, xn_s, k_s, vr_s, db_s, lam_s], [hess_stage]).map(n)
+        f_stage = ca.Function("stage", [zs, xn_s, k_s, vr_s, db_s, q], [stage_cost, stage_con])
         xt, vt = ca.SX.sym("xi_N", NX), ca.SX.sym("v_ref_N")
         kinetic = 0.5 * p.mass_kg * (xt[2] ** 2 + xt[3] ** 2) + 0.5 * p.yaw_inertia_kgm2 * xt[4] ** 2
         # Terminal cost: tracking minus the kinetic-energy credit (module docstring).
-        term = q_d * xt[0] ** 2 + q_v * (xt[2] - vt) ** 2 - q_e / vt * st.terminal_kinetic_credit * kinetic
-        f_term = ca.Function("terminal", [xt, vt], [term])
-        self.terminal_hessian = ca.Function("terminal_hess", [xt, vt], [ca.hessian(term, xt)[0]])
+        term = q[0] * xt[0] ** 2 + q[1] * (xt[2] - vt) ** 2 - q[5] / vt * q[9] * kinetic
+        f_term = ca.Function("terminal", [xt, vt, q], [term])
+        if st.solver == "sqp_rti":
+            lam_s = ca.SX.sym("lam", NX + NG_PATH)
+            lagrangian = stage_cost if st.hessian == "cost" else stage_cost + ca.dot(lam_s, stage_con)
+            stage_data = ca.Function(
+                "path_ocp_stage",
+                [zs, xn_s, k_s, vr_s, db_s, q, lam_s],
+                [ca.densify(ca.gradient(stage_cost, zs)), ca.densify(stage_con), ca.densify(ca.jacobian(stage_con, zs)),
+                 ca.densify(ca.hessian(lagrangian, zs)[0])],
+            )
+            self.jacobian_pattern = ca.jacobian(stage_con, zs).sparsity()
+            self.codegen = compile_function(stage_data) if st.codegen == "auto" else None
+            self.stage_data = (self.codegen.function if self.codegen else stage_data).map(n)
+            self.terminal_data = ca.Function(
+                "terminal_data", [xt, vt, q], [ca.gradient(term, xt), ca.hessian(term, xt)[0]]
+            )
+            self._lbg, self._ubg = self._constraint_bounds()
+            self._solver = self._make_solver({})  # the RTI works on the stage functions, not an NLP
+            return
+        self.codegen = None
+        qn = self.weights
         cost = ca.SX(0)
         g = []
         for k in range(n):
             base = k * self._stage
             c_k, g_k = f_stage(w[base : base + self._stage], w[base + self._stage : base + self._stage + NX],
-                               kappa[k], v_ref[k], d_bound[k])
+                               kappa[k], v_ref[k], d_bound[k], qn)
             cost += c_k
             g.append(g_k)
-        cost += f_term(w[n * self._stage :], v_ref[n])
+        cost += f_term(w[n * self._stage :], v_ref[n], qn)
         nlp = {"x": w, "p": params, "f": cost, "g": ca.vertcat(*g)}
         self._lbg, self._ubg = self._constraint_bounds()
         self._solver = self._make_solver(nlp)
@@ -228,7 +336,7 @@ class PathOcp:
                 "fatrop": {"print_level": 0, "max_iter": st.max_iterations, "tol": 1e-6},
             }
             return ca.nlpsol("ocp", "fatrop", nlp, opts)
-        return _RtiStep(nlp, st, self)
+        return _RtiStep(st, self)
 
     # --- solving ---------------------------------------------------------------------------
 
@@ -335,62 +443,158 @@ class PathOcp:
         return lb, ub
 
 
+# Smallest eigenvalue of a stage Hessian block in scaled variables (each variable over its
+# natural range, :func:`variable_scales`): the cost is O(1) there, so this is a negligible
+# proximal term in every direction alike.
+_EIGEN_FLOOR = 1e-6
+# Largest constraint violation of a QP step counted as solved (units of the constraints: m, rad,
+# m/s, N m, m/s^2); HPIPM's own tolerances are far below it.
+_QP_RESIDUAL_TOL = 1e-5
+
+
+def variable_scales(st: OcpSettings) -> FloatArray:
+    """Natural range of each stage variable ``[xi, u, z]`` (their units): the Sec. III-B scales
+    where the paper gives them (d_max, (v_x - v_ref)_max, delta_max, the rate limits, T_max),
+    0.1 rad for the heading error, 1 m/s for v_y, 0.5 rad/s for the yaw rate, 1 for the slacks."""
+    xi = [st.lateral_scale_m, 0.1, st.speed_error_scale_mps, 1.0, 0.5, st.max_steer_rad, st.max_torque_nm]
+    u = [st.max_steer_rate_radps, st.max_torque_rate_nmps]
+    return np.array(xi + u + [1.0] * NZ, dtype=float)
+
+
+def _convexify(h: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Symmetric blocks ``(K, m, m)`` with their eigenvalues raised to at least ``_EIGEN_FLOOR``."""
+    vals, vecs = np.linalg.eigh(0.5 * (h + h.transpose(0, 2, 1)))
+    return np.asarray(np.einsum("kij,kj,klj->kil", vecs, np.maximum(vals, _EIGEN_FLOOR), vecs), dtype=float)
+
+
+def _bind(fn: ca.Function, inputs: list[FloatArray], outputs: list[FloatArray]) -> tuple[Any, Any]:
+    """``fn``'s zero-copy buffer bound to ``inputs``/``outputs`` (contiguous float arrays, one per
+    argument, of its nonzero counts); returns the buffer (kept alive, has ``stats()``) and ``eval()``."""
+    pair: Any = fn.buffer()  # CasADi's stubs get the (buffer, eval) signatures wrong
+    buf, evaluate = pair
+    for i, arr in enumerate(inputs):
+        buf.set_arg(i, arr.data)
+    for i, arr in enumerate(outputs):
+        buf.set_res(i, arr.data)
+    return buf, evaluate
+
+
 class _RtiStep:
     """``sqp_iterations`` SQP iterations per call (1: real-time iteration): linearise at the warm
     start, solve one QP, take the full step (no line search). Called like a CasADi ``nlpsol``
     (``x0, lbx, ubx, lbg, ubg, p, lam_x0, lam_g0`` in; ``x, lam_x, lam_g`` out; :meth:`stats`).
 
-    Hessian ``cost``: the cost's own Hessian (Gauss-Newton-like; the constraints' curvature is
-    dropped); ``exact``: the Lagrangian's. Either is made positive semi-definite stage block by
-    stage block by clipping eigenvalues at a small margin (the QP solvers need a convex QP).
+    Hessian ``exact`` (default): the Lagrangian's, so the curvature of the dynamics and of the
+    softened acceleration limits is in the QP; ``cost``: the cost's own (Gauss-Newton-like). Each
+    stage block is made positive definite (the QP solvers need a convex QP) by raising its
+    eigenvalues to ``_EIGEN_FLOOR`` **in scaled variables** (:func:`variable_scales`), and a
+    Levenberg-Marquardt term ``rti_input_damping`` (also scaled: ``mu (du / u_max)^2``) is added
+    on the input steps. The damping changes the step, not the fixed point: a converged iterate
+    solves the NLP as before.
+
+    Why (the Table I lap ``{q_ax, q_e} = {0, 10}`` that left the track): the first version clipped
+    the eigenvalues at 1e-6 *in SI units*. In the torque-rate direction that floor is
+    1e-6 (N m/s)^-2 x (4000 N m/s)^2 = 16 in scaled units, against 0.1 from the rate weight itself
+    (0.4 in torque): an accidental proximal term that let each RTI move the torque plan by about
+    1 % of the way to the optimum (measured at a fixed state). With ``q_ax = 0`` nothing else
+    curves the cost in torque, so the closed loop braked too late into the 30 m corner, ran up to
+    6.5 m/s^2 of lateral acceleration, the steering rate flipped between its bounds, the QPs failed
+    and the car left the road. With the floor scaled but no damping the steering jumps between
+    steps instead (lateral acceleration up to 4.1 m/s^2); ``mu = 1`` on both inputs keeps the
+    30 m corner within 3.1 m/s^2 (``tests/solvers/planners/test_path_rti.py``).
     """
 
-    def __init__(self, nlp: Mapping[str, Any], st: OcpSettings, ocp: PathOcp) -> None:
-        w, params, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
-        jac = ca.jacobian(g, w)
-        self._eval = ca.Function("rti_data", [w, params], [ca.gradient(f, w), g, jac])
+    def __init__(self, st: OcpSettings, ocp: PathOcp) -> None:
         self._ocp = ocp
-        stage = ocp._stage
-        self._n, self._stage, self._nw = st.nodes, stage, w.shape[0]
-        # Dense stage blocks: the convexified blocks may fill entries the Hessian had as zeros.
-        blocks = [ca.Sparsity.dense(stage, stage)] * st.nodes + [ca.Sparsity.dense(NX, NX)]
-        self._hess_sp, self._jac_sp = ca.diagcat(*blocks), jac.sparsity()
+        n, stage = st.nodes, ocp._stage
+        self._n, self._stage, self._nw = n, stage, ocp._nw
+        ng_stage = NX + NG_PATH
+        # The NLP's constraint Jacobian from the stage blocks: d(stage k)/d(its own variables)
+        # (structural nonzeros of the dense stage output) and +I on xi_k+1 for the gap rows.
+        pat = ocp.jacobian_pattern
+        r_loc, c_loc = (np.asarray(v, dtype=np.int64) for v in pat.get_triplet())
+        ks = np.arange(n)[:, None]
+        rows = np.concatenate([(ks * ng_stage + r_loc).ravel(), (ks * ng_stage + np.arange(NX)).ravel()])
+        cols = np.concatenate([(ks * stage + c_loc).ravel(), ((ks + 1) * stage + np.arange(NX)).ravel()])
+        # Source of each nonzero in [stage Jacobians (ng_stage x stage*n, column-major), 1.0].
+        src = np.concatenate([((ks * stage + c_loc) * ng_stage + r_loc).ravel(),
+                              np.full(n * NX, ng_stage * stage * n)])
+        order = np.lexsort((rows, cols))  # CasADi stores column by column, rows ascending
+        self._jac_sp = ca.Sparsity.triplet(n * ng_stage, self._nw, rows[order].tolist(), cols[order].tolist())
+        self._jac_src = src[order]
+        # Stage blocks: states and inputs dense (the convexified block may fill entries the Hessian
+        # had as zeros), the slacks diagonal (the cost is separable in them, the constraints linear).
+        nv = NX + NU
+        block = ca.diagcat(ca.Sparsity.dense(nv, nv), ca.Sparsity.diag(NZ))
+        self._hess_sp = ca.diagcat(*([block] * n + [ca.Sparsity.dense(NX, NX)]))
         qp_opts: dict[str, Any] = {"error_on_fail": False}
         if st.qp_solver == "qrqp":
             qp_opts.update({"print_iter": False, "print_header": False})
         else:
-            n = st.nodes
             qp_opts.update(
                 {
                     "N": n,
                     "nx": [NX] * (n + 1),
                     "nu": [NU + NZ] * n + [0],
                     "ng": [NG_PATH] * n + [0],
-                    "hpipm": {"iter_max": 100, "warm_start": 0},
+                    "hpipm": {"iter_max": 100, "warm_start": 0, "mode": "speed_abs"},
                 }
             )
         self._qp = ca.conic("rti_qp", st.qp_solver, {"h": self._hess_sp, "a": self._jac_sp}, qp_opts)
         self._iterations = st.sqp_iterations
         self._stats: dict[str, Any] = {}
+        self._scale = variable_scales(st)
+        self._weights = ocp.weights
+        # Zero-copy evaluation of the stage functions: CasADi reads and writes these arrays in place
+        # (column-major nonzeros), which saves the DM <-> NumPy conversions (about 1.3 ms per step).
+        fn = ocp.stage_data
+        self._stage_in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._stage_out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._stage_buf, self._stage_eval = _bind(fn, self._stage_in, self._stage_out)
+        self._stage_in[5][:] = np.tile(self._weights, n)  # map() takes every input per stage
+        # xi_k+1 of every stage, stage by stage, as positions in w.
+        self._next_idx = ((ks + 1) * stage + np.arange(NX)).ravel()
+        # The QP, wrapped in an MX function so that it too is called through a zero-copy buffer
+        # (another 1.5 ms per step; the conic's own buffer kept returning its first solution).
+        qp = self._qp
+        syms = {name: ca.MX.sym(name, qp.sparsity_in(i)) for i, name in enumerate(qp.name_in())}
+        sol = qp(**syms)
+        wrapped = ca.Function("rti_qp_buffered", list(syms.values()), [sol["x"], sol["lam_a"], sol["lam_x"]],
+                              list(syms), ["x", "lam_a", "lam_x"])
+        self._qp_in = {name: np.zeros(wrapped.nnz_in(i)) for i, name in enumerate(wrapped.name_in())}
+        self._qp_out = {name: np.zeros(wrapped.nnz_out(i)) for i, name in enumerate(wrapped.name_out())}
+        self._qp_buf, self._qp_eval = _bind(wrapped, list(self._qp_in.values()), list(self._qp_out.values()))
+        sp = self._jac_sp
+        self._jac_csc = (np.asarray(sp.row(), dtype=np.int64), np.asarray(sp.colind(), dtype=np.int64), sp.shape)
+        # Levenberg-Marquardt term on the input steps (scaled variables; class docstring).
+        self._damping = np.zeros(stage)
+        self._damping[NX : NX + NU] = st.rti_input_damping
 
-    def _hessian(self, w: FloatArray, p: FloatArray, lam_g: FloatArray) -> ca.DM:
-        """Block-diagonal Hessian, each stage block's eigenvalues clipped at 1e-6."""
+    def _linearise(self, w: FloatArray, p: FloatArray, lam_g: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Cost gradient and constraint values at ``w``; the Jacobian and the convexified Hessian
+        are written into the QP's input arrays."""
         n, stage = self._n, self._stage
-        z = w[: n * stage].reshape(n, stage).T
-        xn = w[stage : n * stage + NX]
-        xn = np.stack([xn[k * stage : k * stage + NX] for k in range(n)], axis=1)
-        kappa, v_ref, d_bound = p[:n], p[n : 2 * n + 1], p[2 * n + 1 :]
-        lam = lam_g.reshape(n, NX + NG_PATH).T
-        hs = np.asarray(self._ocp.stage_hessian(z, xn, kappa[None, :], v_ref[None, :n], d_bound[None, :], lam))
-        hs = hs.reshape(stage, n, stage).transpose(1, 0, 2)
-        ht = np.asarray(self._ocp.terminal_hessian(w[n * stage :], v_ref[n]))
-        vals, vecs = np.linalg.eigh(0.5 * (hs + hs.transpose(0, 2, 1)))
-        hs = np.einsum("kij,kj,klj->kil", vecs, np.maximum(vals, 1e-6), vecs)
-        vt, qt = np.linalg.eigh(0.5 * (ht + ht.T))
-        ht = (qt * np.maximum(vt, 1e-6)) @ qt.T
-        # Column-major nonzeros of the block diagonal: each block's columns in turn.
-        values = np.concatenate([hs.transpose(0, 2, 1).reshape(-1), ht.T.reshape(-1)])
-        return ca.DM(self._hess_sp, values)
+        z, xn, kappa, v_ref, d_bound, _, lam = self._stage_in
+        z[:] = w[: n * stage]  # column-major (stage x n): stage by stage, as in w
+        xn[:] = w[self._next_idx]
+        kappa[:], v_ref[:], d_bound[:] = p[:n], p[n : 2 * n], p[2 * n + 1 :]
+        lam[:] = lam_g
+        self._stage_eval()
+        grad_s, con, jac, hess = self._stage_out
+        grad_t, ht = self._ocp.terminal_data(w[n * stage :], p[2 * n], self._weights)
+        grad = np.concatenate([grad_s, np.asarray(grad_t).ravel()])
+        self._qp_in["a"][:] = np.append(jac, 1.0)[self._jac_src]
+        hs = hess.reshape(n, stage, stage)  # symmetric blocks: row- or column-major alike
+        nv = NX + NU
+        ds, dt = self._scale[:nv], self._scale[:NX]
+        hv = _convexify(hs[:, :nv, :nv] * ds[None, :, None] * ds[None, None, :])
+        hv = (hv + np.diag(self._damping[:nv])[None]) / ds[None, :, None] / ds[None, None, :]
+        hz = np.maximum(np.diagonal(hs[:, nv:, nv:], axis1=1, axis2=2), _EIGEN_FLOOR)  # slack scale is 1
+        ht = _convexify((np.asarray(ht) * dt[:, None] * dt[None, :])[None])[0] / dt[:, None] / dt[None, :]
+        # Column-major nonzeros of the block diagonal: each stage's dense part, its slack diagonal.
+        stages = np.concatenate([hv.reshape(n, -1), hz], axis=1)  # hv symmetric: rows = columns
+        self._qp_in["h"][:] = np.concatenate([stages.ravel(), ht.T.reshape(-1)])
+        return grad, con.copy()
 
     def __call__(self, **args: Any) -> dict[str, Any]:
         w = np.asarray(args["x0"], dtype=float)
@@ -398,17 +602,24 @@ class _RtiStep:
         lam_g = np.asarray(args.get("lam_g0", np.zeros(self._jac_sp.size1())), dtype=float)
         lam_x = np.asarray(args.get("lam_x0", np.zeros(self._nw)), dtype=float)
         ok = True
+        qin, qout = self._qp_in, self._qp_out
+        row, colind, shape = self._jac_csc
         for _ in range(self._iterations):
-            grad, g, jac = self._eval(w, p)
-            gv = np.asarray(g).ravel()
-            res = self._qp(
-                h=self._hessian(w, p, lam_g), g=grad, a=jac,
-                lba=args["lbg"] - gv, uba=args["ubg"] - gv, lbx=args["lbx"] - w, ubx=args["ubx"] - w,
-            )
-            ok = ok and bool(self._qp.stats().get("success", False))
-            w = w + np.asarray(res["x"]).ravel()  # the full step: no line search in an RTI
-            lam_g = np.asarray(res["lam_a"]).ravel()
-            lam_x = np.asarray(res["lam_x"]).ravel()
+            grad, gv = self._linearise(w, p, lam_g)
+            qin["g"][:] = grad
+            qin["lba"][:], qin["uba"][:] = args["lbg"] - gv, args["ubg"] - gv
+            qin["lbx"][:], qin["ubx"][:] = args["lbx"] - w, args["ubx"] - w
+            self._qp_eval()
+            dw = qout["x"].copy()
+            # Success = a finite step that satisfies the QP's constraints (the wrapped call hides
+            # the solver's status); a failed interior-point solve does not.
+            ax = scipy.sparse.csc_matrix((qin["a"], row, colind), shape=shape) @ dw
+            residual = max(float(np.max(qin["lba"] - ax)), float(np.max(ax - qin["uba"])),
+                           float(np.max(qin["lbx"] - dw)), float(np.max(dw - qin["ubx"])), 0.0)
+            ok = ok and bool(np.all(np.isfinite(dw))) and residual <= _QP_RESIDUAL_TOL
+            w = w + dw  # the full step: no line search in an RTI
+            lam_g = qout["lam_a"].copy()
+            lam_x = qout["lam_x"].copy()
         self._stats = {
             "return_status": "Solve_Succeeded" if ok else "QP_failed",
             "success": ok,

@@ -107,9 +107,16 @@ class PathFollowingOptions:
     """``sqp_rti`` (one SQP iteration per step), ``ipopt`` or ``fatrop``. Default ``sqp_rti``."""
     qp_solver: Literal["qrqp", "hpipm"] = "hpipm"
     """QP solver of ``sqp_rti`` (HPIPM gets the stage structure). Default ``hpipm``."""
-    hessian: Literal["exact", "cost"] = "cost"
+    hessian: Literal["exact", "cost"] = "exact"
     """Hessian of ``sqp_rti``: ``exact`` (of the Lagrangian) or ``cost`` (of the cost only, Gauss-Newton
-    like: drops the constraints' curvature, several times cheaper to evaluate). Default ``cost``."""
+    like: drops the curvature of the dynamics and constraints; kept for comparison). Default ``exact``."""
+    codegen: Literal["auto", "off"] = "auto"
+    """``auto``: compile the RTI's stage function to C with the machine's C compiler (cached, see
+    ``docs/path_following.md``), CasADi's virtual machine if there is none; ``off``: never. Default ``auto``."""
+    rti_input_damping: float = 1.0
+    """Levenberg-Marquardt weight on the ``sqp_rti`` input steps, in scaled units
+    ``mu (delta_dot / delta_dot_max)^2 + mu (T_dot / T_dot_max)^2``; damps the step, not the
+    solution it converges to (see ``docs/path_following.md``). Default 1."""
     sqp_iterations: int = 1
     """SQP iterations per step for ``sqp_rti``. Default 1 (real-time iteration)."""
     max_iterations: int = 100
@@ -130,7 +137,7 @@ class PathFollowingOptions:
                 raise ProblemError(f"must be a number > 0; got {value!r}", (name,))
         non_negative = (
             "q_d", "q_steer_rate", "q_torque_rate", "q_ax", "q_e", "vehicle_half_width_m",
-            "terminal_kinetic_credit", "slack_weight_quadratic", "slack_weight_linear",
+            "terminal_kinetic_credit", "slack_weight_quadratic", "slack_weight_linear", "rti_input_damping",
         )
         for name in non_negative:
             value = getattr(self, name)
@@ -145,6 +152,8 @@ class PathFollowingOptions:
             raise ProblemError(f"must be one of ['sqp_rti', 'ipopt', 'fatrop']; got {self.solver!r}", ("solver",))
         if self.hessian not in ("exact", "cost"):
             raise ProblemError(f"must be one of ['exact', 'cost']; got {self.hessian!r}", ("hessian",))
+        if self.codegen not in ("auto", "off"):
+            raise ProblemError(f"must be one of ['auto', 'off']; got {self.codegen!r}", ("codegen",))
         if self.qp_solver not in ("qrqp", "hpipm"):
             raise ProblemError(f"must be one of ['qrqp', 'hpipm']; got {self.qp_solver!r}", ("qp_solver",))
         if self.lateral_scale_m is not None and not (math.isfinite(self.lateral_scale_m) and self.lateral_scale_m > 0):
@@ -260,6 +269,8 @@ def _settings(problem: PlanningProblem, opts: PathFollowingOptions, params: Bicy
         qp_solver=opts.qp_solver,
         sqp_iterations=opts.sqp_iterations,
         hessian=opts.hessian,
+        codegen=opts.codegen,
+        rti_input_damping=opts.rti_input_damping,
         max_iterations=opts.max_iterations,
     )
 
@@ -292,6 +303,11 @@ def plan(
     params = BicycleParams.from_vehicle(veh, coeffs, front_torque_share=opts.front_torque_share)
     settings = _settings(problem, opts, params)
     ocp = PathOcp(params, settings)
+    # Compiling happens once per machine and stage function (cached); it is reported, not timed as a step.
+    codegen_extras: dict[str, Any] = {
+        "stage_function": "compiled C" if ocp.codegen is not None else "CasADi virtual machine",
+        "compile_time_s": ocp.codegen.compile_s if ocp.codegen is not None else 0.0,
+    }
     plant = spatial_plant(params, opts.plant_substeps)
     look = _lookup(problem, opts)
     n, ds = settings.nodes, settings.ds_m
@@ -376,8 +392,12 @@ def plan(
         if progress is not None:
             progress((k + 1) / steps)
     solve_ms = (time.perf_counter() - t_start) * 1e3
+    # Eq. (10) on the nodes, for plots and for how closely the lap tracked it.
+    v_ref_nodes, _ = reference(s_nodes)
+    codegen_extras["reference_speed_mps"] = v_ref_nodes.tolist()
+    codegen_extras["mad_speed_error_kmh"] = float(3.6 * np.mean(np.abs(states[:, 2] - v_ref_nodes)))
     return _result(problem, opts, params, s_nodes, states, inputs, quad, step_ms, step_cpu_ms, failures,
-                   iterations, max_slack, fit_rmse_w, solve_ms, setup_ms)
+                   iterations, max_slack, fit_rmse_w, solve_ms, setup_ms, codegen_extras)
 
 
 def _failed(opts: PathFollowingOptions, t_start: float, iterations: int, k: int, s_m: float, why: str) -> Plan:
@@ -407,6 +427,7 @@ def _result(
     fit_rmse_w: float,
     solve_ms: float,
     setup_ms: float,
+    codegen_extras: Mapping[str, Any],
 ) -> Plan:
     veh, route, pref = problem.vehicle, problem.route, problem.preferences
     v_x = states[:, 2]
@@ -489,6 +510,7 @@ def _result(
                       "track_m": float(max_slack[2])},
         "loss_fit_rmse_w": fit_rmse_w,
         "qp_solver": opts.qp_solver if opts.solver == "sqp_rti" else None,
+        **codegen_extras,
     }
     if failures:
         warnings.append(f"{failures} of {steps_arr.size} MPC steps did not converge; their first input was used")
