@@ -1,8 +1,9 @@
 """EcoSafe car following (Dehkordi et al., Sec. VI-C) on a 10-minute highway-urban mix.
 
 Measures: ego energy against the lead vehicle's own energy on the same vehicle model (their 5 %
-headline), the time per MPC step (goal: mean <= 10 ms; paper 64 ms in MATLAB), the QP solvers,
-the speed-reduction sweep (their Table 2 shape) and the safety scenarios (a lead braking at
+headline), the time per MPC step (goal: mean <= 10 ms; paper 64 ms in MATLAB), the QP solvers
+and the short-term DP (closed loop, and the same step problem solved both ways), the jerk limit
+as a constraint, the speed-reduction sweep (their Table 2 shape) and the safety scenarios (a lead braking at
 6 m/s^2 from 80 km/h, a cut-in): minimum gap, TIV and TTC.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -60,19 +62,28 @@ def _options(route: Route, **extra: Any) -> dict[str, Any]:
                                                       "initial_gap_m": 25.0}, **extra}
 
 
-def scenario(qp_solver: str = "piqp", tau: float = 0.0) -> dict[str, Any]:
+def scenario(
+    qp_solver: str = "piqp", tau: float = 0.0, short_term_solver: str = "qp", max_jerk_mps3: float | None = None
+) -> dict[str, Any]:
     route = hat_route()
-    pb = PlanningProblem(load_preset("compact-ev"), route, Preferences(speed_reduction=tau))
-    p = plan(pb, "mpc", _options(route, qp_solver=qp_solver))
+    pb = PlanningProblem(load_preset("compact-ev"), route,
+                         Preferences(speed_reduction=tau, max_jerk_mps3=max_jerk_mps3))
+    p = plan(pb, "mpc", _options(route, qp_solver=qp_solver, short_term_solver=short_term_solver))
     ex = p.solver.extras
     ev = p.evaluation
     return {
-        "qp_solver": qp_solver,
+        "short_term_solver": short_term_solver,
+        "qp_solver": qp_solver if short_term_solver == "qp" else None,
+        "max_jerk_mps3": max_jerk_mps3,
         "status": p.status.value,
         "target": ex["target"],
         "steps": ex["steps"],
         "step_time_ms_mean": ex["step_time_ms_mean"],
         "step_time_ms_max": ex["step_time_ms_max"],
+        "step_cpu_time_ms_mean": ex["step_cpu_time_ms_mean"],
+        "jerk_limit_relaxed_steps": ex["jerk_limit_relaxed_steps"],
+        "max_abs_jerk_mps3": float(np.abs(ev.jerk_mps3).max()) if ev and ev.jerk_mps3.size else None,
+        "rms_jerk_mps3": ev.summary.rms_jerk_mps3 if ev else None,
         "qp_fallbacks": ex["qp_fallbacks"],
         "energy_wh_per_km": ex["energy_wh_per_km"],
         "lead_energy_wh_per_km": ex["lead_energy_wh_per_km"],
@@ -85,7 +96,7 @@ def scenario(qp_solver: str = "piqp", tau: float = 0.0) -> dict[str, Any]:
     }
 
 
-def safety() -> dict[str, Any]:
+def safety(short_term_solver: str = "qp") -> dict[str, Any]:
     veh = load_preset("compact-ev")
     route = Route.from_segments([Segment(1500.0, 90 * KMH)], initial_speed_mps=80 * KMH, final_speed_mps=0.0)
     t = np.arange(0.0, 60.0, 0.1)
@@ -96,17 +107,80 @@ def safety() -> dict[str, Any]:
         run = cf.run_closed_loop(pb, {
             "lead_vehicle": {"trace": {"time_s": t.tolist(), "speed_kmh": (v_lead * 3.6).tolist()},
                              "initial_gap_m": 80 * KMH * 2 + 6.0},
-            "max_time_s": 30.0,
+            "max_time_s": 30.0, "short_term_solver": short_term_solver,
         })
         out[f"lead_brakes_6mps2_ego_decel_{decel:g}"] = _safety_row(run)
     pb = PlanningProblem(veh, route, Preferences())
     run = cf.run_closed_loop(pb, {
         "lead_vehicle": {"speed_kmh": 80.0, "initial_gap_m": 200.0},
         "cut_in": {"time_s": 10.0, "gap_m": 15.0, "speed_kmh": 60.0},
-        "max_time_s": 40.0,
+        "max_time_s": 40.0, "short_term_solver": short_term_solver,
     })
     out["cut_in_15m_at_60kmh"] = _safety_row(run)
+    # The jerk limit as a constraint through the cut-in: safety wins where they conflict.
+    pb = PlanningProblem(veh, route, Preferences(max_jerk_mps3=1.0))
+    run = cf.run_closed_loop(pb, {
+        "lead_vehicle": {"speed_kmh": 80.0, "initial_gap_m": 200.0},
+        "cut_in": {"time_s": 10.0, "gap_m": 15.0, "speed_kmh": 60.0},
+        "max_time_s": 40.0, "short_term_solver": short_term_solver,
+    })
+    out["cut_in_15m_at_60kmh_jerk_limit_1"] = _safety_row(run)
     return out
+
+
+def step_cross_check() -> list[dict[str, Any]]:
+    """The same step problem (compact EV at 15 m/s, 24 steps of 0.5 s) by the QP (linearisation
+    converged over 8 QPs) and the DP (0.1 m/s^2 lattice): both plans scored on the DP's exact
+    model (J), first moves (m/s^2), CPU time per solve (ms, the QP's last solve; the DP's second
+    call, after Numba's compilation)."""
+    from solvers.planners._mpc_fit import fit_battery_power, fit_force_limits
+
+    veh = load_preset("compact-ev")
+    pref = Preferences()
+    ego = cf._Ego(veh, veh.effective_mass_kg, fit_battery_power(veh, 2.0, 25.0), *fit_force_limits(veh, 1.0, 25.0),
+                  pref)
+    opts = cf.CarFollowingOptions(lead_vehicle={"speed_kmh": 50.0, "initial_gap_m": 30.0})
+    qp, dp = cf._StepQP(ego, opts), cf._step_dp(ego, opts)
+    p, dt, v0 = opts.horizon_steps, opts.step_s, 15.0
+    t = dt * np.arange(1, p + 1)
+    far = (np.full(p, 1e5), np.full(p, 30.0))
+    cases: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {
+        "free_flow_flat": (*far, np.zeros(p)),
+        "free_flow_hill_4pct": (*far, np.where(t < 6.0, 0.04, -0.04)),
+        "lead_at_15mps_gap_36m": (36.0 + 15.0 * t, np.full(p, 15.0), np.zeros(p)),
+    }
+    for gap, decel in ((40.0, 1.0), (45.0, 2.0), (60.0, 3.0)):
+        tt = np.minimum(t, 15.0 / decel)
+        cases[f"lead_brakes_{decel:g}mps2_gap_{gap:g}m"] = (gap + 15.0 * tt - 0.5 * decel * tt**2,
+                                                            np.maximum(15.0 - decel * t, 0.0), np.zeros(p))
+    rows = []
+    for name, (lead_s, lead_v, sin_g) in cases.items():
+        cos_g = np.sqrt(1 - sin_g**2)
+        v_tgt, v_cap = np.full(p, 18.0), np.full(p, 19.0)
+        v_hat, f_hat = np.full(p, v0), np.zeros(p)
+        for _ in range(8):
+            c0 = time.process_time()
+            a, _, f, s1, v1, _, _, _ = qp.solve(v0, 0.0, v_hat, f_hat, lead_s, lead_v, v_tgt, v_cap, 1e5, sin_g, cos_g,
+                                                pref.max_decel_mps2)
+            qp_cpu = 1e3 * (time.process_time() - c0)
+            v_hat, f_hat = v1, f
+        dp.solve(v0, 0.0, lead_s, lead_v, v_tgt, v_cap, 1e5, sin_g, cos_g, pref.max_decel_mps2)
+        r = dp.solve(v0, 0.0, lead_s, lead_v, v_tgt, v_cap, 1e5, sin_g, cos_g, pref.max_decel_mps2)
+        qp_cost = dp.path_cost_j(v0, 0.0, v1, lead_s, lead_v, v_tgt, sin_g, cos_g)
+        rows.append({
+            "case": name,
+            "qp_cost_j": qp_cost,
+            "dp_cost_j": r.cost_j,
+            "dp_minus_qp_pct_of_abs_qp": 100 * (r.cost_j - qp_cost) / abs(qp_cost),
+            "qp_first_accel_mps2": float(a[0]),
+            "dp_first_accel_mps2": float(r.accel_mps2[0]),
+            "qp_min_gap_margin_m": float(np.min(lead_s - opts.min_gap_m - s1)),
+            "dp_min_gap_margin_m": float(np.min(lead_s - opts.min_gap_m - r.s_next_m)),
+            "qp_cpu_ms": qp_cpu,
+            "dp_cpu_ms": r.cpu_time_ms,
+            "dp_transitions": r.transitions,
+        })
+    return rows
 
 
 def _safety_row(run: cf.CarFollowingRun) -> dict[str, Any]:
@@ -118,14 +192,21 @@ def _safety_row(run: cf.CarFollowingRun) -> dict[str, Any]:
         "min_ttc_s": min(ttc) if ttc else None,
         "max_decel_mps2": float(-run.accel_mps2.min()),
         "qp_fallbacks": len(run.fallbacks),
+        "emergency_steps": len(run.emergency_t_s),
+        "jerk_limit_relaxed_steps": len(run.jerk_relaxed_t_s),
+        "max_abs_jerk_mps3": float(np.abs(np.diff(run.accel_mps2)).max() / 0.5) if run.accel_mps2.size > 1 else 0.0,
         "collision": bool(run.gap_m.min() <= 0.0),
     }
 
 
 def run() -> dict[str, Any]:
     res: dict[str, Any] = {"solvers": [scenario(s) for s in ("piqp", "osqp", "proxqp")]}
+    res["solvers"].append(scenario(short_term_solver="dp"))
+    res["jerk_limit_2"] = [scenario(short_term_solver=s, max_jerk_mps3=2.0) for s in ("qp", "dp")]
+    res["step_qp_vs_dp"] = step_cross_check()
     res["table_2_tau_sweep"] = [scenario("piqp", tau) for tau in (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)]
     res["safety"] = safety()
+    res["safety_dp"] = safety("dp")
     res["goal_mean_ms"] = GOAL_MEAN_MS
     res["goal_met"] = bool(res["solvers"][0]["step_time_ms_mean"] <= GOAL_MEAN_MS)
     return res

@@ -112,24 +112,50 @@ def table_ii() -> dict[str, Any]:
     for key in ("case1_no_jerk_penalty", "case2_jerk_penalty"):
         c = out[key]
         c["improvement_pct_vs_heuristic"] = 100 * (1 - (c["energy_cost_eur"] + c["drivability_cost_eur"]) / base)
+    # The paper's accounting (its Table II EV rows: electricity 24.54 / 24.42 / 24.55 EUR, drivability
+    # 1.22 / 0 / 0.41 EUR): the heuristic's total includes its jerk cost at Case 2's weight, Case 1's
+    # none. Most of its 5.20 % / 3.11 % is that drivability term, not electricity (0.49 % / -0.04 %).
+    w2 = float(out["case2_jerk_penalty"].get("jerk_weight", 0.0))
+    h_w2 = _row(ev_h, w2)
+    h_total = h_w2["energy_cost_eur"] + h_w2["drivability_cost_eur"]
+    c1, c2 = out["case1_no_jerk_penalty"], out["case2_jerk_penalty"]
+    out["paper_accounting"] = {
+        "jerk_weight_case2": w2,
+        "heuristic_drivability_cost_eur_at_case2_weight": h_w2["drivability_cost_eur"],
+        "heuristic_total_cost_eur": h_total,
+        "case1_improvement_pct": 100 * (1 - (c1["energy_cost_eur"] + c1["drivability_cost_eur"]) / h_total),
+        "case2_improvement_pct": 100 * (1 - (c2["energy_cost_eur"] + c2["drivability_cost_eur"]) / h_total),
+        "case1_energy_cost_improvement_pct": 100 * (1 - c1["energy_cost_eur"] / base),
+        "case2_energy_cost_improvement_pct": 100 * (1 - c2["energy_cost_eur"] / base),
+        "paper_ev": {"case1_improvement_pct": 5.20, "case2_improvement_pct": 3.10,
+                     "case1_energy_cost_improvement_pct": 100 * (1 - 24.42 / 24.54),
+                     "case2_energy_cost_improvement_pct": 100 * (1 - 24.55 / 24.54)},
+    }
     return out
 
 
 def update_times(solver: str, intervals: int, updates: int | None = None) -> dict[str, Any]:
-    """Per-update QP time (ms) of the closed loop on the hilly route."""
+    """Per-update QP time of the closed loop on the hilly route: wall and CPU (ms; the backend call,
+    for the persistent OSQP its number update and solve), and the whole closed loop (s)."""
     pb = _problem()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     p = plan(pb, "mpc", {"intervals": intervals, "qp_solver": solver})
-    wall = time.perf_counter() - t0
-    per = p.solver.extras["per_update"]["qp_time_ms"]
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    per = np.asarray(p.solver.extras["per_update"]["qp_time_ms"])
+    per_cpu = np.asarray(p.solver.extras["per_update"]["qp_cpu_time_ms"])
     ev = p.evaluation
     return {
         "solver": solver,
         "intervals": intervals,
-        "median_ms": statistics.median(per),
-        "max_ms": max(per),
+        "median_ms": float(np.median(per)),
+        "p90_ms": float(np.percentile(per, 90)),
+        "max_ms": float(per.max()),
+        "cpu_median_ms": float(np.median(per_cpu)),
+        "cpu_p90_ms": float(np.percentile(per_cpu, 90)),
+        "cpu_max_ms": float(per_cpu.max()),
         "mean_iterations": statistics.mean(p.solver.extras["per_update"]["qp_iterations"]),
         "closed_loop_s": wall,
+        "closed_loop_cpu_s": cpu,
         "energy_kwh": ev.summary.energy_j / J_PER_KWH if ev else math.nan,
         "trip_time_s": ev.summary.trip_time_s if ev else math.nan,
         "status": p.status.value,
@@ -249,12 +275,20 @@ def _cache_reference() -> None:
 def run() -> dict[str, Any]:
     _cache_reference()
     res: dict[str, Any] = {}
-    res["qp_solvers_n400"] = [qp_solver_trial(s) for s in ("osqp", "piqp", "qrqp", "daqp", "hpipm", "proxqp")]
-    res["closed_loop_osqp"] = [update_times("osqp", n) for n in (100, 200, 400, 800)]
-    res["fig17_single_qp_osqp"] = [qp_solver_trial("osqp", n, 4) for n in (100, 200, 400, 800, 1600)]
-    n400 = next(r for r in res["closed_loop_osqp"] if r["intervals"] == 400)
+    res["qp_solvers_n400"] = [
+        qp_solver_trial(s) for s in ("osqp_persistent", "osqp", "piqp", "qrqp", "daqp", "hpipm", "proxqp")
+    ]
+    # Fig. 17: the default backend (the osqp package, set up once) against N; CasADi's OSQP at N = 400.
+    res["closed_loop_osqp_persistent"] = [update_times("osqp_persistent", n) for n in (100, 200, 400, 800)]
+    res["closed_loop_casadi_osqp_n400"] = update_times("osqp", 400)
+    res["fig17_single_qp_osqp_persistent"] = [
+        qp_solver_trial("osqp_persistent", n, 4) for n in (100, 200, 400, 800, 1600)
+    ]
+    n400 = next(r for r in res["closed_loop_osqp_persistent"] if r["intervals"] == 400)
     res["goal_median_ms"] = GOAL_MEDIAN_MS
-    res["goal_met"] = bool(n400["median_ms"] <= GOAL_MEDIAN_MS)
+    # Judged on CPU time: the machine is shared, so wall time includes other jobs' turns.
+    res["goal_met"] = bool(n400["cpu_median_ms"] <= GOAL_MEDIAN_MS)
+    res["goal_met_wall"] = bool(n400["median_ms"] <= GOAL_MEDIAN_MS)
     res["table_ii"] = table_ii()
     res["fig16_convergence"] = convergence()
     res["fig15_arrival_change"] = arrival_change()

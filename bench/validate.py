@@ -247,7 +247,8 @@ def part_hamednia(report: Report) -> None:
     report.add(
         "Vehicle `ev-truck-40t`, route `solvers/data/routes/hilly_118km.json` (made by "
         "`bench.bench_mpc_long_horizon.make_hilly_route_data`), cruise 80 km/h, electricity 0.18 EUR/kWh, "
-        "N = 400 intervals of about 300 m, shrinking horizon, OSQP; all cases at the heuristic's trip time.\n"
+        "N = 400 intervals of about 300 m, shrinking horizon, OSQP (the osqp package, set up once); all cases at "
+        "the heuristic's trip time.\n"
     )
     t2 = lhb.table_ii()
     rows = []
@@ -285,6 +286,16 @@ def part_hamednia(report: Report) -> None:
     report.add(
         "Paper (EV): Case 1 -5.20 %, Case 2 -3.11 % total cost against the heuristic; RMS jerk 0.0037 -> 0.0022.\n"
     )
+    pa = t2["paper_accounting"]
+    report.add(
+        "Counted the paper's way (the heuristic's total includes its jerk cost at Case 2's weight, "
+        f"{pa['heuristic_drivability_cost_eur_at_case2_weight']:.3f} EUR): Case 1 {pa['case1_improvement_pct']:.2f} %, "
+        f"Case 2 {pa['case2_improvement_pct']:.2f} %. Electricity alone: {pa['case1_energy_cost_improvement_pct']:.2f} "
+        f"/ {pa['case2_energy_cost_improvement_pct']:.2f} % (paper: "
+        f"{pa['paper_ev']['case1_energy_cost_improvement_pct']:.2f} / "
+        f"{pa['paper_ev']['case2_energy_cost_improvement_pct']:.2f} %; most of its 5.20 % is the heuristic's "
+        "drivability cost, see docs/mpc.md).\n"
+    )
     conv = lhb.convergence()
     report.add(
         f"Fig. 16 (SQP convergence at the final lambda_t = {conv['time_costate_w']:.0f} W): the first RTI iterate is "
@@ -298,13 +309,18 @@ def part_hamednia(report: Report) -> None:
         + ", ".join(f"{x:.0f}" for x in arr["time_costate_w_every_20_updates"])
         + " W.\n"
     )
-    times = [lhb.update_times("osqp", n) for n in (100, 200, 400, 800)]
-    report.add("Fig. 17 (time per update against N, closed loop, OSQP through CasADi):\n")
+    times = [lhb.update_times("osqp_persistent", n) for n in (100, 200, 400, 800)]
+    report.add(
+        "Fig. 17 (time per update against N, closed loop, the osqp package set up once; CPU and wall ms "
+        "of the QP update and solve; goal: median <= 3 ms at N = 400):\n"
+    )
     report.add(
         _table(
-            ["N", "median ms", "max ms", "closed loop s", "energy kWh", "status"],
+            ["N", "CPU median ms", "CPU p90 ms", "CPU max ms", "wall median ms", "wall max ms", "closed loop s",
+             "energy kWh", "status"],
             [
-                [t["intervals"], t["median_ms"], t["max_ms"], t["closed_loop_s"], t["energy_kwh"], t["status"]]
+                [t["intervals"], t["cpu_median_ms"], t["cpu_p90_ms"], t["cpu_max_ms"], t["median_ms"], t["max_ms"],
+                 t["closed_loop_s"], t["energy_kwh"], t["status"]]
                 for t in times
             ],
         )
@@ -549,7 +565,8 @@ def part_rocha(report: Report) -> None:
     report.add(
         "Vehicle `sports-ev-4wd` (4 motors, polynomial loss), closed loop on the "
         f"{track.route.length_m:.0f} m test track of `solvers/tracks.py` (clothoid-arc-clothoid corners), "
-        "N = 50 over 50 m, one SQP iteration per step (HPIPM). The plant is the same single-track model "
+        "N = 50 over 50 m, one SQP iteration per step (HPIPM, exact Hessian, damped input steps). "
+        "The plant is the same single-track model "
         "integrated finer, not a high-fidelity simulator. Energy is the evaluation model's battery energy of the "
         "executed speed profile; saving relative to {q_ax, q_e} = {0, 0}.\n"
     )
@@ -566,7 +583,7 @@ def part_rocha(report: Report) -> None:
     for (q_ax, q_e), plan in plans.items():
         ev, x = plan.evaluation, plan.solver.extras
         if ev is None or base is None or not plan.success:
-            rows.append([f"{{{q_ax:g}, {q_e:g}}}", f"{plan.status.value}: {plan.detail}", "", "", "", "", ""])
+            rows.append([f"{{{q_ax:g}, {q_e:g}}}", f"{plan.status.value}: {plan.detail}", "", "", "", "", "", "", ""])
             continue
         rows.append(
             [
@@ -577,11 +594,14 @@ def part_rocha(report: Report) -> None:
                 x.get("mad_lateral_offset_m", float("nan")),
                 x.get("step_time_ms_mean", float("nan")),
                 x.get("step_time_ms_max", float("nan")),
+                x.get("step_cpu_ms_mean", float("nan")),
+                x.get("step_cpu_ms_max", float("nan")),
             ]
         )
     report.add(
         _table(
-            ["{q_ax, q_e}", "status", "energy saving %", "mean speed km/h", "MAD(d) m", "step mean ms", "step max ms"],
+            ["{q_ax, q_e}", "status", "energy saving %", "mean speed km/h", "MAD(d) m", "step mean ms", "step max ms",
+             "step mean ms CPU", "step max ms CPU"],
             rows,
         )
     )

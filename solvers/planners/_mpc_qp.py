@@ -1,9 +1,12 @@
-"""Sparse QPs through CasADi's ``conic`` interface: the one place CasADi is called by the MPC modes.
+"""Sparse QPs for the MPC modes: CasADi's ``conic`` plugins, or OSQP kept set up between solves.
 
 A :class:`SparseQP` is built once for a fixed sparsity pattern (Hessian and constraint matrix as
 row/column triplets) and then solved many times with new numbers, which is what real-time
-iterations need. Every CasADi exception, and a solver's failure status, is translated here into
-:class:`~solvers.errors.PlannerError` (the MPC's single error boundary).
+iterations need. Backend ``"osqp_persistent"`` drives the ``osqp`` package directly: it is set up
+once (symbolic KKT factorisation, workspace) and each solve only updates the numbers and warm
+starts, where CasADi's OSQP plugin builds a new OSQP workspace on every call (measured in
+bench/bench_mpc_long_horizon.py). Every backend exception, and a solver's failure status, is
+translated here into :class:`~solvers.errors.PlannerError` (the MPC's single error boundary).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy.typing as npt
 
 from solvers.errors import PlannerError
 
-__all__ = ["QP_SOLVERS", "QPResult", "SparsePattern", "SparseQP"]
+__all__ = ["PERSISTENT_OSQP", "QP_SOLVERS", "QPResult", "SparsePattern", "SparseQP"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -43,6 +46,24 @@ QP_SOLVERS: dict[str, dict[str, Any]] = {
     "hpipm": {"error_on_fail": False},  # needs a stage-wise OCP structure (see docs/mpc.md)
     "qpoases": {"printLevel": "none", "error_on_fail": False},
 }
+
+# The osqp package driven directly (not through CasADi): set up once, numbers updated per solve.
+PERSISTENT_OSQP = "osqp_persistent"
+# Settings measured on the N = 400 long-horizon closed loop (bench/bench_mpc_long_horizon.py):
+# 3 Ruiz scaling passes instead of 10 (each matrix update rescales), no polishing (a second
+# factorisation) and a termination check every 10 iterations keep every QP objective within
+# 3e-6 (relative) of the eps = 1e-7 polished solution at a third of its time.
+_PERSISTENT_OSQP_SETTINGS: dict[str, Any] = {
+    "verbose": False,
+    "eps_abs": 1e-6,
+    "eps_rel": 1e-6,
+    "max_iter": 20000,
+    "polishing": False,
+    "scaling": 3,
+    "check_termination": 10,
+    "warm_starting": True,
+}
+QP_SOLVERS[PERSISTENT_OSQP] = _PERSISTENT_OSQP_SETTINGS
 
 
 @contextlib.contextmanager
@@ -96,7 +117,8 @@ class SparsePattern:
 
 @dataclass(frozen=True, slots=True)
 class QPResult:
-    """Solution ``x``, multipliers, iterations (as the backend counts them), wall time (ms)."""
+    """Solution ``x``, multipliers, iterations (as the backend counts them), wall and CPU time (ms)
+    of the backend call (for the persistent OSQP: the number update and the solve)."""
 
     x: FloatArray
     lam_a: FloatArray
@@ -105,6 +127,7 @@ class QPResult:
     time_ms: float
     status: str
     success: bool
+    cpu_time_ms: float = 0.0
 
 
 class SparseQP:
@@ -113,12 +136,18 @@ class SparseQP:
     def __init__(self, solver: str, h: SparsePattern, a: SparsePattern, options: Mapping[str, Any] | None = None):
         if solver not in QP_SOLVERS:
             raise PlannerError(f"unknown QP solver {solver!r}; choose one of {sorted(QP_SOLVERS)}")
-        import casadi as ca
-
         self.solver_name = solver
         self._h, self._a = h, a
         opts = dict(QP_SOLVERS[solver])
         opts.update(options or {})
+        self._lam_a: FloatArray | None = None
+        self._lam_x: FloatArray | None = None
+        self._osqp: _PersistentOSQP | None = None
+        if solver == PERSISTENT_OSQP:
+            self._osqp = _PersistentOSQP(h, a, opts)
+            return
+        import casadi as ca
+
         self._h_sp = h.casadi_sparsity()
         self._a_sp = a.casadi_sparsity()
         try:
@@ -126,8 +155,6 @@ class SparseQP:
                 self._solver = ca.conic("mpc_qp", solver, {"h": self._h_sp, "a": self._a_sp}, opts)
         except RuntimeError as err:  # CasADi reports every failure as RuntimeError
             raise PlannerError(f"the QP solver {solver!r} could not be created: {err}") from None
-        self._lam_a: FloatArray | None = None
-        self._lam_x: FloatArray | None = None
 
     def solve(
         self,
@@ -140,7 +167,10 @@ class SparseQP:
         ubx: FloatArray,
         x0: FloatArray | None = None,
     ) -> QPResult:
-        """Solve with new numbers (values per triplet of the patterns). Raises PlannerError on failure."""
+        """Solve with new numbers (values per triplet of the patterns); a failed solve has
+        ``success = False`` (the caller decides), a backend exception raises PlannerError."""
+        if self._osqp is not None:
+            return self._osqp.solve(h_values, g, a_values, lba, uba, lbx, ubx, x0)
         import casadi as ca
 
         h = ca.DM(self._h_sp, self._h.csc_values(h_values))
@@ -151,13 +181,14 @@ class SparseQP:
         if self._lam_a is not None and self._lam_x is not None:
             args["lam_a0"] = self._lam_a
             args["lam_x0"] = self._lam_x
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             with _quiet():
                 out = self._solver(**args)
         except RuntimeError as err:
             raise PlannerError(f"the QP solver {self.solver_name!r} failed: {err}") from None
         elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        cpu_ms = 1e3 * (time.process_time() - c0)
         stats = self._solver.stats()
         x = np.asarray(out["x"], dtype=float).ravel()
         lam_a = np.asarray(out["lam_a"], dtype=float).ravel()
@@ -168,4 +199,102 @@ class SparseQP:
         iterations = max(int(stats.get("iter_count", stats.get("n_iter", 0)) or 0), 0)
         if success:
             self._lam_a, self._lam_x = lam_a, lam_x
-        return QPResult(x, lam_a, lam_x, iterations, elapsed_ms, status, success)
+        return QPResult(x, lam_a, lam_x, iterations, elapsed_ms, status, success, cpu_ms)
+
+
+class _PersistentOSQP:
+    """The osqp package set up once for the patterns; each solve updates numbers and warm starts.
+
+    OSQP has no separate variable bounds, so the constraint matrix is ``[A; I]`` with bounds
+    ``[lba, lbx]..[uba, ubx]``; it wants the upper triangle of ``H``. Both stay in one CSC pattern
+    for the solver's life (OSQP refactorises the KKT matrix numerically on each update, but keeps
+    the symbolic factorisation and its workspace).
+    """
+
+    def __init__(self, h: SparsePattern, a: SparsePattern, settings: Mapping[str, Any]):
+        import osqp
+        import scipy.sparse as sp
+
+        n = h.shape[0]
+        if h.shape != (n, n) or a.shape[1] != n:
+            raise PlannerError("internal error: QP pattern shapes do not match")
+        self._n, self._m_a = n, a.shape[0]
+        # Upper triangle of H (the patterns hold both triangles of the symmetric Hessian).
+        upper = np.flatnonzero(h.rows <= h.cols)
+        self._h_upper = upper
+        self._h_rows = int(h.rows.size)
+        hu = SparsePattern.from_triplets(h.rows[upper], h.cols[upper], (n, n))
+        self._hu = hu
+        # [A; I]: the identity rows carry the variable bounds.
+        eye = np.arange(n, dtype=np.int64)
+        ak = SparsePattern.from_triplets(
+            np.concatenate([a.rows, self._m_a + eye]), np.concatenate([a.cols, eye]), (self._m_a + n, n)
+        )
+        self._ak = ak
+        self._a_tail = np.ones(n)
+        # Placeholder numbers for setup (all stored entries nonzero, H diagonally dominant): the
+        # real numbers come with the first update, and OSQP rescales the data on every update.
+        hu_vals = np.where(hu.rows == hu.cols, 1.0 + n, 1e-3)
+        p_mat = sp.csc_matrix((hu.csc_values(hu_vals), hu.rows[hu.order], hu.colind), shape=(n, n))
+        a_mat = sp.csc_matrix(
+            (np.ones(ak.rows.size), ak.rows[ak.order], ak.colind), shape=(self._m_a + n, n)
+        )
+        self._solver = osqp.OSQP()
+        try:
+            with _quiet():
+                self._solver.setup(
+                    p_mat, np.zeros(n), a_mat, np.full(self._m_a + n, -np.inf), np.full(self._m_a + n, np.inf),
+                    **dict(settings),
+                )
+        except (ValueError, osqp.OSQPException) as err:
+            raise PlannerError(f"the QP solver {PERSISTENT_OSQP!r} could not be set up: {err}") from None
+        self._y: FloatArray | None = None
+
+    def solve(
+        self,
+        h_values: FloatArray,
+        g: FloatArray,
+        a_values: FloatArray,
+        lba: FloatArray,
+        uba: FloatArray,
+        lbx: FloatArray,
+        ubx: FloatArray,
+        x0: FloatArray | None,
+    ) -> QPResult:
+        import osqp
+
+        # The osqp package does not check lengths on update (it would read past the arrays).
+        n, m_a = self._n, self._m_a
+        sizes = {"g": (len(g), n), "lbx": (len(lbx), n), "ubx": (len(ubx), n), "lba": (len(lba), m_a),
+                 "uba": (len(uba), m_a), "h": (len(h_values), self._h_rows),
+                 "a": (len(a_values), self._ak.rows.size - n)}
+        if x0 is not None:
+            sizes["x0"] = (len(x0), n)
+        bad = [f"{k} has {got}, expected {want}" for k, (got, want) in sizes.items() if got != want]
+        if bad:
+            raise PlannerError(f"the QP solver {PERSISTENT_OSQP!r} failed: " + "; ".join(bad))
+        px = self._hu.csc_values(np.asarray(h_values, dtype=float)[self._h_upper])
+        ax = self._ak.csc_values(np.concatenate([np.asarray(a_values, dtype=float), self._a_tail]))
+        lo = np.concatenate([lba, lbx])
+        up = np.concatenate([uba, ubx])
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            self._solver.update(q=np.asarray(g, dtype=float), l=lo, u=up, Px=px, Ax=ax)
+            if x0 is not None:
+                # The previous duals (kept inside OSQP) go with the caller's primal guess.
+                self._solver.warm_start(x=np.asarray(x0, dtype=float), y=self._y)
+            res = self._solver.solve(raise_error=False)
+        except (ValueError, osqp.OSQPException) as err:
+            raise PlannerError(f"the QP solver {PERSISTENT_OSQP!r} failed: {err}") from None
+        elapsed_ms = 1e3 * (time.perf_counter() - t0)
+        cpu_ms = 1e3 * (time.process_time() - c0)
+        status_val = int(res.info.status_val)
+        x = np.array(res.x, dtype=float)
+        y = np.array(res.y, dtype=float)
+        success = status_val == int(osqp.SolverStatus.OSQP_SOLVED) and bool(np.all(np.isfinite(x)))
+        if success:
+            self._y = y
+        # CasADi's sign convention for the multipliers (lam = y of OSQP): row and bound parts.
+        return QPResult(
+            x, y[: self._m_a], y[self._m_a :], int(res.info.iter), elapsed_ms, str(res.info.status), success, cpu_ms
+        )

@@ -5,12 +5,14 @@ Two stages, as the paper's Fig. 1:
 1. **Long-term target** ``v_tr(s)``: the analytical planner's PMP solution of the route without
    the lead vehicle (``solvers.plan(problem, "analytical")``), with the driver's speed reduction
    tau; if that planner is not built or fails, ``v_c = (1 - tau) V_limit`` (eq. 17/29).
-2. **Short-term MPC** behind the lead vehicle, one QP per step (CasADi, ``_mpc_qp``): minimise the
+2. **Short-term MPC** behind the lead vehicle, one QP per step (CasADi, ``_mpc_qp``; or the same
+   step problem by dynamic programming, ``_mpc_step_dp``, option ``short_term_solver``): minimise the
    battery energy (eq. 40 fit of ``_mpc_fit``) plus the pull to the target speed, subject to the
    speed limits and ``v <= v_tr`` (eq. 28), comfort limits, the traction envelope (the Appendix B
    inner approximations), the minimum gap, ``TIV >= TIV_min`` and ``TTC >= TTC_min`` (eq. 28).
    Regeneration is bounded by the regen envelope; the rest of a braking demand goes to the
-   friction brake (blended braking, eq. 25).
+   friction brake (blended braking, eq. 25). The jerk limit is a constraint that gives way to the
+   minimum gap; stops along the route are served (the next stop bounds the position).
 
 Deviation from the paper, on purpose: the short-term problem is posed on a **time** grid (step
 ``step_s``) rather than on distance. The lead vehicle's trajectory is known (a trace) or predicted
@@ -42,6 +44,7 @@ from solvers.evaluate import Evaluation, evaluate_trace
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats
 from solvers.planners._mpc_fit import BatteryPowerFit, ForceLimit, fit_battery_power, fit_force_limits
 from solvers.planners._mpc_qp import QP_SOLVERS, SparsePattern, SparseQP
+from solvers.planners._mpc_step_dp import StepDP, StepDPModel
 from solvers.planners._options import parse_options
 from solvers.problem import PlanningProblem, Preferences
 from solvers.status import Status
@@ -169,6 +172,12 @@ class CarFollowingOptions:
       (``(1 - tau) V``, eq. 17) when the analytical planner is not built or fails.
     - ``target_weight`` (200.0): J per (m/s)^2 per s pulling the speed to the target.
     - ``jerk_weight`` (50.0): J s per (m/s^2)^2 on the change of acceleration between steps.
+    - ``short_term_solver`` ("qp"): how each step's problem is solved: ``"qp"`` (a sparse QP,
+      ``qp_solver``) or ``"dp"`` (dynamic programming on a speed lattice, ``_mpc_step_dp``; the
+      paper's DP idea). Both meet the same constraints; the QP is the default: 4-7x faster per step
+      (1.7 against 12.1 ms wall, 2.4 against 9.3 ms CPU on the bench route) and better where a gap constraint binds (the
+      DP keeps one path per lattice speed; docs/mpc.md, bench/bench_mpc_car_following.py).
+    - ``dp_accel_step_mps2`` (0.1): the DP's acceleration lattice step (m/s^2).
     - ``qp_solver`` ("piqp"): CasADi conic plugin; piqp solved every step of the benchmark
       scenarios (OSQP and qrqp stalled on some, see bench/bench_mpc_car_following.py).
     - ``cut_in`` (None): ``{"time_s", "gap_m", "speed_kmh", "accel_mps2"}``: a vehicle cuts in.
@@ -188,6 +197,8 @@ class CarFollowingOptions:
     target: str = "analytical"
     target_weight: float = 200.0
     jerk_weight: float = 50.0
+    short_term_solver: str = "qp"
+    dp_accel_step_mps2: float = 0.1
     qp_solver: str = "piqp"
     cut_in: Mapping[str, Any] | None = None
     max_time_s: float | None = None
@@ -219,6 +230,13 @@ class CarFollowingOptions:
                 raise ProblemError(f"must be >= 0; got {v!r}", (name,))
         if self.qp_solver not in QP_SOLVERS:
             raise ProblemError(f"must be one of {sorted(QP_SOLVERS)}; got {self.qp_solver!r}", ("qp_solver",))
+        if self.short_term_solver not in ("qp", "dp"):
+            raise ProblemError(
+                f"must be 'qp' or 'dp'; got {self.short_term_solver!r}", ("short_term_solver",)
+            )
+        da = self.dp_accel_step_mps2
+        if not (isinstance(da, int | float) and math.isfinite(da) and 0.01 <= da <= 1.0):
+            raise ProblemError(f"must be in [0.01, 1] m/s^2; got {da!r}", ("dp_accel_step_mps2",))
         cut: CutIn | None = None
         if self.cut_in is not None:
             c = self.cut_in
@@ -332,7 +350,11 @@ class _StepQP:
             i_f, iv1, ia, i_f, iv1, ia,
             is1, iv1, isl, is1, iv1, isl,
         ])
-        self.a_pattern = SparsePattern.from_triplets(self._a_rows, self._a_cols, (7 * p, nv))
+        # Jerk rows (7p + k): a_k - a_{k-1} (a_{-1} is the executed one, on the bounds' side).
+        rj = 7 * p + k
+        self._a_rows = np.concatenate([self._a_rows, rj, rj[nxt]])
+        self._a_cols = np.concatenate([self._a_cols, ia, pa])
+        self.a_pattern = SparsePattern.from_triplets(self._a_rows, self._a_cols, (8 * p, nv))
         self.qp = SparseQP(opts.qp_solver, self.h_pattern, self.a_pattern, _SOLVER_OPTIONS.get(opts.qp_solver))
         m = ego.m_eff_kg
         sc = np.ones(nv)
@@ -342,10 +364,11 @@ class _StepQP:
     def solve(
         self, v0: float, a_prev: float, v_hat: FloatArray, f_hat: FloatArray, lead_s: FloatArray,
         lead_v: FloatArray, v_target: FloatArray, v_cap: FloatArray, s_cap: float, sin_g: FloatArray,
-        cos_g: FloatArray, decel_mps2: float,
+        cos_g: FloatArray, decel_mps2: float, max_jerk_mps3: float | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, int, float]:
         """One QP from speed ``v0`` (m/s); ``lead_s`` relative to the ego (m), ``s_cap`` the room
-        to the route end (m), braking down to ``-decel_mps2``. Returns a, brake, F, s', v' and the
+        to the route end (m), braking down to ``-decel_mps2``, the acceleration changing by at most
+        ``max_jerk_mps3 * step_s`` per step (None = free). Returns a, brake, F, s', v' and the
         TIV/TTC slack (m) per step, iterations and time (ms)."""
         ego, opts, p = self.ego, self.opts, self.p
         dt = opts.step_s
@@ -393,6 +416,7 @@ class _StepQP:
             one, -(m - 0.5 * dt * c1), -one, -c1,
             one, -y1d, 0.5 * dt * y1d, one, -x1d, 0.5 * dt * x1d,
             one, opts.tiv_min_s * one, -one, one, opts.ttc_min_s * one, -one,
+            one, -one[1:],
         ])
         inf = np.inf
         first = np.zeros(p)
@@ -401,11 +425,16 @@ class _StepQP:
                    _MARGIN * (lo.c0_n + lo.c1_nmps * (inv_v - d_inv * vb)), -inf * one, -inf * one]
         rows_hi = [v0 * first, 0.0 * first, f0, _MARGIN * (hi.c0_n + hi.c1_nmps * (inv_v - d_inv * vb)), inf * one,
                    lead_s - opts.min_gap_m, lead_s + opts.ttc_min_s * lead_v]
-        lba = np.empty(7 * p)
-        uba = np.empty(7 * p)
+        lba = np.empty(8 * p)
+        uba = np.empty(8 * p)
         for c in range(7):
-            lba[c::7] = rows_lo[c]
-            uba[c::7] = rows_hi[c]
+            lba[c : 7 * p : 7] = rows_lo[c]
+            uba[c : 7 * p : 7] = rows_hi[c]
+        # No limit: a bound no acceleration change can reach (PIQP drops rows that are infinite
+        # on both sides, with a warning).
+        dj = _NO_JERK_LIMIT_MPS2 if max_jerk_mps3 is None else max_jerk_mps3 * dt
+        lba[7 * p :] = -dj + a_prev * first
+        uba[7 * p :] = dj + a_prev * first
         lbx = np.full(self.nv, -inf)
         ubx = np.full(self.nv, inf)
         lbx[ia], ubx[ia] = -decel_mps2, pref.max_accel_mps2
@@ -427,6 +456,9 @@ class _StepQP:
         return x[ia], x[ib], x[i_f], x[is1], x[iv1], x[isl], res.iterations, res.time_ms
 
 
+_StepSolution = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+_NO_JERK_LIMIT_MPS2 = 100.0  # change of acceleration per step (m/s^2) that stands for "no limit"
+_JERK_MARGIN = 0.98  # the jerk limit is planned at 98 %: the solvers meet constraints to a tolerance
 _EMERGENCY_GAP_M = 0.05  # predicted intrusion into the minimum gap (m) that calls for emergency braking
 _REGULARISATION = 1e-6  # J per (unit)^2 on brake force and position, per kg of effective mass
 _MARGIN = 0.99  # the fitted force limits are used at 99 % (a safety factor on the fit)
@@ -434,6 +466,44 @@ _MARGIN = 0.99  # the fitted force limits are used at 99 % (a safety factor on t
 _SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000, "polish": True}},
 }
+
+
+_StepArgs = tuple[float, float, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float,
+                  FloatArray, FloatArray]
+
+
+def _solve_step(
+    qp: _StepQP, dp: StepDP | None, args: _StepArgs, decel_mps2: float, jerk_mps3: float | None
+) -> tuple[_StepSolution, int, float]:
+    """One step's problem by the chosen solver: (a, brake, F, s', v', slack), iterations or DP
+    transitions, wall time (ms). Raises PlannerError when it has no solution."""
+    if dp is not None:
+        v0, a_prev, _vh, _fh, lead_rel, lead_v, v_target, v_cap, s_cap, sin_g, cos_g = args
+        r = dp.solve(v0, a_prev, lead_rel, lead_v, v_target, v_cap, s_cap, sin_g, cos_g, decel_mps2, jerk_mps3)
+        return (r.accel_mps2, r.brake_n, r.force_n, r.s_next_m, r.v_next_mps, r.slack_m), r.transitions, r.time_ms
+    a, b, f, s1, v1, sl, iters, ms = qp.solve(*args, decel_mps2, jerk_mps3)
+    return (a, b, f, s1, v1, sl), iters, ms
+
+
+def _intrusion_m(s_next: FloatArray, lead_rel_m: FloatArray, min_gap_m: float) -> float:
+    """How far a plan enters the minimum gap (m): the hard rule (TIV/TTC shortfalls alone are
+    recovered comfortably)."""
+    return float(np.max(s_next - lead_rel_m)) + min_gap_m
+
+
+def _step_dp(ego: _Ego, opts: CarFollowingOptions) -> StepDP:
+    """The DP of the same step problem (same vehicle fit, limits, weights)."""
+    veh, pw, hi, lo = ego.vehicle, ego.power, ego.force_hi, ego.force_lo
+    rl = veh.road_load
+    return StepDP(StepDPModel(
+        m_eff_kg=ego.m_eff_kg, mass_kg=veh.mass_kg, f0_n=rl.f0_n, f1_n_per_mps=rl.f1_n_per_mps,
+        f2_n_per_mps2=rl.f2_n_per_mps2, p0_w=pw.p0_w, p1_w_per_mps3=pw.p1_w_per_mps3, p2=pw.p2, p3_per_n=pw.p3_per_n,
+        hi_cap_n=hi.cap_n, hi_c0_n=hi.c0_n, hi_c1_nmps=hi.c1_nmps, lo_cap_n=lo.cap_n, lo_c0_n=lo.c0_n,
+        lo_c1_nmps=lo.c1_nmps, force_margin=_MARGIN, max_accel_mps2=ego.pref.max_accel_mps2,
+        tiv_min_s=opts.tiv_min_s, ttc_min_s=opts.ttc_min_s, min_gap_m=opts.min_gap_m, step_s=opts.step_s,
+        target_weight=opts.target_weight, jerk_weight=opts.jerk_weight, slack_weight=_SLACK_WEIGHT,
+        accel_step_mps2=opts.dp_accel_step_mps2, v_clamp_mps=_V_CLAMP_MPS,
+    ))
 
 
 # --- long-term target ----------------------------------------------------------------------
@@ -467,6 +537,10 @@ def _target_profile(problem: PlanningProblem, opts: CarFollowingOptions) -> tupl
     v[1:-1] *= 1.0 - problem.preferences.speed_reduction
     room = route.length_m - grid.s_m
     v = np.minimum(v, np.sqrt(2.0 * problem.preferences.max_decel_mps2 * 0.8 * room) + problem.vf)
+    for s_stop, _ in _inner_stops(problem):  # and to each stop
+        before = grid.s_m <= s_stop
+        v[before] = np.minimum(v[before], np.sqrt(2.0 * problem.preferences.max_decel_mps2 * 0.8
+                                                  * (s_stop - grid.s_m[before])))
     return grid.s_m, v, f"(1 - tau) V_limit, eq. (17) ({reason})"
 
 
@@ -478,13 +552,17 @@ _ENVELOPE_DECEL_SHARE = 0.8  # the speed cap brakes at 80 % of max_decel: room f
 def _braking_envelope(problem: PlanningProblem, decel_mps2: float) -> tuple[FloatArray, FloatArray]:
     """Highest speed (m/s) at each node (m) from which every lower limit ahead and the final
     speed can be reached braking at ``decel_mps2`` (a backward pass)."""
-    grid = problem.route.discretise(max(1.0, problem.route.length_m / 20_000))
+    route = problem.route
+    grid = route.discretise(max(1.0, route.length_m / 20_000))
     s = grid.s_m
     v = grid.max_speed_mps.copy()
-    # The route's end is left to the hard position bound and the target speed (which brakes to
-    # the final speed): a cap that must reach 0 at predicted positions can make the QP infeasible.
+    # The route's end and the stops are left to the hard position bound and the target speed
+    # (which brakes to them): a cap that must reach 0 at predicted positions can make the QP
+    # infeasible, and would hold the ego at a stop it has served.
     v[0] = max(v[0], problem.v0)
-    v[-1] = problem.route.effective_speed_limit_mps[-1]
+    v[-1] = route.effective_speed_limit_mps[-1]
+    standing = np.flatnonzero(grid.max_speed_mps[1:-1] <= 0.0) + 1
+    v[standing] = np.minimum(route.speed_limit_at(s[standing]), route.speed_limit_at(np.maximum(s[standing] - 1e-6, 0)))
     ds = np.diff(s)
     for k in range(s.size - 2, -1, -1):
         v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2.0 * decel_mps2 * ds[k]))
@@ -510,6 +588,8 @@ class CarFollowingRun:
     cancelled: bool = False
     fallbacks: tuple[str, ...] = ()
     emergency_t_s: tuple[float, ...] = ()
+    jerk_relaxed_t_s: tuple[float, ...] = ()  # steps planned without the jerk limit (safety first)
+    step_cpu_time_ms: tuple[float, ...] = ()  # CPU time of each step's solves (ms)
 
     @property
     def tiv_s(self) -> list[float | None]:
@@ -523,14 +603,21 @@ class CarFollowingRun:
         return [float(g / c) if c > 1e-6 else None for g, c in zip(self.gap_m, closing, strict=True)]
 
 
-def _check_route(problem: PlanningProblem) -> None:
-    inner = [st for st in problem.route.stops if 0.0 < st.s_m < problem.route.length_m]
-    if inner:
-        raise ProblemError(
-            f"car following plans between the route's ends; the stop at s_m={inner[0].s_m:g} is not supported "
-            "(split the route there)",
-            ("route", "stops"),
-        )
+def _inner_stops(problem: PlanningProblem) -> list[tuple[float, float]]:
+    """Stops between the route's ends as (s_m, dwell_s), in order. The ego stops there whatever
+    the lead does (the lead is traffic: it does not serve the ego's stops)."""
+    length = problem.route.length_m
+    return sorted((st.s_m, st.dwell_s) for st in problem.route.stops if 0.05 < st.s_m < length - 0.05)
+
+
+def _stops_served(run: CarFollowingRun, stops: Sequence[tuple[float, float]]) -> str:
+    """'' when the trace stands still at every stop for its dwell time, else what went wrong."""
+    for s_stop, dwell in stops:
+        at = np.flatnonzero((np.abs(run.s_m - s_stop) <= 0.05) & (run.speed_mps <= 1e-6))
+        standing = float(run.t_s[at[-1]] - run.t_s[at[0]]) if at.size else -1.0
+        if standing < dwell - 1e-6:
+            return f"the ego did not stand at the stop at s_m={s_stop:g} for {dwell:g} s"
+    return ""
 
 
 def run_closed_loop(
@@ -542,7 +629,7 @@ def run_closed_loop(
 ) -> CarFollowingRun:
     """Drive the route behind the lead vehicle, one QP per ``step_s``."""
     opts = parse_options(CarFollowingOptions, options, PLANNER)
-    _check_route(problem)
+    stops = _inner_stops(problem)
     veh, route, pref = problem.vehicle, problem.route, problem.preferences
     length = route.length_m
     v_top = float(route.effective_speed_limit_mps.max())
@@ -551,10 +638,15 @@ def run_closed_loop(
                *fit_force_limits(veh, min(1.0, fit_lo), v_top), pref)
     s_tr, v_tr, source = _target_profile(problem, opts)
     qp = _StepQP(ego, opts)
+    dp = _step_dp(ego, opts) if opts.short_term_solver == "dp" else None
+    jerk_max = pref.max_jerk_mps3
+    jerk_relaxed: list[float] = []
+    cpu_ms: list[float] = []
     traffic = _Traffic(opts, v_top)
     dt, p = opts.step_s, opts.horizon_steps
     t_guess = float(np.sum(2 * np.diff(s_tr) / np.maximum(v_tr[1:] + v_tr[:-1], 0.1)))
-    max_time = opts.max_time_s or 3.0 * t_guess + 60.0
+    max_time = opts.max_time_s or 3.0 * t_guess + 60.0 + sum(d for _, d in stops)
+    next_stop = 0  # index into stops of the next one to serve
     ts, ss, vs, accs, brakes, ls, lvs = [0.0], [0.0], [problem.v0], [], [], [], []
     ms: list[float] = []
     its: list[int] = []
@@ -580,31 +672,51 @@ def run_closed_loop(
         # positions, and the limit where each step starts (a limit change inside it counts).
         v_lim = np.minimum(np.interp(near, env_s, env_v), route.speed_limit_at(np.clip(s_a, 0.0, length)))
         v_target = np.interp(near, s_tr, v_tr)
-        args = (v_e, a_prev, v_hat, f_hat, lead_s - s_e, lead_v, v_target, np.maximum(v_lim, 0.0),
-                length - s_e, sin_g, cos_g)
-        try:
-            a, b, f, s1, v1, _slack, iters, qp_ms = qp.solve(*args, pref.max_decel_mps2)
-            # The minimum gap is the hard rule; TIV/TTC shortfalls alone are recovered comfortably.
-            short = float(np.max(s1 - (lead_s - s_e))) + opts.min_gap_m
-            emergency = emergency_decel > pref.max_decel_mps2 and short > _EMERGENCY_GAP_M
-        except PlannerError as err:
-            fallbacks.append(f"{err} at t={t:.1f} s, s_m={s_e:.1f}")
-            emergency = True
-        if emergency:
-            # Comfort braking cannot keep the minimum gap (a lead braking hard, a close cut-in):
-            # allow emergency braking, and if even that QP fails, brake as hard as allowed.
-            emergencies.append(t)
+        # The position bound: the next stop, or the route's end.
+        s_goal = stops[next_stop][0] if next_stop < len(stops) else length
+        args: _StepArgs = (v_e, a_prev, v_hat, f_hat, lead_s - s_e, lead_v, v_target, np.maximum(v_lim, 0.0),
+                           s_goal - s_e, sin_g, cos_g)
+        c_step = time.process_time()
+        step_ms, step_its = 0.0, 0
+        sol: _StepSolution | None = None
+        emergency = False
+        if jerk_max is not None:
+            # Comfort first: the jerk limit as a constraint. When it cannot keep the minimum gap
+            # (a cut-in, a hard-braking lead), safety wins: the step is re-planned without it.
             try:
-                a, b, f, s1, v1, _slack, iters, qp_ms = qp.solve(*args, emergency_decel)
+                sol, n_it, t_ms = _solve_step(qp, dp, args, pref.max_decel_mps2, _JERK_MARGIN * jerk_max)
+                step_ms, step_its = step_ms + t_ms, step_its + n_it
+            except PlannerError:
+                sol = None
+            if sol is None or _intrusion_m(sol[3], args[4], opts.min_gap_m) > _EMERGENCY_GAP_M:
+                sol = None
+                jerk_relaxed.append(t)
+        if sol is None:
+            try:
+                sol, n_it, t_ms = _solve_step(qp, dp, args, pref.max_decel_mps2, None)
+                step_ms, step_its = step_ms + t_ms, step_its + n_it
+                emergency = (emergency_decel > pref.max_decel_mps2
+                             and _intrusion_m(sol[3], args[4], opts.min_gap_m) > _EMERGENCY_GAP_M)
             except PlannerError as err:
                 fallbacks.append(f"{err} at t={t:.1f} s, s_m={s_e:.1f}")
-                a = np.full(p, -emergency_decel)
-                v1 = np.maximum(v_e + np.cumsum(a) * dt, 0.0)
-                b = np.zeros(p)
-                f = np.zeros(p)
-                iters, qp_ms = 0, 0.0
-        ms.append(qp_ms)
-        its.append(iters)
+                emergency = True
+        if emergency:
+            # Comfort braking cannot keep the minimum gap (a lead braking hard, a close cut-in):
+            # allow emergency braking, and if even that fails, brake as hard as allowed.
+            emergencies.append(t)
+            try:
+                sol, n_it, t_ms = _solve_step(qp, dp, args, emergency_decel, None)
+                step_ms, step_its = step_ms + t_ms, step_its + n_it
+            except PlannerError as err:
+                fallbacks.append(f"{err} at t={t:.1f} s, s_m={s_e:.1f}")
+                a_fb = np.full(p, -emergency_decel)
+                sol = (a_fb, np.zeros(p), np.zeros(p), np.zeros(p), np.maximum(v_e + np.cumsum(a_fb) * dt, 0.0),
+                       np.zeros(p))
+        assert sol is not None
+        a, b, f, _s1, v1, _slack = sol
+        ms.append(step_ms)
+        cpu_ms.append(1e3 * (time.process_time() - c_step))
+        its.append(step_its)
         # Plant: the evaluation model's kinematics, within what the motors give at this speed.
         a0 = float(a[0])
         v_next = max(v_e + a0 * dt, 0.0)
@@ -618,14 +730,16 @@ def run_closed_loop(
         a0 = (v_next - v_e) / dt
         step_dt = dt
         s_next = s_e + 0.5 * (v_e + v_next) * dt
-        if s_next >= length - 0.05 or (length - s_next < 0.5 and v_next < 0.3):
-            # Last piece: brake uniformly to the final speed over the remaining distance.
-            rem = max(length - s_e, 1e-3)
-            v_next = problem.vf
+        at_stop = False
+        if s_next >= s_goal - 0.05 or (s_goal - s_next < 0.5 and v_next < 0.3):
+            # Last piece: brake uniformly to the stop, or the final speed, over the remaining distance.
+            rem = max(s_goal - s_e, 1e-3)
+            v_next = 0.0 if next_stop < len(stops) else problem.vf
             step_dt = 2 * rem / max(v_e + v_next, 1e-3)
             a0 = (v_next - v_e) / step_dt
-            s_next = length
-            reached = True
+            s_next = s_goal
+            at_stop = next_stop < len(stops)
+            reached = not at_stop
         t += step_dt
         ts.append(t)
         ss.append(s_next)
@@ -638,6 +752,20 @@ def run_closed_loop(
         s_e, v_e, a_prev = s_next, v_next, a0
         v_hat = np.concatenate([v1[1:], v1[-1:]])
         f_hat = np.concatenate([f[1:], f[-1:]])
+        if at_stop:
+            # Stand for the dwell time (the lead drives on), then plan the next leg from rest.
+            t += stops[next_stop][1]
+            ts.append(t)
+            ss.append(s_e)
+            vs.append(0.0)
+            accs.append(0.0)
+            brakes.append(0.0)
+            l_s, l_v, _ = traffic.actual(t, s_e)
+            ls.append(l_s)
+            lvs.append(l_v)
+            next_stop += 1
+            a_prev = 0.0
+            v_hat, f_hat = np.full(p, _V_CLAMP_MPS), np.zeros(p)
         if progress is not None:
             progress(min(1.0, s_e / length))
         if reached:
@@ -651,6 +779,7 @@ def run_closed_loop(
         brake_n=np.asarray(brakes), lead_s_m=lead_s_all, lead_speed_mps=lead_v_all, gap_m=lead_s_all - s_all,
         step_time_ms=tuple(ms), qp_iterations=tuple(its), target_source=source, reached_end=reached,
         cancelled=cancelled, fallbacks=tuple(fallbacks), emergency_t_s=tuple(emergencies),
+        jerk_relaxed_t_s=tuple(jerk_relaxed), step_cpu_time_ms=tuple(cpu_ms),
     )
 
 
@@ -681,10 +810,13 @@ def plan(
     ttc = [x for x in run.ttc_s if x is not None]
     extras: dict[str, Any] = {
         "mode": MODE,
-        "qp_solver": opts.qp_solver,
+        "short_term_solver": opts.short_term_solver,
+        "qp_solver": opts.qp_solver if opts.short_term_solver == "qp" else None,
         "steps": len(run.step_time_ms),
         "step_time_ms_mean": statistics.fmean(run.step_time_ms) if run.step_time_ms else 0.0,
         "step_time_ms_max": max(run.step_time_ms) if run.step_time_ms else 0.0,
+        "step_cpu_time_ms_mean": statistics.fmean(run.step_cpu_time_ms) if run.step_cpu_time_ms else 0.0,
+        "jerk_limit_relaxed_steps": len(run.jerk_relaxed_t_s),
         "target": run.target_source,
         "min_gap_m": float(run.gap_m.min()),
         "min_tiv_s": min(tiv) if tiv else None,
@@ -698,7 +830,8 @@ def plan(
             "ttc_s": run.ttc_s,
         },
     }
-    stats = SolverStats(f"{PLANNER}/{MODE} (EcoSafe QP, {opts.qp_solver})", elapsed_ms, len(run.step_time_ms), extras)
+    how = f"QP, {opts.qp_solver}" if opts.short_term_solver == "qp" else f"DP, da={opts.dp_accel_step_mps2:g} m/s^2"
+    stats = SolverStats(f"{PLANNER}/{MODE} (EcoSafe {how})", elapsed_ms, len(run.step_time_ms), extras)
     if run.cancelled:
         return Plan(PLANNER, Status.CANCELLED, None, stats, baseline=base, detail="cancelled by the caller")
     pref = problem.preferences
@@ -719,6 +852,11 @@ def plan(
     if run.emergency_t_s:
         warnings.append(f"emergency braking beyond max_decel_mps2 allowed in {len(run.emergency_t_s)} steps, "
                         f"first at t={run.emergency_t_s[0]:.1f} s")
+    if run.jerk_relaxed_t_s:
+        warnings.append(
+            f"the jerk limit {pref.max_jerk_mps3:g} m/s^3 was dropped in {len(run.jerk_relaxed_t_s)} steps to keep "
+            f"the minimum gap (safety first), first at t={run.jerk_relaxed_t_s[0]:.1f} s"
+        )
     if run.fallbacks:
         warnings.append(f"{len(run.fallbacks)} steps braked without a QP solution; first: {run.fallbacks[0]}")
     if run.gap_m.min() <= 0:
@@ -726,6 +864,8 @@ def plan(
     elif not run.reached_end:
         status = Status.TIME_LIMIT
         detail = f"the ego did not reach the route's end within the simulated time (at s_m={run.s_m[-1]:.0f})"
+    elif missed := _stops_served(run, _inner_stops(problem)):
+        status, detail = Status.INFEASIBLE, missed
     elif not ev.feasible:
         status, detail = Status.INFEASIBLE, "; ".join(v.describe() for v in ev.violations[:3])
     else:

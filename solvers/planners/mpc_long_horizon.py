@@ -73,7 +73,9 @@ class LongHorizonOptions:
       stops are always nodes, so the grid may hold a few more.
     - ``max_horizon_m`` (None): moving horizon of at most this length; None = shrinking horizon
       over the whole route.
-    - ``qp_solver`` ("osqp"): CasADi conic plugin (osqp, qrqp, piqp, proxqp, daqp, highs, hpipm, qpoases).
+    - ``qp_solver`` ("osqp_persistent"): the osqp package set up once and updated per MPC update
+      (fastest, measured), or a CasADi conic plugin (osqp, qrqp, piqp, proxqp, daqp, highs, hpipm,
+      qpoases), which sets its solver up again on every call.
     - ``linearisation_step`` (1.0): beta of eq. (65), in (0, 1].
     - ``accel_weight`` (0.0): w1 of eq. (41), J per (m/s^2)^2 per m of road.
     - ``jerk_weight`` (None): w2, J per (m/s^3)^2 per s (the cost of ``integral jerk^2 dt``);
@@ -91,7 +93,7 @@ class LongHorizonOptions:
 
     intervals: int = 400
     max_horizon_m: float | None = None
-    qp_solver: str = "osqp"
+    qp_solver: str = "osqp_persistent"
     linearisation_step: float = 1.0
     accel_weight: float = 0.0
     jerk_weight: float | None = None
@@ -379,6 +381,7 @@ class _QPBuilder:
         sc[_NV * n], sc[_NV * n + 1] = e_ref, 1.0
         self.scale = sc
         self.cost_scale = e_ref  # divide the objective by a kinetic-energy scale
+        self.last_cpu_time_ms = 0.0  # CPU time of the last backend call (ms)
 
     def build(
         self, w0: int, lin: Trajectory, time_costate_w: float, fix_upto: int, free_a0: bool,
@@ -508,6 +511,7 @@ class _QPBuilder:
             h * sc[hr] * sc[hc] / cs, gvec * sc / cs, a * sc[ac], lba, uba,
             lbx_s, ubx_s, np.clip(x_hat / sc, lbx_s, ubx_s),
         )
+        self.last_cpu_time_ms = res.cpu_time_ms
         if not res.success:
             raise PlannerError(
                 f"the QP ({self.qp.solver_name}) did not solve at grid interval {w0}: status {res.status}"
@@ -622,6 +626,7 @@ class LongHorizonRun:
     time_costate_w: tuple[float, ...]
     qp_time_ms: tuple[float, ...]
     qp_iterations: tuple[int, ...]
+    qp_cpu_time_ms: tuple[float, ...]
     startup_qp_time_ms: tuple[float, ...]
     update_s_m: tuple[float, ...]
     max_trip_time_s: tuple[float, ...]
@@ -676,7 +681,8 @@ def run_closed_loop(
     executed = lin  # nodes <= k are executed; the rest is the current plan
     t_now = 0.0
     rec_lam: list[float] = []
-    rec_ms: list[float] = []  # the one QP of each update
+    rec_ms: list[float] = []  # the one QP of each update (wall)
+    rec_cpu: list[float] = []  # and its CPU time
     rec_it: list[int] = []
     start_ms: list[float] = []  # the costate start-up QPs of the first update
     rec_s: list[float] = []
@@ -766,6 +772,7 @@ def run_closed_loop(
         sol, iters, ms = builder.solve(w0, lin, lam, k, free_a0, executed)
         rec_lam.append(lam)
         rec_ms.append(ms)
+        rec_cpu.append(builder.last_cpu_time_ms)
         rec_it.append(iters)
         rec_s.append(float(g.s_m[k]))
         rec_tmax.append(t_max_now)
@@ -795,6 +802,7 @@ def run_closed_loop(
         time_costate_w=tuple(rec_lam),
         qp_time_ms=tuple(rec_ms),
         qp_iterations=tuple(rec_it),
+        qp_cpu_time_ms=tuple(rec_cpu),
         startup_qp_time_ms=tuple(start_ms),
         update_s_m=tuple(rec_s),
         max_trip_time_s=tuple(rec_tmax),
@@ -886,7 +894,9 @@ def plan(
         "qp_solver": opts.qp_solver,
         "updates": len(run.time_costate_w),
         "update_time_ms_median": statistics.median(run.qp_time_ms) if run.qp_time_ms else 0.0,
+        "update_time_ms_p90": float(np.percentile(run.qp_time_ms, 90)) if run.qp_time_ms else 0.0,
         "update_time_ms_max": max(run.qp_time_ms) if run.qp_time_ms else 0.0,
+        "update_cpu_time_ms_median": statistics.median(run.qp_cpu_time_ms) if run.qp_cpu_time_ms else 0.0,
         "time_costate": run.time_costate_w[-1] if run.time_costate_w else 0.0,
         "startup_qps": len(run.startup_qp_time_ms),
         "startup_time_ms": sum(run.startup_qp_time_ms),
@@ -908,6 +918,7 @@ def plan(
             "s_m": list(run.update_s_m),
             "time_costate_w": list(run.time_costate_w),
             "qp_time_ms": list(run.qp_time_ms),
+            "qp_cpu_time_ms": list(run.qp_cpu_time_ms),
             "qp_iterations": list(run.qp_iterations),
         }
     stats = SolverStats(

@@ -86,10 +86,11 @@ def test_battery_power_fit_matches_the_evaluation_model(compact_ev: Vehicle) -> 
 # --- the QP boundary -----------------------------------------------------------------------
 
 
-def test_qp_failure_is_a_planner_error() -> None:
+@pytest.mark.parametrize("solver", ["osqp", "osqp_persistent"])
+def test_qp_failure_is_a_planner_error(solver: str) -> None:
     h = SparsePattern.from_triplets(np.array([0]), np.array([0]), (1, 1))
     a = SparsePattern.from_triplets(np.array([0]), np.array([0]), (1, 1))
-    qp = SparseQP("osqp", h, a)
+    qp = SparseQP(solver, h, a)
     ok = qp.solve(np.array([2.0]), np.array([-2.0]), np.array([1.0]), np.array([-10.0]), np.array([10.0]),
                   np.array([-10.0]), np.array([10.0]))
     assert ok.success and ok.x[0] == pytest.approx(1.0, abs=1e-5)  # min (x-1)^2
@@ -98,6 +99,28 @@ def test_qp_failure_is_a_planner_error() -> None:
     assert not infeasible.success
     with pytest.raises(PlannerError):
         qp.solve(np.array([2.0]), np.zeros(3), np.array([1.0]), np.zeros(1), np.ones(1), np.zeros(1), np.ones(1))
+
+
+def test_persistent_osqp_solves_the_rti_qps_as_casadi_osqp(hilly_problem: PlanningProblem) -> None:
+    """The osqp package kept set up (new numbers each solve) gives the same QP solutions as CasADi's
+    OSQP plugin (set up anew each call, eps 1e-7, polished), over a sequence of SQP iterations
+    whose Hessian, constraint matrix and bounds all change."""
+    model = lh.build_model(hilly_problem, lh.LongHorizonOptions(intervals=N_SMALL))
+    lin = lh._initial_guess(hilly_problem, model)
+    persistent = lh._QPBuilder(model, model.n, "osqp_persistent")
+    casadi = lh._QPBuilder(model, model.n, "osqp")
+    cur = lin
+    for lam in (3000.0, 3000.0, 8000.0):
+        a, _, _ = persistent.solve(0, cur, lam, 0, True, cur)
+        b, _, _ = casadi.solve(0, cur, lam, 0, True, cur)
+        v_a, v_b = model.speed_mps(a.e_j), model.speed_mps(b.e_j)
+        assert np.max(np.abs(v_a - v_b)) < 1e-3  # m/s
+        assert lh.nlp_cost_j(model, a, lam) == pytest.approx(lh.nlp_cost_j(model, b, lam), rel=1e-5)
+        assert persistent.last_cpu_time_ms > 0.0
+        cur = a
+    # A fixed past (equal bounds) turns bound rows into equalities; the solution keeps them.
+    fixed, _, _ = persistent.solve(0, cur, 3000.0, 5, False, cur)
+    assert np.allclose(fixed.e_j[:6], cur.e_j[:6], rtol=1e-6, atol=1e-2)  # J (standing start: E = 0)
 
 
 # --- closed loop ---------------------------------------------------------------------------
@@ -114,7 +137,9 @@ def test_closed_loop_meets_the_heuristic_time_with_less_energy(hilly_problem: Pl
     assert p.evaluation.summary.energy_j < p.baseline.summary.energy_j
     ex = p.solver.extras
     assert ex["updates"] == ex["intervals"] >= N_SMALL
-    assert ex["update_time_ms_max"] >= ex["update_time_ms_median"] > 0
+    assert ex["update_time_ms_max"] >= ex["update_time_ms_p90"] >= ex["update_time_ms_median"] > 0
+    assert ex["update_cpu_time_ms_median"] > 0
+    assert ex["qp_solver"] == "osqp_persistent"
     assert ex["time_costate"] > 0
     assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
 
