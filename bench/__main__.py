@@ -26,11 +26,17 @@ def _commit() -> str:
         return "unknown"
 
 
+def _merge(out_path: Path, name: str, res: dict[str, object]) -> None:
+    """Write one bench's entry, keeping every other entry as the file has it now (another bench
+    may have written meanwhile)."""
+    latest = json.loads(out_path.read_text()) if out_path.exists() else {}
+    latest.setdefault("runs", {})[name] = res
+    out_path.write_text(json.dumps(latest, indent=2, sort_keys=True) + "\n")
+
+
 def main(argv: list[str]) -> int:
     names = argv or sorted(p.stem[len("bench_") :] for p in HERE.glob("bench_*.py"))
     out_path = HERE / "results.json"
-    results = json.loads(out_path.read_text()) if out_path.exists() else {}
-    results.setdefault("runs", {})
     for name in names:
         mod = importlib.import_module(f"bench.bench_{name}")
         print(f"== {name}", flush=True)
@@ -41,13 +47,9 @@ def main(argv: list[str]) -> int:
             "machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
             "command": f"make bench  (or: .venv/bin/python -m bench {name})",
         }
-        results["runs"][name] = res
         print(json.dumps(res, indent=2), flush=True)
-    # Re-read before writing: another bench may have finished meanwhile; keep its entries.
-    latest = json.loads(out_path.read_text()) if out_path.exists() else {}
-    latest.setdefault("runs", {}).update(results["runs"])
-    out_path.write_text(json.dumps(latest, indent=2, sort_keys=True) + "\n")
-    print(f"written to {out_path}")
+        _merge(out_path, name, res)  # each as it finishes: a later failure loses nothing
+        print(f"{name} written to {out_path}", flush=True)
     return 0
 
 
