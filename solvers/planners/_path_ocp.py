@@ -166,9 +166,6 @@ def compile_function(fn: ca.Function) -> CompiledFunction | None:
     so each distinct function compiles once per machine. Returns ``None`` (the caller keeps
     CasADi's virtual machine) when there is no compiler or the compile fails.
     """
-    compiler = shutil.which(os.environ.get("CC", "gcc"))
-    if compiler is None:
-        return None
     key = hashlib.sha256((fn.serialize() + " ".join(_CFLAGS)).encode()).hexdigest()[:20]
     name = fn.name()
     folder = cache_dir()
@@ -176,6 +173,10 @@ def compile_function(fn: ca.Function) -> CompiledFunction | None:
     t0 = time.perf_counter()
     compiled_now = not library.exists()
     if compiled_now:
+        # Only a library missing from the cache needs the compiler (an image may ship the cache only).
+        compiler = shutil.which(os.environ.get("CC", "gcc"))
+        if compiler is None:
+            return None
         try:
             folder.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=folder) as tmp:

@@ -79,3 +79,8 @@ def test_compiled_functions_are_cached_and_agree(tmp_path: Path, monkeypatch: py
     # A different function (here: another constant) gets its own library.
     other = compile_function(ca.Function("tb_probe", [x], [2 * x[0], x[1]]))
     assert other is not None and other.library != first.library
+    # No compiler (a slim image that ships the cache): cached libraries still load, new ones fall back.
+    monkeypatch.setenv("CC", "no-such-compiler")
+    cached = compile_function(fn)
+    assert cached is not None and cached.library == first.library
+    assert compile_function(ca.Function("tb_probe", [x], [3 * x[0]])) is None
