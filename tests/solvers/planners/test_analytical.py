@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -324,6 +325,17 @@ def test_fit_rmse_for_the_presets(compact_ev: Vehicle, truck: Vehicle) -> None:
     assert compact_ev.effective_mass_kg < car.b2 * 1.02 < compact_ev.effective_mass_kg / 0.97 * 1.05
     heavy = fit_simplified_model(truck, 90 * KMH, 1.0, 2.0)
     assert heavy.rmse_w / (truck.effective_mass_kg * 1.0 * 90 * KMH) < 0.05  # under 5 % of peak power
+
+
+def test_fit_is_memoised_per_vehicle_and_region(compact_ev: Vehicle) -> None:
+    """The same vehicle and region give the same (frozen) model object; any change refits."""
+    a = fit_simplified_model(compact_ev, 90 * KMH, 1.5, 2.5)
+    assert fit_simplified_model(compact_ev, 90 * KMH, 1.5, 2.5) is a
+    assert fit_simplified_model(compact_ev, 90.0 * KMH, 1.5, 2.5) is a  # float and int spellings alike
+    b = fit_simplified_model(compact_ev, 100 * KMH, 1.5, 2.5)
+    assert b is not a and b.speed_range_mps[1] == pytest.approx(100 * KMH)
+    heavier = dataclasses.replace(compact_ev, mass_kg=compact_ev.mass_kg + 300.0)
+    assert fit_simplified_model(heavier, 90 * KMH, 1.5, 2.5).b2 > a.b2
 
 
 def test_v_opt_of_eq17_is_the_brute_force_minimum(compact_ev: Vehicle) -> None:
