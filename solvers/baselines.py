@@ -44,7 +44,8 @@ def _envelope_force(v: float, p: FloatArray) -> float:
     return float(np.interp(v, p[2 : 2 + n], p[2 + n : 2 + 2 * n]))
 
 
-def _envelope_params(problem: PlanningProblem) -> FloatArray:
+def _envelope_params(problem: PlanningProblem, v_max_mps: float) -> FloatArray:
+    """The parameters above; a table covers speeds up to ``v_max_mps`` (the highest the passes can reach)."""
     pt = problem.vehicle.powertrain
     if isinstance(pt, ElectricPowertrain):
         d, m = pt.driveline, pt.motor
@@ -52,8 +53,7 @@ def _envelope_params(problem: PlanningProblem) -> FloatArray:
             0.0, m.count * d.gear_ratio * d.efficiency / d.wheel_radius_m, m.max_torque_nm, m.max_power_w,
             d.gear_ratio / d.wheel_radius_m,
         ])
-    v_top = float(np.max(problem.route.effective_speed_limit_mps)) + 1.0
-    v = np.arange(1e-3, v_top + _TABLE_STEP_MPS, _TABLE_STEP_MPS)
+    v = np.arange(1e-3, v_max_mps + 1.0 + _TABLE_STEP_MPS, _TABLE_STEP_MPS)
     f = np.asarray(pt.max_wheel_force_n(v), dtype=float)
     return np.concatenate([[1.0, float(v.size)], v, f])
 
@@ -122,7 +122,7 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
     road = np.array([rl.f0_n, rl.f1_n_per_mps, rl.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg])
     v_fwd, v, k_fail, f_res, f_max = _passes(
         problem.v0, cap, ds, grid.sin_grade, grid.cos_grade, road, pref.max_accel_mps2, pref.max_decel_mps2,
-        _envelope_params(problem),
+        _envelope_params(problem, float(np.max(cap))),
     )
     if k_fail >= 0:
         raise InfeasibleRouteError(

@@ -584,8 +584,9 @@ def apply_dehkordi_braking(
             entry = leg.start_m + f * sum(lengths[: last_cs + 1])
         else:
             # No cruise: only a leg that slows down all the way is a braking manoeuvre of its own.
-            inside = (s >= leg.start_m - 1e-9) & (s <= leg.end_m + 1e-9)
-            if vf >= v_start - 1e-9 or np.any(np.diff(v[inside]) > 1e-9):
+            j0 = int(np.searchsorted(s, leg.start_m - 1e-9, side="left"))
+            j1 = int(np.searchsorted(s, leg.end_m + 1e-9, side="right"))
+            if vf >= v_start - 1e-9 or np.any(np.diff(v[j0:j1]) > 1e-9):
                 continue
             entry, cap = leg.start_m, v_start
         distance = leg.end_m - entry

@@ -375,15 +375,16 @@ def plan(
     notes: list[str] = []
     first = opts
     dead_end: InfeasibleRouteError | None = None
+    refinements = 0
     while True:
         try:
             return _plan_on_grid(problem, opts, progress, cancel, t_start, notes)
         except InfeasibleRouteError as err:
             finer = opts.dv_mps / 2
-            refinements = round(math.log2(first.dv_mps / opts.dv_mps))
             if err.constraint != "speed_grid" or refinements >= first.refine_speed_grid or finer < 1e-3:
                 raise
             dead_end = dead_end or err
+            refinements += 1
             opts = replace(opts, dv_mps=finer)
             notes[:] = [f"dv_mps={first.dv_mps:g} left no path ({dead_end}); solved on a finer speed grid, "
                         f"dv_mps={finer:g}"]
