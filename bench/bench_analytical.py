@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from solvers import PlanningProblem, Preferences, load_cycle, load_preset, plan, route_from_cycle
+from solvers import PlanningProblem, Preferences, load_cycle, load_preset, plan
 from solvers.evaluate import evaluate
 from solvers.planners import available_planners
 from solvers.planners.analytical import (
@@ -73,10 +73,8 @@ def _pair(wall_cpu: tuple[float, float], digits: int = 3) -> dict[str, float]:
 def run() -> dict[str, Any]:
     veh = load_preset("compact-ev")
     cyc = load_cycle("wltc_class3b")
-    route = route_from_cycle(cyc)
-    problem = PlanningProblem(
-        veh, route, reference_time_s=tuple(cyc.time_s.tolist()), reference_speed_mps=tuple(cyc.speed_mps.tolist())
-    )
+    problem = PlanningProblem.from_cycle(cyc, veh)
+    route = problem.route
     full = plan(problem, "analytical")
     extras = full.solver.extras
     beta = float(extras["time_weight_w"])

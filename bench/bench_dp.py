@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from solvers import PlanningProblem, Preferences, load_cycle, load_preset, route_from_cycle
+from solvers import PlanningProblem, Preferences, load_cycle, load_preset
 from solvers.planners import dp
 from solvers.planners.dp import kernel
 from solvers.planners.dp.grid import key_bands, lay_out
@@ -43,11 +43,7 @@ REPEATS = 3
 
 
 def _problem(pref: Preferences) -> PlanningProblem:
-    cyc = load_cycle("wltc_class3b")
-    return PlanningProblem(
-        load_preset("compact-ev"), route_from_cycle(cyc), pref,
-        reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps),
-    )
+    return PlanningProblem.from_cycle("wltc_class3b", load_preset("compact-ev"), pref)
 
 
 def _walls(problem: PlanningProblem, options: dict[str, Any]) -> tuple[list[float], list[float], Any]:

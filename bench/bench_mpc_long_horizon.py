@@ -277,12 +277,9 @@ def request(cycle: str) -> dict[str, Any]:
     """``plan(problem, "mpc")`` on the route from ``cycle`` as a user sends it (median of
     REQUEST_REPEATS after the family's warm_up): wall and CPU (s), the sum of the updates' QP times
     (the inner loop), the start-up QPs, energy and trip time."""
-    from solvers import load_cycle, route_from_cycle
     from solvers.planners import mpc
 
-    cyc = load_cycle(cycle)
-    pb = PlanningProblem(load_preset("compact-ev"), route_from_cycle(cyc), Preferences(),
-                         reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps))
+    pb = PlanningProblem.from_cycle(cycle, load_preset("compact-ev"))
     mpc.warm_up(("long_horizon",))
     walls, cpus = [], []
     p = None

@@ -77,14 +77,7 @@ def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
 
 def cycle_problem(name: str, vehicle: sv.Vehicle, **prefs: Any) -> sv.PlanningProblem:
     """The eco-cycle problem of a standard cycle: its route, its trace as reference."""
-    cyc = sv.load_cycle(name)
-    return sv.PlanningProblem(
-        vehicle,
-        sv.route_from_cycle(cyc),
-        sv.Preferences(**prefs),
-        reference_time_s=tuple(cyc.time_s),
-        reference_speed_mps=tuple(cyc.speed_mps),
-    )
+    return sv.PlanningProblem.from_cycle(name, vehicle, sv.Preferences(**prefs))
 
 
 def _need(report: Report, part: str, planners: list[str]) -> bool:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from solvers.cycles import DriveCycle, load_cycle, route_from_cycle
 from solvers.errors import ProblemError
 from solvers.route import Route
 from solvers.vehicle import Vehicle
@@ -91,6 +92,21 @@ class PlanningProblem:
         object.__setattr__(self, "final_speed_mps", float(vf))
         if (self.reference_time_s is None) != (self.reference_speed_mps is None):
             raise ProblemError("give both reference_time_s and reference_speed_mps, or neither", ("route",))
+
+    @classmethod
+    def from_cycle(
+        cls, cycle: DriveCycle | str, vehicle: Vehicle, preferences: Preferences | None = None
+    ) -> PlanningProblem:
+        """The eco-cycle problem of a drive cycle (or a shipped cycle's name): the route built from
+        it (``route_from_cycle``) and its trace (s, m/s) as the reference."""
+        cyc = load_cycle(cycle) if isinstance(cycle, str) else cycle
+        return cls(
+            vehicle,
+            route_from_cycle(cyc),
+            Preferences() if preferences is None else preferences,
+            reference_time_s=tuple(cyc.time_s.tolist()),
+            reference_speed_mps=tuple(cyc.speed_mps.tolist()),
+        )
 
     @property
     def v0(self) -> float:

@@ -19,7 +19,6 @@ from solvers import (
     heuristic_baseline,
     heuristic_profile,
     load_cycle,
-    route_from_cycle,
 )
 from tests.conftest import KMH
 
@@ -87,8 +86,7 @@ def test_grade_the_motor_cannot_climb(compact_ev: Vehicle) -> None:
 
 def test_cycle_baseline_is_the_cycle(compact_ev: Vehicle) -> None:
     cyc = load_cycle("eudc")
-    route = route_from_cycle(cyc)
-    p = PlanningProblem(compact_ev, route, reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps))
+    p = PlanningProblem.from_cycle(cyc, compact_ev)
     ev = baseline(p)
     assert ev.summary.trip_time_s == cyc.duration_s
     assert ev.summary.distance_m == pytest.approx(cyc.distance_m[-1], rel=1e-12)

@@ -22,14 +22,7 @@ needs = pytest.mark.skipif
 
 
 def _cycle_problem(name: str, vehicle: sv.Vehicle, **prefs: float) -> sv.PlanningProblem:
-    cyc = sv.load_cycle(name)
-    return sv.PlanningProblem(
-        vehicle,
-        sv.route_from_cycle(cyc),
-        sv.Preferences(**prefs),
-        reference_time_s=tuple(cyc.time_s),
-        reference_speed_mps=tuple(cyc.speed_mps),
-    )
+    return sv.PlanningProblem.from_cycle(name, vehicle, sv.Preferences(**prefs))
 
 
 @needs("dp" not in sv.available_planners(), reason="the dp planner is not built")

@@ -3,7 +3,6 @@ tiny problem every family's ``warm_up`` plans (:class:`~solvers.plan.PlannerFami
 
 from __future__ import annotations
 
-from solvers.cycles import load_cycle, route_from_cycle
 from solvers.planners.analytical.planner import plan
 from solvers.problem import PlanningProblem, Preferences
 from solvers.route import Route, Segment, Stop
@@ -28,6 +27,4 @@ def warm_up() -> None:
     its cycle matched to the cycle's duration (about 25 ms once loaded)."""
     plan(tiny_problem())
     plan(tiny_problem(), {"braking": "dehkordi"})
-    cyc = load_cycle("ece15")
-    plan(PlanningProblem(load_preset("compact-ev"), route_from_cycle(cyc), Preferences(),
-                         reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps)))
+    plan(PlanningProblem.from_cycle("ece15", load_preset("compact-ev")))

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from solvers.cycles import load_cycle, route_from_cycle
 from solvers.planners.analytical.warm import tiny_problem
 from solvers.planners.dp.planner import plan
-from solvers.problem import PlanningProblem, Preferences
+from solvers.problem import PlanningProblem
 from solvers.vehicle_spec import load_preset
 
 __all__ = ["warm_up"]
@@ -18,7 +17,4 @@ def warm_up() -> None:
     trip time (the coarse ladder and the grid-error pass included), and one from the ECE-15 cycle
     at a coarse grid (the cycle's own baseline) — about 30 ms once loaded."""
     plan(tiny_problem())
-    cyc = load_cycle("ece15")
-    plan(PlanningProblem(load_preset("compact-ev"), route_from_cycle(cyc), Preferences(),
-                         reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps)),
-         {"ds_m": 10.0, "dv_mps": 0.25})
+    plan(PlanningProblem.from_cycle("ece15", load_preset("compact-ev")), {"ds_m": 10.0, "dv_mps": 0.25})

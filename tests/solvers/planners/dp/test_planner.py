@@ -29,7 +29,6 @@ from solvers import (
     interval_response,
     load_cycle,
     planners,
-    route_from_cycle,
 )
 from solvers.planners import dp
 from tests.conftest import DP_GRID_RTOL, KMH, SAME_MODEL_RTOL, TRIP_TIME_RTOL
@@ -209,9 +208,7 @@ def test_target_and_max_trip_time(small_problem: PlanningProblem) -> None:
 
 def test_default_time_is_the_reference_cycles(compact_ev: Vehicle) -> None:
     cyc = load_cycle("ece15")
-    problem = PlanningProblem(
-        compact_ev, route_from_cycle(cyc), reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps)
-    )
+    problem = PlanningProblem.from_cycle(cyc, compact_ev)
     res = dp.plan(problem)
     assert res.status is Status.OPTIMAL and res.evaluation is not None and res.baseline is not None
     assert res.baseline.summary.trip_time_s == pytest.approx(cyc.duration_s)

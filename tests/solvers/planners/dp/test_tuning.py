@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from solvers import PlanningProblem, Preferences, load_cycle, route_from_cycle
+from solvers import PlanningProblem, load_cycle
 from solvers.planners import dp
 from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import estimate_grid_error
@@ -138,8 +138,7 @@ def test_wltc_trip_time_matched_in_few_passes(compact_ev, grid: dict[str, float]
     """The request a user sends (issue 14): the WLTC route from the cycle, its duration matched.
     Passes on the plan's grid (the dear ones) are few; the coarse ones cost 1/4 to 1/64 of one."""
     cyc = load_cycle("wltc_class3b")
-    problem = PlanningProblem(compact_ev, route_from_cycle(cyc), Preferences(),
-                              reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps))
+    problem = PlanningProblem.from_cycle(cyc, compact_ev)
     res = dp.plan(problem, grid)
     ex = res.solver.extras
     assert res.success and res.evaluation is not None

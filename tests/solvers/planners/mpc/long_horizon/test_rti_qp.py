@@ -47,12 +47,10 @@ def test_the_first_qp_of_a_cycle_route_in_fewer_iterations_for_the_static_scalin
     guess, ill-conditioned for ADMM. The default settings (10 Ruiz passes once, one of OSQP's per
     update) need a fraction of the iterations of OSQP's own 3 passes alone; both costs are within
     OSQP's tolerance of a polished 1e-9 solve (measured: 1.8e-5 and 1.1e-6 relative)."""
-    from solvers import Preferences, load_cycle, load_preset, route_from_cycle
+    from solvers import load_preset
     from solvers.planners.mpc.qp import PERSISTENT_OSQP, QP_SOLVERS
 
-    cyc = load_cycle("eudc")
-    pb = PlanningProblem(load_preset("compact-ev"), route_from_cycle(cyc), Preferences(),
-                         reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps))
+    pb = PlanningProblem.from_cycle("eudc", load_preset("compact-ev"))
     m = build_model(pb, LongHorizonOptions())
     lin = initial_guess(pb, m)
     def builder(**settings: object) -> QPBuilder:
