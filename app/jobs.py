@@ -2,8 +2,10 @@
 
 - ``POST /v1/plans`` runs a task and waits up to ``sync_timeout_s``; past it, the running task
   becomes a job (persisted as ``running``) and the answer points to it.
-- ``POST /v1/jobs`` validates every request (schema, conversion to a planning problem, planner and
-  options, output size) before it answers, persists the job (``queued``), then queues its task(s).
+- Every request is checked before anything is queued (schema, conversion to a planning problem,
+  planner and options, and its estimated cost against the operator limits:
+  :mod:`app.convert.limits`); ``POST /v1/jobs`` does so before it answers, persists the job
+  (``queued``), then queues its task(s). The estimate travels in the task payload's ``cost``.
   An accepted job always ends (``succeeded``, ``failed`` or ``cancelled``): a result that cannot be
   stored fails its job with the reason, a write the database does not take (an outage) is retried
   until it does, and a job whose run stops here for any reason stops being renewed, so its lease
@@ -20,10 +22,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import functools
 import hashlib
-import importlib
 import json
 import logging
 import queue
@@ -38,13 +38,16 @@ from typing import Any, TypeVar
 
 import orjson
 
+from app.convert.limits import Limits, RequestCost, check_batch, request_cost
 from app.metrics import Metrics
 from app.pool import Executor, QueueFullError, TaskFailedError
-from app.pool.tasks import ENCODED, decode, encode
+from app.pool.tasks import ENCODED, decode, encode, register_planner_modules
 from app.problems import ApiProblem, problem, problem_from_exception
 from app.settings import Settings
 from app.store.errors import is_too_big, is_transient
 from app.store.jobs import FINISHED, JobStore, JobView
+from solvers.errors import UnknownPlannerError
+from solvers.plan import Planner
 
 __all__ = ["JobManager", "legacy_request_hash", "request_hash", "worker_limits"]
 
@@ -74,17 +77,11 @@ def legacy_request_hash(body: Any) -> str:
 
 
 def worker_limits(settings: Settings) -> dict[str, Any]:
-    """The size limits a worker's conversion enforces (``app.convert.Limits``): those it knows of.
-
-    ``max_output_nodes`` reaches the workers once ``Limits`` has the field (issue 12's convert
-    package); until then the job layer enforces it alone (``/v1/jobs``).
-    """
-    from app.convert import Limits
-
-    wanted = {"max_route_points": settings.max_route_points, "max_route_length_m": settings.max_route_length_m,
-              "max_output_nodes": settings.max_output_nodes}
-    known = {f.name for f in dataclasses.fields(Limits)}
-    return {k: v for k, v in wanted.items() if k in known}
+    """The operator limits a request is checked against (``app.convert.Limits``, the task payload's
+    ``limits``): route points and length, profile points, a run's memory and seconds, a batch's seconds."""
+    return {"max_route_points": settings.max_route_points, "max_route_length_m": settings.max_route_length_m,
+            "max_output_nodes": settings.max_output_nodes, "max_memory_mb": settings.max_memory_mb,
+            "max_work_seconds": settings.max_work_seconds, "max_batch_work_seconds": settings.max_batch_work_seconds}
 
 
 class _DaemonThreads:
@@ -151,7 +148,6 @@ class JobManager:
         self._db = ThreadPoolExecutor(max_workers=DB_THREADS, thread_name_prefix="ecoplan-db")
         self._checks = _DaemonThreads(CHECK_THREADS, "ecoplan-check")
         self._stopping = False
-        self._modules: dict[str, Any] = {}
         self.planner_labels = self._planner_labels()
 
     # --- lifecycle ----------------------------------------------------------------------------
@@ -260,14 +256,19 @@ class JobManager:
 
         return frozenset([*available_planners(), *self.settings.planner_module_map, "compare", "-"])
 
-    def payload(self, request_json: Any, *, encode: bool = False) -> dict[str, Any]:
-        """What a worker gets: the request, the size limits and the extra planner modules."""
-        return {
+    def payload(self, request_json: Any, *, encode: bool = False, cost: RequestCost | None = None) -> dict[str, Any]:
+        """What a worker gets: the request, the operator limits, the extra planner modules and, when it
+        was estimated here, the request's ``cost`` (:meth:`RequestCost.as_payload`: seconds, memory
+        bytes, work, output nodes; what a pool may schedule by)."""
+        out = {
             "encode": encode,
             "request": request_json,
             "limits": worker_limits(self.settings),
             "planner_modules": self.settings.planner_module_map,
         }
+        if cost is not None:
+            out["cost"] = cost.as_payload()
+        return out
 
     def batch_window(self) -> int:
         """Items of one batch in the executor at a time: enough to keep every worker busy, never more
@@ -325,9 +326,9 @@ class JobManager:
             self.metrics.planner_duration.observe(time.monotonic() - t0, self._label(planner), outcome)
 
     def _submit(self, kind: str, request_json: Any, task_id: str, *, force: bool,
-                encode: bool = False) -> Future[dict[str, Any]]:
+                encode: bool = False, cost: RequestCost | None = None) -> Future[dict[str, Any]]:
         try:
-            return self.executor.submit(kind, self.payload(request_json, encode=encode), task_id=task_id,
+            return self.executor.submit(kind, self.payload(request_json, encode=encode, cost=cost), task_id=task_id,
                                         on_progress=self._on_progress, on_start=self._on_start, force=force)
         except QueueFullError as exc:
             raise self._queue_full(exc.retry_after_s) from None
@@ -349,47 +350,55 @@ class JobManager:
 
     # --- validation before a job is accepted -----------------------------------------------------
 
-    def _planner_of(self, name: str) -> Any:
-        """The planner named ``name``: a module of ``ECOPLAN_PLANNER_MODULES`` or a registered family."""
-        modules = self.settings.planner_module_map
-        if name in modules:
-            if name not in self._modules:
-                mod = importlib.import_module(modules[name])
-                self._modules[name] = getattr(mod, "PLANNER", mod)
-            return self._modules[name]
-        from solvers.planners import get_planner
+    def limits(self) -> Limits:
+        """The operator limits of this server's settings."""
+        return Limits(**worker_limits(self.settings))
 
+    def _planner_of(self, name: str) -> Planner:
+        """The planner named ``name`` from the one registry, the deployment's modules registered into it
+        (as a worker does: the same planner, the same problem when it cannot be loaded)."""
+        from solvers.planners import REGISTRY, get_planner
+
+        failed = register_planner_modules(self.settings.planner_module_map)
+        if name in failed and name not in REGISTRY:
+            raise UnknownPlannerError(f"planner {name!r}: {failed[name]}", valid=list(REGISTRY), loc=("planner",))
         return get_planner(name)
 
-    def check_plan(self, req: Any) -> None:
-        """Raise the problem a worker would answer for this PlanRequest, before any work: conversion
-        to a planning problem (with the size limits, the returned profile's included), the planner and
-        its options (the planner's ``estimate`` validates them like ``plan``)."""
-        from app.convert import Limits, problem_from_request
+    def check_request(self, kind: str, req: Any) -> RequestCost:
+        """The cost of a ``plan``, ``compare`` or ``simulate`` request model, or the problem a worker
+        would answer for it, before any work: conversion to a planning problem (with the size
+        limits, the returned profile's included), the planner and its options (the planner's
+        ``estimate`` validates them like ``plan``), and the estimate against the operator limits
+        (:func:`app.convert.limits.request_cost`)."""
+        from app.convert import problem_from_request
 
-        prob = problem_from_request(req, Limits(**worker_limits(self.settings)))
-        planner = self._planner_of(req.planner)
-        estimate = getattr(planner, "estimate", None)
-        if estimate is not None:
-            # The figures are compared with max_memory_mb / max_work_seconds once every planner
-            # estimates (issue 13, next phase); today the call validates the options.
-            estimate(prob, req.options or None)
+        limits = self.limits()
+        prob = problem_from_request(req, limits)
+        return request_cost(kind, req, prob, limits, self._planner_of)
 
-    def validate_job(self, body: Any) -> tuple[dict[str, Any], str]:
-        """The request as JSON and its hash, after :meth:`check_plan` on each plan of it; one problem
+    def check_plan(self, req: Any) -> RequestCost:
+        """:meth:`check_request` of a PlanRequest."""
+        return self.check_request("plan", req)
+
+    def validate_job(self, body: Any) -> tuple[dict[str, Any], str, list[RequestCost]]:
+        """The request as JSON, its hash and each plan's cost, after :meth:`check_plan` on each plan of
+        it (and, for a batch, the sum of their seconds against ``max_batch_work_seconds``); one problem
         naming every invalid request otherwise (locations under ``body.requests.<i>`` for a batch)."""
         reqs = body.requests if hasattr(body, "requests") else [body]
         batch = hasattr(body, "requests")
         found: list[tuple[int, dict[str, Any]]] = []
+        costs: list[RequestCost] = []
         for i, req in enumerate(reqs):
             try:
-                self.check_plan(req)
+                costs.append(self.check_plan(req))
             except Exception as exc:  # every error becomes the problem a worker would have answered
                 found.append((i, problem_from_exception(exc)))
         if found:
             raise ApiProblem(self._validation_problem(found, batch, len(reqs)))
+        if batch:
+            check_batch(costs, self.limits())
         data = body.model_dump(mode="json")
-        return data, request_hash(data)
+        return data, request_hash(data), costs
 
     @staticmethod
     def _validation_problem(found: list[tuple[int, dict[str, Any]]], batch: bool, n: int) -> dict[str, Any]:
@@ -415,16 +424,21 @@ class JobManager:
     # --- synchronous work (plans, compare, simulate) -------------------------------------------
 
     async def run_now(self, kind: str, request_json: Any, *, tenant: str, planner: str | None,
-                      keep_as_job: bool) -> bytes:
+                      keep_as_job: bool, request: Any = None) -> bytes:
         """Run a task and wait up to ``sync_timeout_s``; past it, 504 pointing to the job it becomes.
 
-        Returns the result as JSON bytes (serialised in the worker). Without ``keep_as_job``
-        (simulate, compare), a timeout cancels the task instead.
+        With ``request`` (the validated request model), it is checked first (:meth:`check_request`,
+        on the check threads): an invalid or too costly request is answered without queueing
+        anything. Returns the result as JSON bytes (serialised in the worker). Without
+        ``keep_as_job`` (simulate, compare), a timeout cancels the task instead.
         """
+        cost = None
+        if request is not None:
+            cost = await asyncio.wrap_future(self._checks.submit(self.check_request, kind, request))
         task_id = str(uuid.uuid4())
         self._sync.add(task_id)
         try:
-            fut = self._submit(kind, request_json, task_id, force=False, encode=True)
+            fut = self._submit(kind, request_json, task_id, force=False, encode=True, cost=cost)
         except BaseException:
             self._sync.discard(task_id)
             raise
@@ -479,7 +493,7 @@ class JobManager:
         batch = hasattr(body, "requests")
         # Conversion and hashing take milliseconds (a batch: a hundred times that; a pathological trace
         # far longer): on threads of their own, never on the loop or the database's threads.
-        data, digest = await asyncio.wrap_future(self._checks.submit(self.validate_job, body))
+        data, digest, costs = await asyncio.wrap_future(self._checks.submit(self.validate_job, body))
         if idempotency_key is not None:
             old = await self.db(self.store.by_idempotency_key, tenant=tenant, key=idempotency_key)
             if old is not None:
@@ -497,7 +511,7 @@ class JobManager:
             lease_s=self.settings.job_lease_s)
         if not created:
             return self._same_body(row, digest, data), False
-        self._launch(row.id, row.kind, row.planner, data, items=items, done={})
+        self._launch(row.id, row.kind, row.planner, data, items=items, done={}, costs=costs)
         return row, True
 
     def _same_body(self, row: Any, digest: str, data: Any) -> Any:
@@ -527,17 +541,17 @@ class JobManager:
         task.add_done_callback(done)
 
     def _launch(self, job_id: str, kind: str, planner: str | None, request: Any, *, items: Any,
-                done: Mapping[int, str]) -> None:
+                done: Mapping[int, str], costs: list[RequestCost] | None = None) -> None:
         if kind == "batch":
             n = len(request["requests"])
             stored = list(items) if isinstance(items, list) and len(items) == n else []
             its = [stored[i] if i in done and stored else {"index": i, "status": done.get(i, "queued"), "error": None}
                    for i in range(n)]
             run = _Run(job_id, kind, planner, n=n, items=its)
-            self._start_run(run, self._run_batch(run, request["requests"], done))
+            self._start_run(run, self._run_batch(run, request["requests"], done, costs or []))
         else:
             run = _Run(job_id, kind, planner, tasks={job_id})
-            fut = self._submit("plan", request, job_id, force=True, encode=True)
+            fut = self._submit("plan", request, job_id, force=True, encode=True, cost=costs[0] if costs else None)
             self._start_run(run, self._settle_plan(run, asyncio.wrap_future(fut)))
 
     def _stop_run(self, run: _Run) -> None:
@@ -627,7 +641,8 @@ class JobManager:
                                    error=self._not_stored("result"), owner=self.owner)
         await self._write(run, finish, failed)
 
-    async def _run_batch(self, run: _Run, requests: list[Any], done: Mapping[int, str]) -> None:
+    async def _run_batch(self, run: _Run, requests: list[Any], done: Mapping[int, str],
+                         costs: list[RequestCost]) -> None:
         """Feed the batch's items to the executor, at most :meth:`batch_window` at a time, and store
         each outcome as it arrives; end the job when every item has one."""
         todo = deque(i for i in range(run.n) if i not in done)
@@ -639,7 +654,9 @@ class JobManager:
                     i = todo.popleft()
                     tid = f"{run.job_id}#{i}"
                     run.tasks.add(tid)
-                    inflight[asyncio.wrap_future(self._submit("plan", requests[i], tid, force=True, encode=True))] = i
+                    cost = costs[i] if i < len(costs) else None  # a resumed batch was estimated before
+                    inflight[asyncio.wrap_future(self._submit("plan", requests[i], tid, force=True, encode=True,
+                                                              cost=cost))] = i
                 finished, _ = await asyncio.wait(list(inflight), return_when=asyncio.FIRST_COMPLETED)
                 for f in finished:
                     i = inflight.pop(f)

@@ -121,13 +121,19 @@ class Settings(BaseSettings):
     )
     max_memory_mb: float = Field(
         2048.0, gt=0, le=1_000_000,
-        description="Most memory a planner run may be estimated to need (MB); more is refused before it starts "
-        "(422; the planners' estimates, issue 13).",
+        description="Most memory one planner run (or simulation) may be estimated to need (MB of 2^20 bytes); "
+        "more is refused before it starts (422 `limit-exceeded`; from the planner's `estimate`).",
     )
     max_work_seconds: float = Field(
         300.0, gt=0, le=86_400,
-        description="Longest a planner run may be estimated to take (s); more is refused before it starts (422; "
-        "the planners' estimates). `job_time_limit_s` still bounds the real run.",
+        description="Longest one request may be estimated to take (s, on the 2-core reference machine; a compare "
+        "sums its planners); more is refused before it starts (422 `limit-exceeded`). `job_time_limit_s` still "
+        "bounds the real run.",
+    )
+    max_batch_work_seconds: float = Field(
+        3600.0, gt=0, le=10_000_000,
+        description="Most estimated seconds the requests of one batch job may take together; more is refused "
+        "before anything is queued (422 `limit-exceeded`).",
     )
     max_header_bytes: int = Field(
         65_536, ge=4096, le=16_777_216,

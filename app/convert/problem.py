@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from app.convert.limits import DEFAULT_LIMITS, Limits, check_output_nodes, too_large
+from app.convert.limits import DEFAULT_LIMITS, Limits, check_output_nodes, simulate_cost
 from app.convert.route import route_from_spec
 from app.convert.units import KMH_PER_MPS
 from app.convert.vehicle import vehicle_from_ref
@@ -75,10 +75,11 @@ def simulate_evaluation(req: SimulateRequest, limits: Limits = DEFAULT_LIMITS) -
     pref = problem.preferences
     comfort: dict[str, Any] = {"max_accel_mps2": pref.max_accel_mps2, "max_decel_mps2": pref.max_decel_mps2,
                                "max_jerk_mps3": pref.max_jerk_mps3}
+    # Its size and cost first (the profile's points, the trace's samples or the heuristic's grid):
+    # refused before the evaluation when over the operator limits.
+    simulate_cost(problem, None if req.profile is None else len(req.profile.s_m), limits)
     if req.profile is not None:
         p = req.profile
-        if len(p.s_m) > limits.max_route_points:
-            raise too_large("profile", len(p.s_m), limits.max_route_points, ("profile", "s_m"))
         if len(p.speed_kmh) != len(p.s_m):
             raise ProblemError(f"needs one speed per position ({len(p.s_m)}); got {len(p.speed_kmh)}",
                                ("profile", "speed_kmh"))

@@ -31,13 +31,14 @@ from app.convert import (
     problem_from_request,
     simulate_response,
 )
+from app.convert.limits import request_cost
 from app.convert.response import JSON_OPTIONS
 from app.problems import ApiProblem, _clean, problem, problem_from_exception
 from app.schemas.plan import CompareRequest, PlanRequest, SimulateRequest
 from solvers import PlanningProblem, UnknownPlannerError, baseline
 from solvers import plan as solvers_plan
 from solvers.plan import CancelCheck, Plan, Planner, PlannerFamily, ProgressCallback, WorkEstimate
-from solvers.planners import REGISTRY, register
+from solvers.planners import REGISTRY, get_planner, register
 
 __all__ = ["ENCODED", "KINDS", "decode", "encode", "register_planner_modules", "run_task", "run_task_safely"]
 
@@ -118,6 +119,13 @@ def register_planner_modules(modules: Mapping[str, str]) -> dict[str, str]:
     return {name: why for name, why in _FAILED.items() if name in modules}
 
 
+def _registered(name: str) -> Planner:
+    """The planner ``name`` of the registry (an unknown one, or a module that failed to load, raises)."""
+    if name in _FAILED and name not in REGISTRY:
+        raise UnknownPlannerError(f"planner {name!r}: {_FAILED[name]}", valid=list(REGISTRY), loc=("planner",))
+    return get_planner(name)
+
+
 def _run_planner(
     problem_: PlanningProblem,
     name: str,
@@ -125,14 +133,14 @@ def _run_planner(
     progress: ProgressCallback | None,
     cancel: CancelCheck | None,
 ) -> Plan:
-    if name in _FAILED and name not in REGISTRY:
-        raise UnknownPlannerError(f"planner {name!r}: {_FAILED[name]}", valid=list(REGISTRY), loc=("planner",))
+    _registered(name)
     return solvers_plan(problem_, name, options_to_si(options) or None, progress=progress, cancel=cancel)
 
 
 def _plan(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:
     req = PlanRequest.model_validate(payload["request"])
     prob = problem_from_request(req, _limits(payload))
+    request_cost("plan", req, prob, _limits(payload), _registered)  # over a limit: refused before the planner runs
     result = _run_planner(prob, req.planner, req.options, progress, cancel)
     return plan_response(result, prob, req.output_step_m, prices_from_request(req))
 
@@ -140,6 +148,7 @@ def _plan(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel:
 def _compare(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:
     req = CompareRequest.model_validate(payload["request"])
     prob = problem_from_request(req, _limits(payload))
+    request_cost("compare", req, prob, _limits(payload), _registered)
     prices = prices_from_request(req)
     base = baseline(prob)
     rows = []

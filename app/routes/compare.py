@@ -19,5 +19,5 @@ async def compare_planners(body: CompareRequest, manager: JobManagerDep, tenant:
     same baseline; a planner that fails has its problem in its row."""
     # The worker already serialised the result (shape: the response model above); pass the bytes on.
     data = await manager.run_now("compare", body.model_dump(mode="json"), tenant=tenant, planner="compare",
-                                 keep_as_job=False)
+                                 keep_as_job=False, request=body)
     return Response(data, media_type="application/json")

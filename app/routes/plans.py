@@ -19,5 +19,5 @@ async def create_plan(body: PlanRequest, manager: JobManagerDep, tenant: TenantD
     pointing to the job the work continues as."""
     # The worker already serialised the result (shape: the response model above); pass the bytes on.
     data = await manager.run_now("plan", body.model_dump(mode="json"), tenant=tenant, planner=body.planner,
-                                 keep_as_job=True)
+                                 keep_as_job=True, request=body)
     return Response(data, media_type="application/json")

@@ -22,5 +22,5 @@ async def simulate(body: SimulateRequest, manager: JobManagerDep, tenant: Tenant
     """
     # The worker already serialised the result (shape: the response model above); pass the bytes on.
     data = await manager.run_now("simulate", body.model_dump(mode="json"), tenant=tenant, planner=None,
-                                 keep_as_job=False)
+                                 keep_as_job=False, request=body)
     return Response(data, media_type="application/json")

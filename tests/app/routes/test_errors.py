@@ -167,5 +167,8 @@ def test_metrics_labels_come_from_allow_lists(client: TestClient) -> None:
     assert client.post("/v1/plans", json=probe_request()).status_code == 200
     text = client.get("/metrics").text
     assert "analitical" not in text and "x" * 90 not in text and "FROBNICATE" not in text
-    assert 'planner="other"' in text and 'method="other"' in text
+    assert 'method="other"' in text
     assert 'planner="probe"' in text  # a planner the server has keeps its name
+    # An unknown planner is refused before a task exists (no series at all); a name that reached a
+    # task some other way would still be counted as "other".
+    assert client.app.state.manager._label("analitical") == "other"

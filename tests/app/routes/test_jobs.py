@@ -272,3 +272,19 @@ def test_idempotency_keys_of_jobs_stored_before_the_hash_changed(make_client: Ca
     assert r.status_code == 200 and r.json()["id"] == old.id
     other = c.post("/v1/jobs", json=probe_request(sleep_s=0.1), headers={"Idempotency-Key": "from-before"})
     assert other.status_code == 422 and other.json()["type"].endswith("idempotency-mismatch")
+
+
+def test_a_job_is_validated_with_its_options_in_api_units(make_client: Callable[..., TestClient]) -> None:
+    # The lead's speed is `speed_kmh` in the API (`speed_mps` for the planner): the check before 202
+    # once estimated with the API's names and refused a valid car-following job.
+    c = make_client(workers=1)
+    req = {"vehicle": "compact-ev", "route": {"segments": [{"length_m": 400, "speed_limit_kmh": 50}]},
+           "planner": "mpc", "output_step_m": 20,
+           "options": {"mode": "car_following", "short_term_solver": "qp",
+                       "lead_vehicle": {"initial_gap_m": 30, "speed_kmh": 40}}}
+    r = c.post("/v1/jobs", json=req)
+    assert r.status_code == 202, r.text[:300]
+    assert wait_for(c, r.json()["id"], timeout_s=120)["status"] == "succeeded"
+    bad = {**req, "options": {**req["options"], "lead_vehicle": {"initial_gap_m": 30, "speed_mps": 11}}}
+    r = c.post("/v1/jobs", json=bad)
+    assert r.status_code == 422 and "the API gives this value as 'speed_kmh'" in r.json()["errors"][0]["msg"], r.text

@@ -117,3 +117,15 @@ def test_dp_job_on_a_coarse_grid(client: TestClient) -> None:
     assert plan["solver"]["grid"]["ds_m"] == pytest.approx(10.0)
     assert plan["summary"]["distance_m"] == pytest.approx(600.0, rel=1e-9)
     assert 'ecoplan_planner_duration_seconds_count{planner="dp",outcome="succeeded"}' in client.get("/metrics").text
+
+
+@pytest.mark.parametrize("planner", ["analytical", "dp", "mpc"])
+def test_an_unmeetable_max_trip_time_is_named_as_such(client: TestClient, planner: str) -> None:
+    # Once reported at target_trip_time_s: the error names the field the client sent.
+    req = {"vehicle": "compact-ev", "route": SHORT_ROUTE, "planner": planner, "preferences": {"max_trip_time_s": 5},
+           "options": {"ds_m": 10.0, "dv_mps": 0.2} if planner == "dp" else {}}
+    r = client.post("/v1/plans", json=req)
+    assert r.status_code == 422, r.text[:300]
+    p = r.json()
+    assert p["errors"][0]["loc"] == ["body", "preferences", "max_trip_time_s"], p
+    assert "target_trip_time_s" not in p["detail"] and "target_trip_time_s" not in p["errors"][0]["msg"]
