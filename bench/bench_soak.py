@@ -5,8 +5,8 @@ A live ``ecoplan serve`` (2 local workers) keeps its jobs in the machine's Postg
 through a TCP proxy (``tests/app/faults.py``) so that the cuts are real. For ``SOAK_DURATION_S``
 seconds (600 in ``make bench``; ``python -m bench.bench_soak 60`` for a quick check) 16 clients
 send a mix: synchronous analytical plans and simulations, single-plan and batch jobs (analytical
-and a probe planner that sleeps), status and list polls, result and plot fetches, cancels and
-invalid requests. Meanwhile:
+and a probe planner that sleeps), status and list polls, result and plot fetches, cancels,
+invalid requests and requests far over the cost limits (refused with 422 before any work). Meanwhile:
 
 - a planner worker process is killed (SIGKILL) every tenth of the run (every minute in 10);
 - the database is cut twice, at a third and at two thirds of the run, for ``CUT_S`` each: first
@@ -64,6 +64,8 @@ PLAN = {"vehicle": "compact-ev", "route": ROUTE, "planner": "analytical", "outpu
 SIMULATE = {"vehicle": "compact-ev", "route": {"cycle": "ece15"}, "output_step_m": 20}
 INVALID = {"vehicle": "compact-ev", "route": {"segments": [{"length_m": -5, "speed_limit_kmh": 50}]},
            "planner": "analytical"}
+# Far over the operator limits (a DP grid of ~1e11 cells): refused with 422 before any work.
+TOO_COSTLY = {**PLAN, "planner": "dp", "options": {"ds_m": 0.01, "dv_mps": 0.001}}
 
 
 def _probe(sleep_s: float) -> dict[str, Any]:
@@ -114,8 +116,9 @@ class Soak:
                 if not (e["status"] == 503 and self._in_cut(e["t_s"], e["t_end_s"]))]
 
     async def client(self, client: httpx.AsyncClient) -> None:
-        ops = ["plan", "simulate", "job", "batch", "status", "list", "result", "plot", "cancel", "invalid"]
-        weights = [30, 12, 14, 4, 20, 4, 8, 1, 2, 5]
+        ops = ["plan", "simulate", "job", "batch", "status", "list", "result", "plot", "cancel", "invalid",
+               "too_costly"]
+        weights = [30, 12, 14, 4, 20, 4, 8, 1, 2, 5, 2]
         while not self.stop:
             op = self.rng.choices(ops, weights)[0]
             known = self.jobs[-200:]
@@ -144,6 +147,8 @@ class Soak:
                 await self._call(client, op, "DELETE", f"/v1/jobs/{self.rng.choice(known)}")
             elif op == "invalid":
                 await self._call(client, op, "POST", "/v1/plans", INVALID)
+            elif op == "too_costly":
+                await self._call(client, op, "POST", "/v1/plans" if self.rng.random() < 0.5 else "/v1/jobs", TOO_COSTLY)
             await asyncio.sleep(self.rng.uniform(*THINK_S))
 
     async def healthz(self, client: httpx.AsyncClient) -> None:

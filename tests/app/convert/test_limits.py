@@ -84,6 +84,19 @@ def test_mpc_intervals_20000_is_refused_by_its_estimated_time(spied: tuple[TestC
     assert seen == []
 
 
+def test_a_slow_lead_with_a_long_simulated_time_is_refused(spied: tuple[TestClient, Submitted]) -> None:
+    # The run follows the lead until max_time_s: the estimate counts that, not the route's time at its limits.
+    c, seen = spied
+    lead = {"initial_gap_m": 30, "speed_kmh": 0.5}
+    req = {"vehicle": "compact-ev", "route": {"segments": [{"length_m": 30_000, "speed_limit_kmh": 80}]},
+           "planner": "mpc", "output_step_m": 50,
+           "options": {"mode": "car_following", "lead_vehicle": lead, "max_time_s": 1e6}}
+    r = c.post("/v1/plans", json=req)
+    assert r.status_code == 422 and r.json()["setting"] == "ECOPLAN_MAX_WORK_SECONDS", r.text[:300]
+    assert ["body", "options", "max_time_s"] in _locs(r.json())
+    assert seen == []
+
+
 def test_a_costly_route_is_blamed_when_no_option_is(spied: tuple[TestClient, Submitted]) -> None:
     c, seen = spied
     route = {"segments": [{"length_m": 1_000_000, "speed_limit_kmh": 100}]}

@@ -193,12 +193,43 @@ def _route_time_s(problem: PlanningProblem) -> float:
     return float(np.sum(lengths / v) + sum(st.dwell_s for st in route.stops))
 
 
+def _lead_time_s(problem: PlanningProblem, opts: CarFollowingOptions) -> float:
+    """When the lead has driven far enough for the ego, who stays behind it, to reach the route's
+    end (s; ``inf`` when it never does): the ego cannot finish sooner."""
+    lead = opts.lead_vehicle
+    assert lead is not None  # the options require it
+    need = max(0.0, problem.route.length_m - (lead.initial_gap_m or 0.0))
+    if need <= 0:
+        return 0.0
+    if lead.trace is not None:
+        t = np.asarray(lead.trace.time_s, dtype=float)
+        v = np.asarray(lead.trace.speed_mps, dtype=float)
+        s = np.concatenate([[0.0], np.cumsum(np.diff(t) * 0.5 * (v[1:] + v[:-1]))])
+        if s[-1] >= need:
+            return float(np.interp(need, s, t) - t[0])
+        return float(t[-1] - t[0] + (need - s[-1]) / v[-1]) if v[-1] > 0 else math.inf
+    v0, a = float(lead.speed_mps or 0.0), float(lead.accel_mps2)
+    v_top = float(problem.route.effective_speed_limit_mps.max())
+    if a > 0 and v0 < v_top:  # accelerates to the highest limit, then holds it
+        t1 = (v_top - v0) / a
+        s1 = 0.5 * (v0 + v_top) * t1
+        if s1 >= need:
+            return (math.sqrt(v0 * v0 + 2 * a * need) - v0) / a
+        return t1 + (need - s1) / v_top
+    if a < 0:  # brakes to a standstill
+        if v0 * v0 / (-2 * a) < need:
+            return math.inf
+        return (v0 - math.sqrt(max(0.0, v0 * v0 + 2 * a * need))) / -a
+    return need / min(v0, v_top) if v0 > 0 else math.inf
+
+
 def estimate(problem: PlanningProblem, options: Mapping[str, Any] | CarFollowingOptions | None = None) -> WorkEstimate:
     """The work of a car-following plan from its inputs: steps x horizon.
 
-    ``steps`` = the route's time at ``(1 - tau)`` of its limits (plus the stops' dwell) over
-    ``step_s``, at most ``max_time_s / step_s``; each step one short-term problem of
-    ``6 horizon_steps`` QP variables (``work`` = steps x variables), or for the DP about
+    ``steps`` = the route's time at ``(1 - tau)`` of its limits (plus the stops' dwell), or the time
+    the lead needs to let the ego reach the end when that is longer, over ``step_s``; at most the
+    simulated time (``max_time_s``, else 3x the route's time plus 60 s) over ``step_s``; each step
+    one short-term problem of ``6 horizon_steps`` QP variables (``work`` = steps x variables), or for the DP about
     ``horizon_steps x speeds x accelerations`` lattice transitions. ``seconds`` = steps x (variables x
     6.8 us + 0.57 ms) + 0.05 s for the QP, steps x (transitions x 7.5 ns + 0.57 ms) + 0.05 s for the
     DP, calibrated on the reference machine (CPU, warm process) against the bench scenario (10 km hat
@@ -208,8 +239,10 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | CarFollowing
     """
     opts = parse_options(CarFollowingOptions, options)
     t_route = _route_time_s(problem)
-    if opts.max_time_s is not None:
-        t_route = min(t_route, opts.max_time_s)
+    # A lead slower than the limits holds the ego back: the run lasts until the ego can reach the
+    # end, at most the simulated time (max_time_s, else about 3x the trip time plus a minute).
+    budget = opts.max_time_s if opts.max_time_s is not None else 3.0 * t_route + 60.0
+    t_route = min(budget, max(t_route, _lead_time_s(problem, opts)))
     steps = max(1, math.ceil(t_route / opts.step_s))
     nv = 6 * opts.horizon_steps
     v_top = float(problem.route.effective_speed_limit_mps.max())

@@ -200,3 +200,22 @@ def test_estimate_counts_steps_and_horizon(compact_ev: Vehicle, small_route: Rou
     assert dp.seconds > est.seconds  # the DP step is dearer
     with pytest.raises(ProblemError):
         cf.estimate(pb, {})
+
+
+def test_estimate_counts_the_time_a_slow_lead_holds_the_ego_back(compact_ev: Vehicle, small_route: Route) -> None:
+    pb = PlanningProblem(compact_ev, small_route)
+    fast = cf.estimate(pb, {"lead_vehicle": {"speed_mps": 50 * KMH, "initial_gap_m": 30.0}})
+    crawl = cf.estimate(pb, {"lead_vehicle": {"speed_mps": 20 * KMH, "initial_gap_m": 30.0}})
+    # The lead needs (L - gap) / v to clear the way; the run cannot end sooner.
+    assert crawl.details["route_time_s"] == pytest.approx((small_route.length_m - 30.0) / (20 * KMH))
+    assert crawl.seconds > 2 * fast.seconds
+    # ... but no later than the simulated time (3x the route's time plus a minute by default).
+    creep = cf.estimate(pb, {"lead_vehicle": {"speed_mps": 1 * KMH, "initial_gap_m": 30.0}})
+    assert creep.details["route_time_s"] == pytest.approx(3 * fast.details["route_time_s"] + 60)
+    # A lead that stops for good: the run lasts the whole simulated time, which max_time_s sets.
+    stopped = {"lead_vehicle": {"speed_mps": 10 * KMH, "accel_mps2": -1.0, "initial_gap_m": 30.0}}
+    assert cf.estimate(pb, {**stopped, "max_time_s": 1e5}).details["steps"] == pytest.approx(1e5 / 0.5)
+    assert cf.estimate(pb, stopped).details["route_time_s"] > fast.details["route_time_s"]
+    # A trace the lead drives, then holds its last speed.
+    trace = {"lead_vehicle": {"trace": {"time_s": [0.0, 10.0], "speed_mps": [10.0, 10.0]}, "initial_gap_m": 30.0}}
+    assert cf.estimate(pb, trace).details["route_time_s"] == pytest.approx((small_route.length_m - 30.0) / 10.0)
