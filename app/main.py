@@ -44,11 +44,13 @@ def make_executor(settings: Settings) -> Executor:
         from app.pool.dask import DaskExecutor
 
         return DaskExecutor(settings.dask_address, queue_size=settings.queue_size,
-                            time_limit_s=settings.job_time_limit_s, cancel_grace_s=settings.cancel_grace_s)
+                            time_limit_s=settings.job_time_limit_s, cancel_grace_s=settings.cancel_grace_s,
+                            fast_max_s=settings.fast_max_s)
     from app.pool.local import LocalPool
 
     return LocalPool(settings.workers, queue_size=settings.queue_size, time_limit_s=settings.job_time_limit_s,
-                     cancel_grace_s=settings.cancel_grace_s)
+                     cancel_grace_s=settings.cancel_grace_s, fast_workers=settings.resolved_fast_workers,
+                     fast_workers_take_slow=settings.fast_workers_take_slow, fast_max_s=settings.fast_max_s)
 
 
 class EdgeMiddleware:

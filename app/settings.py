@@ -82,6 +82,23 @@ class Settings(BaseSettings):
         description="Local worker processes (default: cores).",
     )
     queue_size: int = Field(64, ge=1, le=100_000, description="Work waiting for a worker before new work gets 429.")
+    fast_workers: int | None = Field(
+        None, ge=0, le=256,
+        description="Workers that take only fast work (requests estimated at most `fast_max_s`: analytical plans, "
+        "simulate), so it never waits behind DP or MPC runs; default 1 with 2 or more workers, else 0. At least one "
+        "worker always takes slow work. With Dask: workers started with `--resources fast=1` (the others "
+        "`fast=1,slow=1`).",
+    )
+    fast_workers_take_slow: bool = Field(
+        False,
+        description="The fast workers also take slow work while no fast work waits (more throughput for slow work; "
+        "a fast request may then wait up to one slow run). Local pool only.",
+    )
+    fast_max_s: float = Field(
+        0.25, ge=0, le=86_400,
+        description="Requests whose planner estimate is at most this (s) are in the fast class (a comparison: the "
+        "sum of its planners' estimates).",
+    )
     sync_timeout_s: float = Field(
         30.0, gt=0, le=3600, description="`POST /v1/plans` waits this long, then answers 504 pointing to the job."
     )
@@ -198,6 +215,13 @@ class Settings(BaseSettings):
                 raise ValueError(f"planner_modules entries are 'name=package.module'; got {item!r}")
             out[name.strip()] = module.strip()
         return out
+
+    @property
+    def resolved_fast_workers(self) -> int:
+        """``fast_workers``, or its default: 1 worker kept for fast work once there are 2 or more."""
+        if self.fast_workers is not None:
+            return self.fast_workers
+        return 1 if self.workers >= 2 else 0
 
     @property
     def resolved_database_url(self) -> str:

@@ -51,14 +51,18 @@ services:
       # kills that one too fails its job instead of taking down worker after worker.
       DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES: "1"
 
+  # Cost classes (docs/service.md, ECOPLAN_FAST_WORKERS): worker-1 takes only fast work (analytical
+  # plans, simulate), worker-2 both, so a cheap request never waits behind a DP or MPC run.
   worker-1: &worker
     <<: *image
     depends_on: [scheduler]
-    command: ["dask", "worker", "tcp://scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--name", "worker-1"]
+    command: ["dask", "worker", "tcp://scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--name", "worker-1",
+              "--resources", "fast=1"]
 
   worker-2:
     <<: *worker
-    command: ["dask", "worker", "tcp://scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--name", "worker-2"]
+    command: ["dask", "worker", "tcp://scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--name", "worker-2",
+              "--resources", "fast=1,slow=1"]
 
 volumes:
   pgdata:

@@ -9,6 +9,10 @@
   one that does not stop within ``cancel_grace_s`` gets the same restart.
 - Progress and start notices travel as scheduler events (topic ``ecoplan-progress``).
 - ``queue_size`` bounds tasks submitted but not yet started; more gets ``QueueFullError``.
+- Cost classes map to worker resources: a fast task asks for ``fast=1``, a slow one for ``slow=1``
+  (and fast tasks have the higher priority). Workers kept for fast work declare ``--resources
+  fast=1``, the others ``--resources fast=1,slow=1``. While no worker declares ``slow`` (a cluster
+  without these resources), tasks are sent without resource constraints, as before.
 """
 
 from __future__ import annotations
@@ -16,13 +20,13 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from app.pool import ProgressHook, QueueFullError, StartHook, TaskFailedError
+from app.pool import Executor, QueueFullError, Task, TaskFailedError
+from app.pool.classes import CLASSES, FAST
 from app.problems import problem
 
 __all__ = ["DaskExecutor", "WarmUpPlugin"]
@@ -31,6 +35,8 @@ log = logging.getLogger("ecoplan.dask")
 TOPIC = "ecoplan-progress"
 PROGRESS_MIN_INTERVAL_S = 0.2  # events go through the scheduler: keep them sparse
 CANCEL_POLL_INTERVAL_S = 0.25
+RESOURCES_CHECK_S = 2.0  # how often the workers' declared resources are looked at again
+FAST_PRIORITY = 10
 
 
 def _cancel_event_name(task_id: str) -> str:
@@ -93,31 +99,30 @@ def run_on_worker(kind: str, payload: dict[str, Any], task_id: str) -> tuple[boo
 
 
 @dataclass(eq=False)
-class _Entry:
-    task_id: str
-    dfut: Any
-    future: Future[dict[str, Any]]
-    on_progress: ProgressHook | None
-    on_start: StartHook | None
-    started_at: float | None = None
-    cancel_at: float | None = None
+class _Entry(Task):
+    dfut: Any = None
 
 
-class DaskExecutor:
+def _has_class_resources(workers: dict[str, Any]) -> bool:
+    """Whether the cluster's workers declare the cost-class resources (some worker takes slow work)."""
+    return any("slow" in (info.get("resources") or {}) for info in workers.values())
+
+
+class DaskExecutor(Executor):
     """Sends tasks to the Dask scheduler at ``address`` (``tcp://host:port``)."""
 
+    task_type = _Entry
+
     def __init__(self, address: str, *, queue_size: int = 64, time_limit_s: float = 600.0,
-                 cancel_grace_s: float = 2.0) -> None:
+                 cancel_grace_s: float = 2.0, fast_max_s: float = 0.25) -> None:
+        super().__init__(queue_size=queue_size, time_limit_s=time_limit_s, cancel_grace_s=cancel_grace_s,
+                         fast_max_s=fast_max_s)
         self.address = address
-        self.queue_size = queue_size
-        self.time_limit_s = time_limit_s
-        self.cancel_grace_s = cancel_grace_s
         self.client: Any = None
-        self._lock = threading.Lock()
         self._entries: dict[str, _Entry] = {}
-        self._stop = threading.Event()
         self._watchdog: threading.Thread | None = None
-        self.restarts = 0
+        self.class_resources = False  # the workers declare fast/slow resources (checked every few s)
+        self._resources_checked = 0.0
 
     def start(self) -> None:
         from distributed import Client
@@ -130,6 +135,8 @@ class DaskExecutor:
             self.client.register_plugin(WarmUpPlugin(), name=WarmUpPlugin.name)
         except Exception:  # a worker that cannot warm up fails its first task visibly instead
             log.warning("warming up the Dask workers failed", exc_info=True)
+        if not self.check_resources():
+            log.info("the Dask workers declare no fast/slow resources: tasks are sent without cost classes")
         self._watchdog = threading.Thread(target=self._watch, name="ecoplan-dask-watchdog", daemon=True)
         self._watchdog.start()
 
@@ -141,8 +148,7 @@ class DaskExecutor:
             entries = list(self._entries.values())
             self._entries.clear()
         for e in entries:
-            if not e.future.done():
-                e.future.set_exception(TaskFailedError(problem("unavailable", "the service is shutting down")))
+            e.settle(self._shutting_down())
         if self.client is not None:
             try:
                 if entries:
@@ -151,25 +157,28 @@ class DaskExecutor:
             except Exception:
                 log.warning("closing the Dask client failed", exc_info=True)
 
-    def submit(
-        self,
-        kind: str,
-        payload: dict[str, Any],
-        *,
-        task_id: str,
-        on_progress: ProgressHook | None = None,
-        on_start: StartHook | None = None,
-        force: bool = False,
-    ) -> Future[dict[str, Any]]:
+    def _enqueue(self, task: Task, *, force: bool) -> None:
+        assert isinstance(task, _Entry)
         with self._lock:
             if not force and self._waiting() >= self.queue_size:
                 raise QueueFullError(max(1, min(60, self._waiting() // 2)))
-            fut: Future[dict[str, Any]] = Future()
-            dfut = self.client.submit(run_on_worker, kind, payload, task_id, key=f"ecoplan-{task_id}", pure=False)
-            entry = _Entry(task_id, dfut, fut, on_progress, on_start)
-            self._entries[task_id] = entry
-        dfut.add_done_callback(lambda d, e=entry: self._done(e))
-        return fut
+            extra: dict[str, Any] = {}
+            if self.class_resources and task.cost_class in CLASSES:
+                extra["resources"] = {task.cost_class: 1}
+                extra["priority"] = FAST_PRIORITY if task.cost_class == FAST else 0
+            task.dfut = self.client.submit(run_on_worker, task.kind, task.payload, task.task_id,
+                                           key=f"ecoplan-{task.task_id}", pure=False, **extra)
+            self._entries[task.task_id] = task
+        task.dfut.add_done_callback(lambda d, e=task: self._done(e))
+
+    def check_resources(self) -> bool:
+        """Look at the workers' declared resources again; returns :attr:`class_resources`."""
+        try:
+            self.class_resources = _has_class_resources(self.client.scheduler_info()["workers"])
+        except Exception:
+            log.warning("could not read the Dask workers' resources", exc_info=True)
+        self._resources_checked = time.monotonic()
+        return self.class_resources
 
     def cancel(self, task_id: str) -> bool:
         from distributed import Event
@@ -180,7 +189,7 @@ class DaskExecutor:
             return False
         if entry.started_at is None:
             self.client.cancel(entry.dfut)
-            self._settle(entry, TaskFailedError(problem("planner-cancelled", "cancelled before it started")))
+            self._settle(entry, self._cancelled_before_start())
             return True
         Event(_cancel_event_name(task_id), client=self.client).set()  # type: ignore[no-untyped-call]
         entry.cancel_at = time.monotonic()
@@ -221,10 +230,7 @@ class DaskExecutor:
             self._entries.pop(entry.task_id, None)
         if entry.future.done():
             return
-        if isinstance(outcome, TaskFailedError):
-            entry.future.set_exception(outcome)
-        else:
-            entry.future.set_result(outcome)
+        entry.settle(outcome)
         try:
             from distributed import Event
 
@@ -273,18 +279,16 @@ class DaskExecutor:
     def _watch(self) -> None:
         while not self._stop.wait(0.1):
             now = time.monotonic()
+            if now - self._resources_checked > RESOURCES_CHECK_S:
+                self.check_resources()
             with self._lock:
                 entries = list(self._entries.values())
             for e in entries:
                 if e.started_at is None or e.future.done():
                     continue
                 if now - e.started_at > self.time_limit_s:
-                    self._settle(e, TaskFailedError(problem(
-                        "time-limit", f"the planner ran longer than the time limit of {self.time_limit_s:g} s",
-                        time_limit_s=self.time_limit_s)))
+                    self._settle(e, self._time_limit_failure())
                     self._restart_worker_of(e)
                 elif e.cancel_at is not None and now - e.cancel_at > self.cancel_grace_s:
-                    self._settle(e, TaskFailedError(problem(
-                        "planner-cancelled", f"cancelled; the planner did not stop within {self.cancel_grace_s:g} s "
-                        "and its Dask worker was restarted")))
+                    self._settle(e, self._cancel_grace_failure("its Dask worker was restarted"))
                     self._restart_worker_of(e)

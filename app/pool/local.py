@@ -7,6 +7,12 @@ OOM killer or an operator, costs no request; planning is deterministic, so a rer
 plan) and, dying again, fails it with a ``worker-crashed`` problem; one running past the time
 limit is killed and its task fails with ``time-limit``; either way a fresh worker takes its place. Progress and the
 cancel flag cross the process boundary through the worker's pipe and a shared integer.
+
+Two queues, one per cost class (:mod:`app.pool.classes`). The first ``fast_workers`` workers take
+fast work only (with ``fast_workers_take_slow``, slow work too when no fast work waits); the others
+take the oldest waiting task of either class. Every worker runs each planner family's ``warm_up``
+before its first task (:mod:`app.pool.preload`) and reports how that went in its ``ready`` message
+(:meth:`LocalPool.warm_states`).
 """
 
 from __future__ import annotations
@@ -19,11 +25,11 @@ import os
 import threading
 import time
 from collections import deque
-from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.pool import ProgressHook, QueueFullError, StartHook, TaskFailedError
+from app.pool import Executor, QueueFullError, Task, TaskFailedError
+from app.pool.classes import FAST, SLOW
 from app.problems import problem
 
 __all__ = ["LocalPool"]
@@ -36,9 +42,12 @@ CRASH_RETRIES = 1  # a task whose worker died is run this many times more before
 
 def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
     """A worker's loop: receive ``("run", seq, kind, payload)``, send progress and the outcome."""
-    from app.pool.tasks import run_task_safely  # imported in the child (preloaded by the forkserver)
+    # Imported in the child: a no-op under the forkserver, which ran the warm-up before forking it;
+    # with another start method the warm-up runs here, before the worker says it is ready.
+    from app.pool import preload
+    from app.pool.tasks import run_task_safely
 
-    conn.send(("ready", -1))
+    conn.send(("ready", -1, preload.warm_state()))
     while True:
         try:
             msg = conn.recv()
@@ -65,17 +74,10 @@ def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
 
 
 @dataclass(eq=False)
-class _Task:
-    task_id: str
-    kind: str
-    payload: dict[str, Any]
-    future: Future[dict[str, Any]]
-    on_progress: ProgressHook | None
-    on_start: StartHook | None
+class _Task(Task):
     seq: int = 0
-    started_at: float | None = None
-    cancel_at: float | None = None
     crashes: int = 0
+    arrival: int = 0  # submission order: the general workers take the oldest of either class
 
 
 @dataclass(eq=False)
@@ -86,14 +88,21 @@ class _Worker:
     task: _Task | None = None
     born_at: float = field(default_factory=time.monotonic)
     ready: bool = False
+    fast_only: bool = False  # one of the fast_workers
+    warm: dict[str, Any] | None = None  # the warm-up state it reported when ready
 
 
-class LocalPool:
-    """``size`` worker processes, a bounded FIFO of ``queue_size`` waiting tasks.
+class LocalPool(Executor):
+    """``size`` worker processes, bounded FIFO queues (one per cost class) of ``queue_size`` waiting
+    tasks in all.
 
     ``time_limit_s`` bounds each run; a cancelled run that has not stopped after
-    ``cancel_grace_s`` is killed.
+    ``cancel_grace_s`` is killed. ``fast_workers`` of the workers take only fast tasks (tasks
+    estimated at most ``fast_max_s``); with ``fast_workers_take_slow`` they take slow ones too
+    while no fast task waits.
     """
+
+    task_type = _Task
 
     def __init__(
         self,
@@ -103,41 +112,45 @@ class LocalPool:
         time_limit_s: float = 600.0,
         cancel_grace_s: float = 2.0,
         start_method: str = "forkserver",
+        fast_workers: int = 0,
+        fast_workers_take_slow: bool = False,
+        fast_max_s: float = 0.25,
     ) -> None:
+        super().__init__(queue_size=queue_size, time_limit_s=time_limit_s, cancel_grace_s=cancel_grace_s,
+                         fast_max_s=fast_max_s)
         self.size = size
-        self.queue_size = queue_size
-        self.time_limit_s = time_limit_s
-        self.cancel_grace_s = cancel_grace_s
+        # At least one worker takes slow work, or it would never run.
+        self.fast_workers = max(0, min(fast_workers, size - 1))
+        self.fast_workers_take_slow = fast_workers_take_slow
         self._ctx: Any = mp.get_context(start_method)
         if start_method == "forkserver":
-            # Workers fork from a server that has the numerics imported and Numba's kernels loaded
-            # (app.pool.preload runs a tiny task of each kind): a replacement starts warm, in ms.
+            # Workers fork from a server that has the numerics imported and every family warmed up
+            # (app.pool.preload): a replacement starts warm, in ms.
             self._ctx.set_forkserver_preload(["app.pool.preload"])
-        self._lock = threading.Lock()
-        self._queue: deque[_Task] = deque()
+        self._queues: dict[str, deque[_Task]] = {FAST: deque(), SLOW: deque()}
         self._by_id: dict[str, _Task] = {}
         self._workers: list[_Worker] = []
         self._wake_r, self._wake_w = mp.Pipe(duplex=False)
         self._seq = 0
-        self._stop = threading.Event()
+        self._arrivals = 0
         self._thread: threading.Thread | None = None
-        self.restarts = 0
+
 
     # --- lifecycle ---------------------------------------------------------------------------
 
-    def _spawn(self) -> _Worker:
+    def _spawn(self, i: int) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
         cancel_seq = self._ctx.Value("q", -1, lock=False)
         proc = self._ctx.Process(target=_worker_main, args=(child, cancel_seq), daemon=True, name="ecoplan-worker")
         proc.start()
         child.close()
-        return _Worker(process=proc, conn=parent, cancel_seq=cancel_seq)
+        return _Worker(process=proc, conn=parent, cancel_seq=cancel_seq, fast_only=i < self.fast_workers)
 
     def start(self) -> None:
         """Start the workers and the dispatcher thread."""
         if self._thread is not None:
             return
-        self._workers = [self._spawn() for _ in range(self.size)]
+        self._workers = [self._spawn(i) for i in range(self.size)]
         self._thread = threading.Thread(target=self._run, name="ecoplan-dispatcher", daemon=True)
         self._thread.start()
 
@@ -159,44 +172,34 @@ class LocalPool:
         with self._lock:
             pending = list(self._by_id.values())
             self._by_id.clear()
-            self._queue.clear()
+            for q in self._queues.values():
+                q.clear()
         for t in pending:
-            if not t.future.done():
-                t.future.set_exception(TaskFailedError(problem("unavailable", "the service is shutting down")))
+            t.settle(self._shutting_down())
 
     # --- the interface -----------------------------------------------------------------------
 
-    def submit(
-        self,
-        kind: str,
-        payload: dict[str, Any],
-        *,
-        task_id: str,
-        on_progress: ProgressHook | None = None,
-        on_start: StartHook | None = None,
-        force: bool = False,
-    ) -> Future[dict[str, Any]]:
-        """Queue a task; :class:`QueueFullError` when ``queue_size`` tasks already wait (unless ``force``)."""
-        fut: Future[dict[str, Any]] = Future()
-        task = _Task(task_id, kind, payload, fut, on_progress, on_start)
+    def _enqueue(self, task: Task, *, force: bool) -> None:
+        assert isinstance(task, _Task)
         with self._lock:
             idle = sum(1 for w in self._workers if w.task is None)
-            if not force and len(self._queue) - idle >= self.queue_size:
+            if not force and self._waiting() - idle >= self.queue_size:
                 raise QueueFullError(self._retry_after())
-            self._by_id[task_id] = task
-            # With nothing waiting and a worker idle, hand the task over here: the dispatcher thread
-            # (which watches every worker's pipe for the outcome) need not wake up just to pass it on.
-            worker = None if self._queue or self._stop.is_set() else next(
-                (w for w in self._workers if w.task is None and w.ready), None)
+            self._arrivals += 1
+            task.arrival = self._arrivals
+            self._by_id[task.task_id] = task
+            # With nothing of its class waiting and a worker idle that takes it, hand the task over
+            # here: the dispatcher thread (which watches every worker's pipe for the outcome) need not
+            # wake up just to pass it on.
+            worker = None if self._queues[task.cost_class] or self._stop.is_set() else self._idle_worker_for(task)
             if worker is None:
-                # No wake-up: every worker is busy or starting, and the dispatcher assigns queued work
-                # whenever one reports (an outcome, "ready" or its death), all on pipes it watches.
-                self._queue.append(task)
+                # No wake-up: every worker that takes it is busy or starting, and the dispatcher
+                # assigns queued work whenever one reports (an outcome, "ready" or its death).
+                self._queues[task.cost_class].append(task)
             else:
                 self._hand_over(worker, task)
-        if worker is not None and on_start is not None:
-            on_start(task_id)
-        return fut
+        if worker is not None and task.on_start is not None:
+            task.on_start(task.task_id)
 
     def cancel(self, task_id: str) -> bool:
         """Cancel a waiting task (it fails with ``planner-cancelled``) or ask a running one to stop."""
@@ -205,9 +208,9 @@ class LocalPool:
             if task is None:
                 return False
             if task.started_at is None:
-                self._queue.remove(task)
+                self._queues[task.cost_class].remove(task)
                 del self._by_id[task_id]
-                task.future.set_exception(TaskFailedError(problem("planner-cancelled", "cancelled before it started")))
+                task.settle(self._cancelled_before_start())
                 return True
             for w in self._workers:
                 if w.task is task:
@@ -218,7 +221,12 @@ class LocalPool:
 
     def pending(self) -> int:
         with self._lock:
-            return len(self._queue)
+            return self._waiting()
+
+    def pending_by_class(self) -> dict[str, int]:
+        """Tasks waiting, per cost class."""
+        with self._lock:
+            return {cls: len(q) for cls, q in self._queues.items()}
 
     def running(self) -> int:
         with self._lock:
@@ -229,11 +237,45 @@ class LocalPool:
         alive = self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
         return alive and any(w.ready for w in self._workers)
 
+    def warm_states(self) -> list[dict[str, Any] | None]:
+        """Per worker, the warm-up state it reported when it became ready (None: not ready yet):
+        ``{"families": {name: {"ok": bool, "seconds": float, ...}}, "pid": int}`` (:mod:`app.pool.preload`)."""
+        with self._lock:
+            return [w.warm if w.ready else None for w in self._workers]
+
     # --- the dispatcher ----------------------------------------------------------------------
+
+    def _waiting(self) -> int:
+        return sum(len(q) for q in self._queues.values())
 
     def _retry_after(self) -> int:
         # A rough wait: the queue drains at one task per worker per second or so.
-        return max(1, min(60, (len(self._queue) + self.size) // max(1, self.size)))
+        return max(1, min(60, (self._waiting() + self.size) // max(1, self.size)))
+
+    def _takes(self, w: _Worker, cls: str) -> bool:
+        """Whether ``w`` may run a task of class ``cls`` now (a fast worker lends itself to slow work
+        only with ``fast_workers_take_slow`` and while no fast task waits)."""
+        if not w.fast_only or cls == FAST:
+            return True
+        return self.fast_workers_take_slow and not self._queues[FAST]
+
+    def _idle_worker_for(self, task: _Task) -> _Worker | None:
+        """An idle, ready worker that takes ``task``: a fast worker first for fast work (the others
+        stay free for slow work)."""
+        idle = [w for w in self._workers if w.task is None and w.ready and self._takes(w, task.cost_class)]
+        idle.sort(key=lambda w: not w.fast_only)
+        return idle[0] if idle else None
+
+    def _next_for(self, w: _Worker) -> _Task | None:
+        """The task ``w`` takes next (called with the lock held): a fast worker the head of the fast
+        queue (then, if it lends itself, of the slow one); another worker the older head of the two."""
+        heads = [q[0] for cls, q in self._queues.items() if q and self._takes(w, cls)]
+        if not heads:
+            return None
+        if w.fast_only:
+            return next((t for t in heads if t.cost_class == FAST), heads[0])
+        # A task put back after its worker died keeps its arrival, so it stays at the front.
+        return min(heads, key=lambda t: t.arrival)
 
     def _wake(self) -> None:
         with contextlib.suppress(OSError):
@@ -278,15 +320,11 @@ class LocalPool:
                 continue
             if now - t.started_at > self.time_limit_s:
                 self._kill(w)
-                self._finish(w, TaskFailedError(problem(
-                    "time-limit", f"the planner ran longer than the time limit of {self.time_limit_s:g} s",
-                    time_limit_s=self.time_limit_s)))
+                self._finish(w, self._time_limit_failure())
                 self._replace(i, w, "killed at the time limit")
             elif t.cancel_at is not None and now - t.cancel_at > self.cancel_grace_s:
                 self._kill(w)
-                self._finish(w, TaskFailedError(problem(
-                    "planner-cancelled", f"cancelled; the planner did not stop within {self.cancel_grace_s:g} s "
-                    "and its worker was replaced")))
+                self._finish(w, self._cancel_grace_failure("its worker was replaced"))
                 self._replace(i, w, "killed after a cancel")
         self._assign()
 
@@ -299,7 +337,9 @@ class LocalPool:
             except (EOFError, OSError):
                 return
             if msg[0] == "ready":
-                w.ready = True
+                with self._lock:
+                    w.warm = msg[2] if len(msg) > 2 else None
+                    w.ready = True
                 continue
             t = w.task
             if t is None or msg[1] != t.seq:
@@ -319,15 +359,10 @@ class LocalPool:
         with self._lock:
             w.task = None
             self._by_id.pop(t.task_id, None)
-        if t.future.done():
-            return
-        if isinstance(outcome, TaskFailedError):
-            t.future.set_exception(outcome)
-        else:
-            t.future.set_result(outcome)
+        t.settle(outcome)
 
     def _retry(self, w: _Worker, code: int | None) -> None:
-        """Put the task of a worker that died back at the head of the queue (once: see CRASH_RETRIES)."""
+        """Put the task of a worker that died back at the head of its queue (once: see CRASH_RETRIES)."""
         with self._lock:
             t = w.task
             w.task = None
@@ -335,7 +370,7 @@ class LocalPool:
                 return
             t.crashes += 1
             t.started_at = None
-            self._queue.appendleft(t)
+            self._queues[t.cost_class].appendleft(t)
         log.warning("the worker running task %s died (exit code %s); running it again", t.task_id, code)
 
     def _retire(self, w: _Worker) -> None:
@@ -360,18 +395,19 @@ class LocalPool:
             # A worker that dies right after starting would otherwise be restarted in a tight loop.
             self._stop.wait(RESPAWN_BACKOFF_S)
         if not self._stop.is_set():
-            self._workers[i] = self._spawn()
+            self._workers[i] = self._spawn(i)
 
     def _assign(self) -> None:
         for w in self._workers:
             if w.task is not None or not w.ready or not w.process.is_alive():
                 continue  # a worker still starting up gets work once it says it is ready
             with self._lock:
-                if not self._queue:
-                    return
                 if w.task is not None or not w.ready:
                     continue  # ``submit`` handed it a task since the check above
-                t = self._queue.popleft()
+                t = self._next_for(w)
+                if t is None:
+                    continue
+                self._queues[t.cost_class].popleft()
                 self._hand_over(w, t)
             if t.on_start is not None:
                 t.on_start(t.task_id)

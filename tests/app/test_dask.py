@@ -88,3 +88,47 @@ def test_plans_and_jobs_on_dask(cluster: Any, make_client: Callable[..., TestCli
     after = [c.post("/v1/jobs", json=probe_request()).json()["id"] for _ in range(3)]
     for i in after:
         assert wait_for(c, i, timeout_s=60)["status"] == "succeeded"
+
+
+def _probe_payload(sleep_s: float) -> dict[str, Any]:
+    from tests.app.conftest import PROBE
+
+    return {"request": probe_request(sleep_s=sleep_s), "limits": {}, "planner_modules": dict([PROBE.split("=", 1)])}
+
+
+def test_cost_classes_map_to_worker_resources() -> None:
+    """A real cluster of two Dask workers (nanny processes): one declares ``fast=1`` only, the
+    other ``fast=1,slow=1``; slow work runs on the second alone, fast work passes it on the first."""
+    from distributed import Nanny, Scheduler, SpecCluster
+
+    from app.pool.dask import DaskExecutor
+    from app.pool.preload import warm_state
+
+    workers = {name: {"cls": Nanny, "options": {"nthreads": 1, "resources": res}}
+               for name, res in (("fast", {"fast": 1}), ("general", {"fast": 1, "slow": 1}))}
+    scheduler = {"cls": Scheduler, "options": {"dashboard_address": None}}
+    with SpecCluster(workers=workers, scheduler=scheduler) as cluster:
+        pool = DaskExecutor(cluster.scheduler_address, time_limit_s=120.0)
+        pool.start()
+        try:
+            assert pool.class_resources
+            # Each worker ran every planner family's warm_up when it joined (the plugin).
+            for state in pool.client.run(warm_state).values():
+                assert {"analytical", "dp", "mpc"} <= set(state["families"])
+                assert all(f["ok"] for f in state["families"].values()), state
+            slow = [pool.submit("plan", _probe_payload(4.0), task_id=f"slow-{i}") for i in range(2)]
+            deadline = time.monotonic() + 60
+            while pool.running() < 1:
+                assert time.monotonic() < deadline
+                time.sleep(0.02)
+            fast = [pool.submit("plan", _probe_payload(0.0), task_id=f"fast-{i}") for i in range(3)]
+            for f in fast:
+                f.result(timeout=60)
+            # The three fast tasks ran on the fast worker while the first slow task still ran and
+            # the second still waited for the one worker that takes slow work.
+            assert not slow[0].done() and not slow[1].done()
+            assert pool.running() == 1 and pool.pending() == 1
+            for f in slow:
+                f.result(timeout=60)
+        finally:
+            pool.close()

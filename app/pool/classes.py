@@ -1,0 +1,87 @@
+"""Cost classes: each task is ``fast`` or ``slow`` by its estimated cost, before it is queued.
+
+A plan is classed by its planner's own estimate (``estimate(problem, options).seconds``, the
+figure the operator limits are checked against), a comparison by the sum of its planners'
+estimates, a simulation (one evaluation of a cycle or trace) is always fast. ``fast`` means at
+most ``fast_max_s`` (``ECOPLAN_FAST_MAX_S``). Both pools keep ``fast_workers`` workers for the fast
+class (``ECOPLAN_FAST_WORKERS``), so an analytical plan never waits behind a DP or MPC run.
+
+A request that cannot be converted is fast: its worker fails it at the same point, at once. A
+planner module without an estimate (``details["unestimated"]``) is slow: its cost is unknown.
+Estimates are cached by request (repeated requests, a batch of one route, are classed once).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from functools import lru_cache
+from typing import Any
+
+import orjson
+
+__all__ = ["CLASSES", "FAST", "SLOW", "cost_class", "estimated_seconds"]
+
+log = logging.getLogger("ecoplan.pool")
+FAST = "fast"
+SLOW = "slow"
+CLASSES = (FAST, SLOW)
+_CACHE_SIZE = 4096
+
+
+def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
+    """``"fast"`` or ``"slow"``: the class of a task of ``kind`` with this worker ``payload``."""
+    if kind == "simulate":
+        return FAST
+    seconds = estimated_seconds(kind, payload)
+    return FAST if seconds is not None and seconds <= fast_max_s else SLOW
+
+
+def estimated_seconds(kind: str, payload: Mapping[str, Any]) -> float | None:
+    """The estimated run time (s) of a ``plan`` or ``compare`` task; None when a planner gives no
+    estimate; 0.0 for a request its worker will refuse (it cannot be converted)."""
+    try:
+        key = orjson.dumps([kind, payload.get("request"), payload.get("limits", {}),
+                            payload.get("planner_modules", {})], option=orjson.OPT_SORT_KEYS)
+    except TypeError:  # not plain JSON data: estimate without the cache
+        return _estimate(kind, payload)
+    return _cached(key)
+
+
+@lru_cache(maxsize=_CACHE_SIZE)
+def _cached(key: bytes) -> float | None:
+    kind, request, limits, modules = orjson.loads(key)
+    return _estimate(kind, {"request": request, "limits": limits, "planner_modules": modules})
+
+
+def _estimate(kind: str, payload: Mapping[str, Any]) -> float | None:
+    from app.convert import Limits, options_to_si, problem_from_request
+    from app.pool.tasks import register_planner_modules
+    from app.schemas.plan import CompareRequest, PlanRequest
+    from solvers.planners import get_planner
+
+    req: PlanRequest | CompareRequest
+    try:
+        register_planner_modules(payload.get("planner_modules", {}))
+        if kind == "plan":
+            req = PlanRequest.model_validate(payload["request"])
+            runs = [(req.planner, req.options)]
+        elif kind == "compare":
+            req = CompareRequest.model_validate(payload["request"])
+            runs = [(name, req.options_by_planner.get(name, req.options)) for name in req.planners]
+        else:
+            return 0.0
+        prob = problem_from_request(req, Limits(**payload.get("limits", {})))
+    except Exception as exc:  # the worker answers the problem (the same conversion), at once
+        log.debug("cost class of a %s task: not converted (%s); fast", kind, type(exc).__name__)
+        return 0.0
+    total = 0.0
+    for name, options in runs:
+        try:
+            est = get_planner(name).estimate(prob, options_to_si(options) or None)
+        except Exception:  # this planner fails at once in the worker (a comparison runs the others)
+            continue
+        if est.details.get("unestimated"):
+            return None
+        total += float(est.seconds)
+    return total
