@@ -1,18 +1,31 @@
-"""HTTP throughput and latency of the service (issue 7): analytical plans at 16 concurrent clients.
+"""The service measured at its front door: requests through the HTTP API of a live server.
 
 Starts ``ecoplan serve`` (SQLite in a temporary directory, the local pool with one worker per
-core), warms it up, then keeps 16 clients busy for a fixed time. The load generator runs in a
-separate process with 16 raw keep-alive HTTP/1.1 connections (asyncio streams, the request bytes
-built once), so it costs the 2 shared cores as little as a Python client can; for comparison the
-old generator (httpx ``AsyncClient``) is run too. Reports throughput, p50/p99/max latency, the
-planner's own solve time, and CPU time per request (``psutil``, user + system) of the server
-process (event loop: HTTP, validation, hand-off), of its planner workers and of the client, so
-that what the server alone costs is visible. A run of ``/v1/simulate`` (about a millisecond of
-evaluation) measures the HTTP + pool overhead alone. Goal (issue 7): p99 <= 100 ms for
-analytical plans.
+core and its default cost classes) on 127.0.0.1 and measures, as a user sends them (compact-ev,
+routes from the cycles, trip time matched to the cycle as by default):
 
-``python -m bench.bench_http client URL PATH BODY_FILE CLIENTS DURATION_S OUT_FILE`` is the load
-generator's entry point (the benchmark starts it).
+- **requests** (issue 14): one at a time, round trip and the solver's ``solve_time_ms`` (median):
+  DP WLTC at the paper grid (ds 4 m, dv 0.02 m/s; goal <= 4 s) and at the default grid
+  (goal <= 1 s), analytical WLTC (goal <= 5 ms solve, <= 10 ms round trip), MPC long horizon on
+  EUDC and WLTC (goal <= 2 s).
+- **mixed** (issue 14): 16 keep-alive clients for ``duration_s`` (default 40 s), each request drawn
+  at random: 5 % DP (WLTC, default grid), 5 % MPC long horizon (WLTC), 45 % short analytical
+  plans, 45 % ``/v1/simulate`` (ECE-15); analytical and simulate p50/p99 (goal p99 <= 100 ms)
+  and completed counts per kind. The clients wait for each answer (closed loop), so the fast
+  requests completed are bounded by about 9x the slow ones (a client that drew a DP waits for it).
+  ``variants`` adds servers with other pool settings for comparison: ``no_classes``
+  (``ECOPLAN_FAST_WORKERS=0``: one FIFO) and ``lend`` (``ECOPLAN_FAST_WORKERS_TAKE_SLOW=true``).
+- **throughput** (issue 7): analytical plans and ``/v1/simulate`` at 16 clients for 20 s each,
+  with CPU time per request (``psutil``, user + system) of the server process (event loop: HTTP,
+  validation, hand-off), of its planner workers and of the client; and the old httpx client.
+
+The load generator runs in a separate process with raw keep-alive HTTP/1.1 connections (asyncio
+streams, the request bytes built once), so it costs the 2 shared cores as little as a Python
+client can.
+
+``python -m bench http --duration_s 40 --parts requests,mixed,throughput --variants classes``
+runs it into ``bench/results.json`` (those are the defaults); ``python -m bench.bench_http client
+URL SPEC_FILE CLIENTS DURATION_S OUT_FILE`` is the load generator's entry point.
 """
 
 from __future__ import annotations
@@ -20,6 +33,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import random
 import statistics
 import subprocess
 import sys
@@ -35,6 +49,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 CLIENTS = 16
 DURATION_S = 20.0
+MIXED_DURATION_S = 40.0
 WARMUP_REQUESTS = 16
 P99_GOAL_MS = 100.0
 PLAN_REQUEST: dict[str, Any] = {
@@ -46,6 +61,35 @@ PLAN_REQUEST: dict[str, Any] = {
 # A cycle driven as recorded is one vectorised evaluation (about a millisecond): this measures the
 # HTTP + validation + pool round trip + serialisation overhead.
 SIMULATE_REQUEST: dict[str, Any] = {"vehicle": "compact-ev", "route": {"cycle": "ece15"}, "output_step_m": 20}
+
+
+def _cycle_plan(cycle: str, planner: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    return {"vehicle": "compact-ev", "route": {"cycle": cycle}, "planner": planner, "options": options or {},
+            "output_step_m": 50}
+
+
+DP_DEFAULT_WLTC = _cycle_plan("wltc_class3b", "dp")
+MPC_LH_WLTC = _cycle_plan("wltc_class3b", "mpc", {"mode": "long_horizon"})
+# name: (request, repetitions, goal on the median round trip in ms, goal on the median solve time in ms)
+REQUESTS: dict[str, tuple[dict[str, Any], int, float | None, float | None]] = {
+    "dp_wltc_paper_grid": (_cycle_plan("wltc_class3b", "dp", {"ds_m": 4.0, "dv_mps": 0.02}), 3, 4000.0, None),
+    "dp_wltc_default_grid": (DP_DEFAULT_WLTC, 3, 1000.0, None),
+    "analytical_wltc": (_cycle_plan("wltc_class3b", "analytical"), 9, 10.0, 5.0),
+    "mpc_long_horizon_eudc": (_cycle_plan("eudc", "mpc", {"mode": "long_horizon"}), 3, 2000.0, None),
+    "mpc_long_horizon_wltc": (MPC_LH_WLTC, 3, 2000.0, None),
+}
+# The mixed load: (name, path, body, share of the requests).
+MIXED: tuple[tuple[str, str, dict[str, Any], float], ...] = (
+    ("dp_wltc_default_grid", "/v1/plans", DP_DEFAULT_WLTC, 0.05),
+    ("mpc_long_horizon_wltc", "/v1/plans", MPC_LH_WLTC, 0.05),
+    ("analytical", "/v1/plans", PLAN_REQUEST, 0.45),
+    ("simulate", "/v1/simulate", SIMULATE_REQUEST, 0.45),
+)
+VARIANTS: dict[str, dict[str, str]] = {
+    "classes": {},
+    "no_classes": {"ECOPLAN_FAST_WORKERS": "0"},
+    "lend": {"ECOPLAN_FAST_WORKERS_TAKE_SLOW": "true"},
+}
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -75,24 +119,30 @@ def _figures(latencies_ms: list[float], solve_ms: list[float], errors: dict[str,
 # --- the light load generator (its own process) ---------------------------------------------------
 
 
-async def _raw_load(url: str, path: str, body: bytes, clients: int, duration_s: float) -> dict[str, Any]:
-    """``clients`` keep-alive connections, each sending the same POST as soon as the last answer is in."""
+async def _raw_load(url: str, scenarios: list[dict[str, Any]], clients: int, duration_s: float,
+                    seed: int = 14) -> dict[str, dict[str, Any]]:
+    """``clients`` keep-alive connections, each sending a POST as soon as the last answer is in:
+    of ``scenarios`` (``name``, ``path``, ``body``, ``share``) one drawn at random by its share.
+    Figures per scenario name."""
     u = urlsplit(url)
     host, port = u.hostname or "127.0.0.1", u.port or 80
-    request = (f"POST {path} HTTP/1.1\r\nHost: {host}:{port}\r\nContent-Type: application/json\r\n"
-               f"Content-Length: {len(body)}\r\n\r\n").encode() + body
-    latencies: list[float] = []
-    solve_ms: list[float] = []
-    errors: dict[str, int] = {}
+    names = [sc["name"] for sc in scenarios]
+    shares = [float(sc.get("share", 1.0)) for sc in scenarios]
+    requests = {sc["name"]: (f"POST {sc['path']} HTTP/1.1\r\nHost: {host}:{port}\r\nContent-Type: application/json"
+                             f"\r\nContent-Length: {len(sc['body'])}\r\n\r\n").encode() + sc["body"].encode()
+                for sc in scenarios}
+    latencies: dict[str, list[float]] = {n: [] for n in names}
+    solve_ms: dict[str, list[float]] = {n: [] for n in names}
+    errors: dict[str, dict[str, int]] = {n: {} for n in names}
 
-    async def one(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> tuple[int, bytes]:
-        writer.write(request)
+    async def one(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, name: str) -> tuple[int, bytes]:
+        writer.write(requests[name])
         head = await reader.readuntil(b"\r\n\r\n")
         status = int(head[9:12])
         length = 0
         for line in head.split(b"\r\n")[1:]:
-            name, _, value = line.partition(b":")
-            if name.strip().lower() == b"content-length":
+            key, _, value = line.partition(b":")
+            if key.strip().lower() == b"content-length":
                 length = int(value)
         return status, await reader.readexactly(length)
 
@@ -100,11 +150,13 @@ async def _raw_load(url: str, path: str, body: bytes, clients: int, duration_s: 
     ready = [0]
     opened = asyncio.Event()
 
-    async def client(warmup: int) -> None:
-        reader, writer = await asyncio.open_connection(host, port)
+    async def client(i: int, warmup: int) -> None:
+        rng = random.Random(seed * 1000 + i)
+        fast = min(range(len(names)), key=lambda k: len(requests[names[k]]))  # warm-up: the smallest request
+        reader, writer = await asyncio.open_connection(host, port, limit=2**24)
         try:
             for _ in range(warmup):
-                await one(reader, writer)
+                await one(reader, writer, names[fast])
             # The timed window opens once every connection is warm, for all of them at once.
             ready[0] += 1
             if ready[0] == clients:
@@ -113,31 +165,33 @@ async def _raw_load(url: str, path: str, body: bytes, clients: int, duration_s: 
                 opened.set()
             await opened.wait()
             while time.perf_counter() < window["stop"]:
+                name = rng.choices(names, shares)[0]
                 t0 = time.perf_counter()
-                status, data = await one(reader, writer)
+                status, data = await one(reader, writer, name)
                 dt = (time.perf_counter() - t0) * 1e3
                 if status == 200:
-                    latencies.append(dt)
+                    latencies[name].append(dt)
                     # Only the solve time is read, without parsing the whole answer.
                     k = data.find(b'"solve_time_ms":')
                     if k >= 0:
                         end = k + 16
                         while data[end:end + 1] not in (b",", b"}"):
                             end += 1
-                        solve_ms.append(float(data[k + 16:end]))
+                        solve_ms[name].append(float(data[k + 16:end]))
                 else:
-                    errors[str(status)] = errors.get(str(status), 0) + 1
+                    errors[name][str(status)] = errors[name].get(str(status), 0) + 1
         finally:
             writer.close()
 
-    await asyncio.gather(*(client(max(1, WARMUP_REQUESTS // clients)) for _ in range(clients)))
-    return _figures(latencies, solve_ms, errors, time.perf_counter() - window["start"])
+    await asyncio.gather(*(client(i, max(1, WARMUP_REQUESTS // clients)) for i in range(clients)))
+    elapsed = time.perf_counter() - window["start"]
+    return {n: _figures(latencies[n], solve_ms[n], errors[n], elapsed) for n in names}
 
 
 def _client_main(argv: list[str]) -> int:
-    url, path, body_file, clients, duration, out_file = argv
-    body = Path(body_file).read_bytes()
-    res = asyncio.run(_raw_load(url, path, body, int(clients), float(duration)))
+    url, spec_file, clients, duration, out_file = argv
+    scenarios = json.loads(Path(spec_file).read_text())
+    res: dict[str, Any] = asyncio.run(_raw_load(url, scenarios, int(clients), float(duration)))
     res["client_cpu_s"] = time.process_time()  # the whole client process, start-up included
     Path(out_file).write_text(json.dumps(res))
     return 0
@@ -203,7 +257,9 @@ def _start_server(port: int, data_dir: str, extra_env: dict[str, str]) -> subpro
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
+    # Every worker warms every planner family up before it is ready (a few s of CPU; far longer on
+    # a loaded machine).
+    deadline = time.monotonic() + 300
     while True:
         try:
             if httpx.get(url + "/readyz", timeout=1).status_code == 200:
@@ -216,66 +272,124 @@ def _start_server(port: int, data_dir: str, extra_env: dict[str, str]) -> subpro
         time.sleep(0.2)
 
 
-def _measured(server: psutil.Process, load: Any) -> dict[str, Any]:
-    """Run ``load() -> (figures, client_cpu_s)`` and add CPU per request of server, workers and client."""
+def _cpu_figures(server: psutil.Process, load: Any) -> tuple[Any, dict[str, Any]]:
+    """Run ``load() -> (figures, client_cpu_s, requests)``; the figures and the CPU per request of
+    server, workers and client."""
     own0, rest0 = _tree_cpu_s(server)
     wall0 = time.perf_counter()
-    figures, client_cpu_s = load()
+    figures, client_cpu_s, n = load()
     wall = time.perf_counter() - wall0
     own1, rest1 = _tree_cpu_s(server)
-    n = max(1, figures["requests_ok"] + sum(figures["errors"].values()))
-    figures["cpu_ms_per_request"] = {
-        "server_process": (own1 - own0) / n * 1e3,
-        "planner_workers": (rest1 - rest0) / n * 1e3,
-        "client": client_cpu_s / n * 1e3,
-    }
+    n = max(1, n)
     # Warm-up requests are in the CPU totals too; they are few (16 of thousands).
-    figures["cpu_busy_cores"] = {"server_process": (own1 - own0) / wall, "planner_workers": (rest1 - rest0) / wall,
-                                 "client": client_cpu_s / wall}
-    return figures
+    return figures, {
+        "cpu_ms_per_request": {"server_process": (own1 - own0) / n * 1e3, "planner_workers": (rest1 - rest0) / n * 1e3,
+                               "client": client_cpu_s / n * 1e3},
+        "cpu_busy_cores": {"server_process": (own1 - own0) / wall, "planner_workers": (rest1 - rest0) / wall,
+                           "client": client_cpu_s / wall},
+    }
 
 
-def _raw_client(url: str, path: str, body: dict[str, Any]) -> Any:
-    def load() -> tuple[dict[str, Any], float]:
+def _measured(server: psutil.Process, load: Any) -> dict[str, Any]:
+    """One scenario's figures with the CPU per request of server, workers and client."""
+    figures, cpu = _cpu_figures(server, load)
+    return {**figures, **cpu}
+
+
+def _done(figures: dict[str, Any]) -> int:
+    return int(figures["requests_ok"] + sum(figures["errors"].values()))
+
+
+def _raw_client(url: str, scenarios: list[tuple[str, str, dict[str, Any], float]], duration_s: float,
+                single: bool = True) -> Any:
+    """The load generator in its own process; with ``single`` the one scenario's figures."""
+    def load() -> tuple[dict[str, Any], float, int]:
         with tempfile.TemporaryDirectory() as tmp:
-            body_file, out_file = Path(tmp) / "body.json", Path(tmp) / "out.json"
-            body_file.write_text(json.dumps(body))
-            client = subprocess.Popen([sys.executable, "-m", "bench.bench_http", "client", url, path, str(body_file),
-                                   str(CLIENTS), str(DURATION_S), str(out_file)], cwd=ROOT,
-                                  env={**os.environ, "PYTHONPATH": str(ROOT)})
+            spec_file, out_file = Path(tmp) / "spec.json", Path(tmp) / "out.json"
+            spec_file.write_text(json.dumps([{"name": n, "path": p, "body": json.dumps(b), "share": w}
+                                             for n, p, b, w in scenarios]))
+            client = subprocess.Popen([sys.executable, "-m", "bench.bench_http", "client", url, str(spec_file),
+                                       str(CLIENTS), str(duration_s), str(out_file)], cwd=ROOT,
+                                      env={**os.environ, "PYTHONPATH": str(ROOT)})
             if client.wait() != 0:
                 raise RuntimeError("the load generator failed")
             res = json.loads(out_file.read_text())
-            return res, float(res.pop("client_cpu_s"))
+            cpu = float(res.pop("client_cpu_s"))
+            n = sum(_done(f) for f in res.values())
+            return (res[scenarios[0][0]] if single else res), cpu, n
 
     return load
 
 
 def _httpx_client(url: str, path: str, body: dict[str, Any]) -> Any:
-    def load() -> tuple[dict[str, Any], float]:
+    def load() -> tuple[dict[str, Any], float, int]:
         me = psutil.Process()
         c0 = _cpu_s(me)
         res = asyncio.run(_httpx_load(url, path, body))
-        return res, _cpu_s(me) - c0
+        return res, _cpu_s(me) - c0, _done(res)
 
     return load
 
 
-def run() -> dict[str, Any]:
-    """The scenarios against one live server; figures in ms, requests per second and CPU ms per request."""
-    port = 18000 + os.getpid() % 1000
-    url = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory() as data:
-        proc = _start_server(port, data, {})
-        try:
-            server = psutil.Process(proc.pid)
-            workers = os.cpu_count() or 1
-            plans = _measured(server, _raw_client(url, "/v1/plans", PLAN_REQUEST))
-            plans_httpx = _measured(server, _httpx_client(url, "/v1/plans", PLAN_REQUEST))
-            simulate = _measured(server, _raw_client(url, "/v1/simulate", SIMULATE_REQUEST))
-        finally:
-            proc.terminate()
-            proc.wait(timeout=20)
+def _one_by_one(url: str) -> dict[str, Any]:
+    """Each request of :data:`REQUESTS` alone, one at a time: round trip and solver figures."""
+    out: dict[str, Any] = {}
+    with httpx.Client(base_url=url, timeout=300) as client:
+        for name, (body, reps, goal_ms, goal_solve_ms) in REQUESTS.items():
+            trips: list[float] = []
+            solves: list[float] = []
+            solver: dict[str, Any] = {}
+            errors: list[str] = []
+            for k in range(reps + 1):  # the first warms the connection and the caches: not counted
+                t0 = time.perf_counter()
+                r = client.post("/v1/plans", json=body)
+                dt = (time.perf_counter() - t0) * 1e3
+                if r.status_code != 200:
+                    errors.append(f"{r.status_code}: {r.text[:300]}")
+                    continue
+                solver = r.json()["solver"]
+                if k > 0:
+                    trips.append(dt)
+                    solves.append(float(solver["solve_time_ms"]))
+            row: dict[str, Any] = {
+                "requests": len(trips),
+                "round_trip_ms_median": statistics.median(trips) if trips else None,
+                "solve_time_ms_median": statistics.median(solves) if solves else None,
+                "round_trip_ms": [round(t, 2) for t in trips],
+                "iterations": solver.get("iterations"),
+                "passes": (solver.get("extras") or {}).get("passes"),
+                "errors": errors,
+                "goal_round_trip_ms": goal_ms,
+            }
+            if goal_solve_ms is not None:
+                row["goal_solve_time_ms"] = goal_solve_ms
+            row["goal_met"] = bool(trips) and (goal_ms is None or row["round_trip_ms_median"] <= goal_ms) and (
+                goal_solve_ms is None or row["solve_time_ms_median"] <= goal_solve_ms)
+            out[name] = row
+    return out
+
+
+def _mixed(url: str, server: psutil.Process, duration_s: float) -> dict[str, Any]:
+    figures, cpu = _cpu_figures(server, _raw_client(url, list(MIXED), duration_s, single=False))
+    fast = [figures[n]["latency_ms_p99"] for n in ("analytical", "simulate")]
+    return {
+        "clients": CLIENTS,
+        "duration_s": duration_s,
+        "shares": {n: w for n, _, _, w in MIXED},
+        "by_request": figures,
+        "completed": {n: f["requests_ok"] for n, f in figures.items()},
+        "fast_p99_ms": max(fast),
+        "p99_goal_ms": P99_GOAL_MS,
+        "p99_goal_met": max(fast) <= P99_GOAL_MS,
+        **cpu,
+    }
+
+
+def _throughput(url: str, server: psutil.Process) -> dict[str, Any]:
+    plans = _measured(server, _raw_client(url, [("analytical", "/v1/plans", PLAN_REQUEST, 1.0)], DURATION_S))
+    plans_httpx = _measured(server, _httpx_client(url, "/v1/plans", PLAN_REQUEST))
+    simulate = _measured(server, _raw_client(url, [("simulate", "/v1/simulate", SIMULATE_REQUEST, 1.0)],
+                                             DURATION_S))
     # What the CPU cost alone allows on 2 cores of our own: at most 2000 / (CPU ms per request)
     # requests per second, so by Little's law a mean latency of at least 16 clients / that rate.
     # Derived from the measured CPU per request, not measured (the cores here are shared).
@@ -284,7 +398,6 @@ def run() -> dict[str, Any]:
     return {
         "clients": CLIENTS,
         "duration_s": DURATION_S,
-        "workers": workers,
         "analytical_cpu_ms_per_request_total": cpu_ms,
         "analytical_cpu_bound_ceiling_rps_on_2_cores": ceiling_rps,
         "analytical_min_mean_latency_ms_at_ceiling": CLIENTS / ceiling_rps * 1e3,
@@ -299,6 +412,42 @@ def run() -> dict[str, Any]:
         "of them the benchmark got): latency is queueing behind the CPU; cpu_ms_per_request says what each part "
         "costs, and the analytical_*ceiling* figures what that cost allows on 2 cores of our own.",
     }
+
+
+def run(duration_s: float = MIXED_DURATION_S, parts: str = "requests,mixed,throughput",
+        variants: str = "classes") -> dict[str, Any]:
+    """``parts`` (comma-separated: ``requests``, ``mixed``, ``throughput``) against a live server
+    with the default settings; the mixed load (``duration_s`` long) also against a server for each
+    further name in ``variants`` (:data:`VARIANTS`). Figures in ms, requests per second, CPU ms."""
+    wanted = {p.strip() for p in parts.split(",") if p.strip()}
+    names = [v.strip() for v in variants.split(",") if v.strip()]
+    unknown = (wanted - {"requests", "mixed", "throughput"}) | (set(names) - set(VARIANTS))
+    if unknown:
+        raise ValueError(f"unknown parts or variants: {sorted(unknown)}")
+    out: dict[str, Any] = {"workers": os.cpu_count() or 1, "machine_load_1min_before": os.getloadavg()[0]}
+    for i, variant in enumerate(names or ["classes"]):
+        port = 18000 + (os.getpid() + i) % 1000
+        url = f"http://127.0.0.1:{port}"
+        with tempfile.TemporaryDirectory() as data:
+            proc = _start_server(port, data, VARIANTS[variant])
+            try:
+                server = psutil.Process(proc.pid)
+                if variant == "classes":
+                    if "requests" in wanted:
+                        out["requests"] = _one_by_one(url)
+                    if "throughput" in wanted:
+                        out["throughput"] = _throughput(url, server)
+                if "mixed" in wanted:
+                    out.setdefault("mixed", {})[variant] = {"settings": VARIANTS[variant],
+                                                            **_mixed(url, server, float(duration_s))}
+            finally:
+                proc.terminate()
+                proc.wait(timeout=20)
+    out["machine_load_1min_after"] = os.getloadavg()[0]
+    out["note"] = ("Measured on the shared 2-core machine while other sessions ran (machine_load_* is the "
+                   "1-minute load average): latencies include queueing for the CPU. requests: one at a time, the "
+                   "first of each kind not counted. mixed: the analytical and simulate p99 are the goal's figures.")
+    return out
 
 
 if __name__ == "__main__":

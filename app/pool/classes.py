@@ -8,7 +8,7 @@ class (``ECOPLAN_FAST_WORKERS``), so an analytical plan never waits behind a DP 
 
 A request that cannot be converted is fast: its worker fails it at the same point, at once. A
 planner module without an estimate (``details["unestimated"]``) is slow: its cost is unknown.
-Estimates are cached by request (repeated requests, a batch of one route, are classed once).
+Estimates of small requests (up to 16 kB of JSON) are cached: a repeated request is classed once.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ FAST = "fast"
 SLOW = "slow"
 CLASSES = (FAST, SLOW)
 _CACHE_SIZE = 4096
+_CACHE_MAX_KEY_BYTES = 16_384  # a long trace is estimated anew each time, not kept (4096 of them would be GBs)
 
 
 def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
@@ -45,7 +46,7 @@ def estimated_seconds(kind: str, payload: Mapping[str, Any]) -> float | None:
                             payload.get("planner_modules", {})], option=orjson.OPT_SORT_KEYS)
     except TypeError:  # not plain JSON data: estimate without the cache
         return _estimate(kind, payload)
-    return _cached(key)
+    return _cached(key) if len(key) <= _CACHE_MAX_KEY_BYTES else _estimate(kind, payload)
 
 
 @lru_cache(maxsize=_CACHE_SIZE)
