@@ -11,8 +11,9 @@
 - ``queue_size`` bounds tasks submitted but not yet started; more gets ``QueueFullError``.
 - Cost classes map to worker resources: a fast task asks for ``fast=1``, a slow one for ``slow=1``
   (and fast tasks have the higher priority). Workers kept for fast work declare ``--resources
-  fast=1``, the others ``--resources fast=1,slow=1``. While no worker declares ``slow`` (a cluster
-  without these resources), tasks are sent without resource constraints, as before.
+  fast=1``, the others ``--resources fast=1,slow=1``. While no worker declares ``slow`` or none
+  ``fast`` (a cluster without these resources), tasks are sent without resource constraints, as
+  before.
 """
 
 from __future__ import annotations
@@ -104,8 +105,10 @@ class _Entry(Task):
 
 
 def _has_class_resources(workers: dict[str, Any]) -> bool:
-    """Whether the cluster's workers declare the cost-class resources (some worker takes slow work)."""
-    return any("slow" in (info.get("resources") or {}) for info in workers.values())
+    """Whether the cluster's workers declare the cost-class resources: some worker takes slow work
+    and some fast work (else a class would never run)."""
+    declared = [info.get("resources") or {} for info in workers.values()]
+    return all(any(cls in res for res in declared) for cls in CLASSES)
 
 
 class DaskExecutor(Executor):

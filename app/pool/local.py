@@ -135,7 +135,6 @@ class LocalPool(Executor):
         self._arrivals = 0
         self._thread: threading.Thread | None = None
 
-
     # --- lifecycle ---------------------------------------------------------------------------
 
     def _spawn(self, i: int) -> _Worker:

@@ -132,3 +132,12 @@ def test_cost_classes_map_to_worker_resources() -> None:
                 f.result(timeout=60)
         finally:
             pool.close()
+
+
+def test_classes_are_used_only_when_both_resources_are_declared() -> None:
+    from app.pool.dask import _has_class_resources
+
+    assert _has_class_resources({"a": {"resources": {"fast": 1}}, "b": {"resources": {"fast": 1, "slow": 1}}})
+    assert not _has_class_resources({"a": {"resources": {}}, "b": {}})  # a cluster without them
+    assert not _has_class_resources({"a": {"resources": {"slow": 1}}})  # fast work would never run
+    assert not _has_class_resources({"a": {"resources": {"fast": 1}}})  # slow work would never run

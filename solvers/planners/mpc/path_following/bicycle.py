@@ -29,6 +29,7 @@ build the OCP, the plant and the tests.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -279,11 +280,14 @@ PLANT_QUADRATURES = (
 )
 
 
+@functools.lru_cache(maxsize=8)
 def spatial_plant(p: BicycleParams, steps: int) -> ca.Function:
     """The plant: ``F(xi, u, kappa, ds) -> (xi_next, quadratures)`` over ``ds`` (m) in ``steps`` RK4 sub-steps.
 
     Quadratures (:data:`PLANT_QUADRATURES`) integrate ``1 / s_dot`` and each power term over
     ``s_dot`` with the same RK4 scheme, so time and energies are consistent with the state.
+    Kept per vehicle and sub-steps (an immutable CasADi function): building it symbolically took
+    0.5 s CPU of every request (issue 14, docs/mpc.md).
     """
     xi = ca.SX.sym("xi", N_SPATIAL_STATES)
     u = ca.SX.sym("u", 2)
