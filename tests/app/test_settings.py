@@ -93,3 +93,16 @@ def test_operator_limits_are_validated_and_reach_the_workers() -> None:
     Limits(**limits)  # what the workers build from the payload
     # ``max_output_nodes`` is passed once app.convert's Limits takes it.
     assert ("max_output_nodes" in limits) == ("max_output_nodes" in Limits.__dataclass_fields__)
+
+
+def test_cost_class_split_defaults_to_one_fast_worker_of_two_or_more(tmp_path: Path) -> None:
+    from app.main import make_executor
+
+    assert Settings(workers=2).resolved_fast_workers == 1
+    assert Settings(workers=8).resolved_fast_workers == 1
+    assert Settings(workers=1).resolved_fast_workers == 0  # the one worker must take slow work too
+    assert Settings(workers=4, fast_workers=2).resolved_fast_workers == 2
+    with pytest.raises(ValidationError):
+        Settings(fast_max_s=-1)
+    pool = make_executor(Settings(workers=2, fast_workers_take_slow=True, fast_max_s=0.5, data_dir=tmp_path))
+    assert (pool.fast_workers, pool.fast_workers_take_slow, pool.fast_max_s) == (1, True, 0.5)  # type: ignore[attr-defined]
