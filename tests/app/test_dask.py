@@ -30,13 +30,17 @@ def _warmed_up() -> bool:
     return getattr(sys.modules.get("app.pool.preload"), "_WARMED_IN_S", None) is not None
 
 
-def _wait_all_warm(cluster: Any, timeout_s: float = 60.0) -> None:
+def _wait_all_warm(cluster: Any, timeout_s: float = 180.0) -> None:
     from distributed import Client
 
     with Client(cluster.scheduler_address, set_as_default=False) as client:  # type: ignore[no-untyped-call]
         client.wait_for_workers(2, timeout=timeout_s)
         deadline = time.monotonic() + timeout_s
-        while not all((warm := client.run(_warmed_up)).values()):
+        while True:
+            # A worker the nanny is restarting may not answer the broadcast yet: not warm yet, ask again.
+            warm = client.run(_warmed_up, on_error="return")
+            if all(v is True for v in warm.values()):
+                return
             assert time.monotonic() < deadline, f"Dask workers not warmed up: {warm}"
             time.sleep(0.2)
 
