@@ -9,7 +9,12 @@ from solvers.errors import ProblemError
 from solvers.route import Route
 from solvers.vehicle import Vehicle
 
-__all__ = ["PlanningProblem", "Preferences"]
+__all__ = ["MAX_EXTRA_TIME", "TIME_PREFERENCES", "PlanningProblem", "Preferences"]
+
+TIME_PREFERENCES = ("time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time")
+"""The preferences that each set the trip time: at most one per problem."""
+MAX_EXTRA_TIME = 10.0
+"""Largest ``extra_time`` (a fraction: ten times the baseline's trip time on top of it)."""
 
 
 def _opt_positive(value: float | None, name: str, unit: str) -> None:
@@ -22,7 +27,8 @@ class Preferences:
     """The driver's or operator's wishes (SI units).
 
     Trip time is set by at most one of ``time_weight_w`` (beta: J of energy worth one second),
-    ``target_trip_time_s`` (beta tuned to meet it within 0.2 %) or ``max_trip_time_s``.
+    ``target_trip_time_s`` (beta tuned to meet it within 0.2 %), ``max_trip_time_s`` or
+    ``extra_time`` (a fraction: the baseline's trip time times ``1 + extra_time``, met within 0.2 %).
     ``speed_reduction`` (tau): cruise at ``(1 - tau)`` times the limit. Comfort limits in m/s^2 and
     m/s^3. (Prices are not the planners' business: the service prices energy in its report.)
     """
@@ -30,6 +36,7 @@ class Preferences:
     time_weight_w: float | None = None
     target_trip_time_s: float | None = None
     max_trip_time_s: float | None = None
+    extra_time: float | None = None
     speed_reduction: float = 0.0
     max_accel_mps2: float = 1.5
     max_decel_mps2: float = 2.5
@@ -37,15 +44,19 @@ class Preferences:
     jerk_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        set_ = [n for n in ("time_weight_w", "target_trip_time_s", "max_trip_time_s") if getattr(self, n) is not None]
+        set_ = [n for n in TIME_PREFERENCES if getattr(self, n) is not None]
         if len(set_) > 1:
             raise ProblemError(
-                f"give at most one of time_weight_w, target_trip_time_s, max_trip_time_s; got {set_}", ("preferences",)
+                f"give at most one of {', '.join(TIME_PREFERENCES)}; got {' and '.join(set_)}", ("preferences",)
             )
         if self.time_weight_w is not None and not (math.isfinite(self.time_weight_w) and self.time_weight_w >= 0):
             raise ProblemError(f"must be >= 0 W; got {self.time_weight_w!r}", ("preferences", "time_weight_w"))
         _opt_positive(self.target_trip_time_s, "target_trip_time_s", "s")
         _opt_positive(self.max_trip_time_s, "max_trip_time_s", "s")
+        extra = self.extra_time
+        if extra is not None and not (math.isfinite(extra) and 0 <= extra <= MAX_EXTRA_TIME):
+            raise ProblemError(f"must be a fraction in [0, {MAX_EXTRA_TIME:g}]; got {self.extra_time!r}",
+                               ("preferences", "extra_time"))
         if not (math.isfinite(self.speed_reduction) and 0 <= self.speed_reduction < 1):
             raise ProblemError(
                 f"must be a fraction in [0, 1); got {self.speed_reduction!r}", ("preferences", "speed_reduction")

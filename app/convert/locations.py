@@ -50,6 +50,7 @@ FIELDS: tuple[UnitField, ...] = (
     UnitField(("route", "segments", "*"), "grade_pct", "grade_rad", None, "%", "rad"),
     UnitField(("route", "trace"), "speed_kmh", "speed_mps", 1 / KMH_PER_MPS, "km/h", "m/s"),
     UnitField(("route",), "speed_limit_steps_kmh", "speed_limit_steps_mps", 1 / KMH_PER_MPS, "km/h", "m/s"),
+    UnitField(("preferences",), "extra_time_pct", "extra_time", 0.01, "%", "fraction"),
     UnitField(("profile",), "speed_kmh", "speed_mps", 1 / KMH_PER_MPS, "km/h", "m/s"),
     # Car following (api.md): the lead's speed, its recorded trace, a cut-in's speed.
     UnitField(("options", "lead_vehicle"), "speed_kmh", "speed_mps", 1 / KMH_PER_MPS, "km/h", "m/s"),

@@ -44,8 +44,19 @@ def prices_from_request(req: PlanRequest | SimulateRequest) -> Prices:
     return Prices(energy_per_kwh=req.preferences.energy_price_per_kwh)
 
 
+# The API's trip-time preferences: at most one per request (SI names in ``solvers.TIME_PREFERENCES``).
+TIME_PREFERENCES_API = ("time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time_pct")
+
+
 def _preferences(p: PreferencesSpec) -> Preferences:
-    return Preferences(**{k: v for k, v in p.model_dump().items() if k not in _REPORT_PREFERENCES})
+    given = [name for name in TIME_PREFERENCES_API if getattr(p, name) is not None]
+    if len(given) > 1:
+        msg = (f"give at most one of {', '.join(TIME_PREFERENCES_API)}: each sets the trip time; "
+               f"got {' and '.join(given)}")
+        raise ProblemError(msg, ("preferences",), errors=[(("preferences", name), msg) for name in given])
+    values = {k: v for k, v in p.model_dump().items() if k not in _REPORT_PREFERENCES}
+    pct = values.pop("extra_time_pct")
+    return Preferences(**values, extra_time=None if pct is None else pct / 100.0)
 
 
 def _kmh(value: float | None) -> float | None:

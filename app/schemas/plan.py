@@ -20,13 +20,18 @@ MAX_TRIP_TIME_S = 1_000_000.0  # ~11.6 days: longer than any drive; a bound keep
 
 
 class PreferencesSpec(StrictModel):
-    """The driver's wishes. At most one of ``time_weight_w``, ``target_trip_time_s``, ``max_trip_time_s``."""
+    """The driver's wishes. At most one of ``time_weight_w``, ``target_trip_time_s``, ``max_trip_time_s``,
+    ``extra_time_pct``; with none, the plan matches the baseline's trip time."""
 
     time_weight_w: float | None = Field(None, ge=0, le=1e7,
                                         description="beta: J of energy worth one second of trip time (W).")
     target_trip_time_s: float | None = Field(None, gt=0, le=MAX_TRIP_TIME_S,
                                              description="Tune beta to meet this trip time within 0.2 % (s).")
     max_trip_time_s: float | None = Field(None, gt=0, le=MAX_TRIP_TIME_S, description="Trip time at most this (s).")
+    extra_time_pct: float | None = Field(
+        None, ge=0, le=1000,
+        description="Plan for the baseline's trip time plus this share (%), met within 0.2 %: `3` answers "
+        "\"how much do we save with 3 % more time?\". Excludes the other trip-time preferences.")
     speed_reduction: float = Field(0.0, ge=0, lt=1, description="tau: cruise at (1 - tau) times the limit, in [0, 1).")
     max_accel_mps2: float = Field(1.5, ge=0.01, le=10, description="Comfort acceleration limit (m/s^2).")
     max_decel_mps2: float = Field(2.5, ge=0.01, le=10, description="Comfort deceleration limit (m/s^2), positive.")

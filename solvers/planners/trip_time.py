@@ -7,7 +7,9 @@ time unless the request says otherwise):
 2. ``preferences.target_trip_time_s``: beta tuned so the trip time is within 0.2 % of it.
 3. ``preferences.max_trip_time_s``: beta tuned so the trip time is at most it (and within 0.2 %
    below it when the most economical plan is slower).
-4. Otherwise the baseline's trip time (the reference cycle's duration on a route from a cycle, the
+4. ``preferences.extra_time`` (a fraction): the baseline's trip time (as in 5) times
+   ``1 + extra_time``, matched within 0.2 %; a user's goal, so out of reach it is an error.
+5. Otherwise the baseline's trip time (the reference cycle's duration on a route from a cycle, the
    heuristic driver's on other routes), matched within 0.2 %. This target is the service's default,
    not the user's: a planner that cannot meet it plans the nearest it can and warns.
 
@@ -39,7 +41,8 @@ TRIP_TIME_RTOL = 0.002
 """Relative tolerance of a matched trip time: 0.2 % (the API contract)."""
 
 GoalKind = Literal["weight", "exact", "at_most"]
-GoalSource = Literal["time_weight_w", "target_trip_time_s", "max_trip_time_s", "reference_cycle", "baseline"]
+GoalSource = Literal["time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time", "reference_cycle",
+                     "baseline"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,7 +62,7 @@ class TripTimeGoal:
     @property
     def user_given(self) -> bool:
         """True when the request set it (a preference), False for the default equal-time target."""
-        return self.source in ("time_weight_w", "target_trip_time_s", "max_trip_time_s")
+        return self.source in ("time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time")
 
     @property
     def loc(self) -> tuple[str, ...]:
@@ -83,6 +86,7 @@ class TripTimeGoal:
         what = {
             "target_trip_time_s": "the target trip time",
             "max_trip_time_s": "the maximum trip time",
+            "extra_time": "the baseline's trip time plus the extra time",
             "reference_cycle": "the reference cycle's duration",
             "baseline": "the baseline's trip time",
         }[self.source]
@@ -99,6 +103,8 @@ def trip_time_goal(problem: PlanningProblem, baseline: Evaluation) -> TripTimeGo
         return TripTimeGoal("exact", "target_trip_time_s", trip_time_s=pref.target_trip_time_s)
     if pref.max_trip_time_s is not None:
         return TripTimeGoal("at_most", "max_trip_time_s", trip_time_s=pref.max_trip_time_s)
+    if pref.extra_time is not None:
+        return TripTimeGoal("exact", "extra_time", trip_time_s=baseline.summary.trip_time_s * (1.0 + pref.extra_time))
     source: GoalSource = "reference_cycle" if problem.reference_time_s is not None else "baseline"
     return TripTimeGoal("exact", source, trip_time_s=baseline.summary.trip_time_s)
 

@@ -39,7 +39,7 @@ def _tuned(problem: PlanningProblem, opts: AnalyticalOptions) -> bool:
     pref = problem.preferences
     if pref.time_weight_w is not None:
         return False
-    if pref.target_trip_time_s is not None or pref.max_trip_time_s is not None:
+    if pref.target_trip_time_s is not None or pref.max_trip_time_s is not None or pref.extra_time is not None:
         return True
     if problem.reference_time_s is not None:
         return opts.epsilon_mps is None

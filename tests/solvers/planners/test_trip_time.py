@@ -141,3 +141,32 @@ def test_from_a_guess_at_most_and_out_of_reach_as_before() -> None:
     assert tune_time_weight(_planner, _at_most(5000.0), beta_start_w=100.0).trip_time_s <= 5000.0
     slowest = tune_time_weight(_planner, TripTimeGoal("exact", "baseline", trip_time_s=250.0), beta_start_w=100.0)
     assert slowest.warning is not None
+
+
+def test_extra_time_is_the_baselines_time_plus_the_share() -> None:
+    from solvers import Route, Segment, load_preset
+
+    route = Route.from_segments([Segment(800, 50 / 3.6)])
+    problem = PlanningProblem(load_preset("compact-ev"), route, Preferences(extra_time=0.03))
+    base = heuristic_baseline(problem)
+    goal = trip_time_goal(problem, base)
+    assert goal.kind == "exact" and goal.source == "extra_time" and goal.user_given
+    assert goal.trip_time_s == pytest.approx(base.summary.trip_time_s * 1.03, rel=1e-12)
+    assert goal.loc == ("preferences", "extra_time")
+
+
+@pytest.mark.parametrize("other", ["time_weight_w", "target_trip_time_s", "max_trip_time_s"])
+def test_extra_time_excludes_the_other_time_preferences(other: str) -> None:
+    from solvers import ProblemError
+
+    with pytest.raises(ProblemError, match=rf"{other} and extra_time|extra_time.*{other}"):
+        Preferences(extra_time=0.03, **{other: 100.0})
+
+
+@pytest.mark.parametrize("bad", [-0.01, math.inf, math.nan, 10.5])
+def test_extra_time_out_of_range_is_refused(bad: float) -> None:
+    from solvers import ProblemError
+
+    with pytest.raises(ProblemError) as err:
+        Preferences(extra_time=bad)
+    assert err.value.loc == ("preferences", "extra_time")

@@ -34,7 +34,7 @@ OPTIMALITY = (
     "ipopt/fatrop: solved per step), the plant the controller's own single-track model"
 )
 _FINAL_SPEED_TOL_MPS = 0.5 / 3.6  # a lap ending further than this from the requested speed is warned about
-_TRIP_TIME_PREFS = ("time_weight_w", "target_trip_time_s", "max_trip_time_s")
+_TRIP_TIME_PREFS = ("time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time")
 
 
 def _evaluation(problem: PlanningProblem, run: PathFollowingRun) -> Evaluation:
