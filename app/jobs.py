@@ -415,7 +415,7 @@ class JobManager:
     # --- synchronous work (plans, compare, simulate) -------------------------------------------
 
     async def run_now(self, kind: str, request_json: Any, *, tenant: str, planner: str | None,
-                      keep_as_job: bool) -> bytes:
+                      keep_as_job: bool, job_kind: str = "plan") -> bytes:
         """Run a task and wait up to ``sync_timeout_s``; past it, 504 pointing to the job it becomes.
 
         Returns the result as JSON bytes (serialised in the worker). Without ``keep_as_job``
@@ -439,7 +439,7 @@ class JobManager:
                 raise ApiProblem.of("sync-timeout", f"not done within {self.settings.sync_timeout_s:g} s") from None
             try:
                 row, _ = await self.db(
-                    self.store.create, tenant=tenant, kind="plan", planner=planner, request=request_json,
+                    self.store.create, tenant=tenant, kind=job_kind, planner=planner, request=request_json,
                     request_hash=request_hash(request_json), status="running", job_id=task_id, owner=self.owner,
                     lease_s=self.settings.job_lease_s)
             except BaseException:
@@ -447,7 +447,7 @@ class JobManager:
                 self._forget(task_id)
                 raise
             self._marked.add(task_id)
-            run = _Run(task_id, "plan", planner, tasks={task_id})
+            run = _Run(task_id, job_kind, planner, tasks={task_id})
             self._start_run(run, self._settle_plan(run, wrapped))
             raise ApiProblem.of(
                 "sync-timeout",
@@ -492,7 +492,8 @@ class JobManager:
             planner = names.pop() if len(names) == 1 else None
         items = [{"index": i, "status": "queued", "error": None} for i in range(n)] if batch else None
         row, created = await self.db(
-            self.store.create, tenant=tenant, kind="batch" if batch else "plan", planner=planner, request=data,
+            self.store.create, tenant=tenant, kind="batch" if batch else getattr(type(body), "JOB_KIND", "plan"),
+            planner=planner, request=data,
             request_hash=digest, idempotency_key=idempotency_key, items=items, owner=self.owner,
             lease_s=self.settings.job_lease_s)
         if not created:
@@ -537,7 +538,7 @@ class JobManager:
             self._start_run(run, self._run_batch(run, request["requests"], done))
         else:
             run = _Run(job_id, kind, planner, tasks={job_id})
-            fut = self._submit("plan", request, job_id, force=True, encode=True)
+            fut = self._submit(kind, request, job_id, force=True, encode=True)  # plan or tradeoff
             self._start_run(run, self._settle_plan(run, asyncio.wrap_future(fut)))
 
     def _stop_run(self, run: _Run) -> None:

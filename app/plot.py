@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-__all__ = ["plan_svg"]
+__all__ = ["plan_svg", "tradeoff_svg"]
 
 
 def plan_svg(plan: dict[str, Any]) -> bytes:
@@ -39,6 +39,35 @@ def plan_svg(plan: dict[str, Any]) -> bytes:
         axes[2].plot(s_km, [100 * x for x in p["soc"]], color="tab:green", lw=1.2)
         axes[2].set_ylabel("SOC (%)")
         axes[2].set_xlabel("distance (km)")
+        buf = io.BytesIO()
+        fig.savefig(buf, format="svg")
+        return buf.getvalue()
+    finally:
+        plt.close(fig)
+
+
+def tradeoff_svg(front: dict[str, Any]) -> bytes:
+    """Energy (kWh) against trip time (s) of a TradeoffResponse, the baseline marked, flagged points hollow."""
+    pts = [p for p in front.get("points", []) if p.get("trip_time_s") is not None and p.get("energy_kwh") is not None]
+    fig, ax = plt.subplots(figsize=(8, 5), constrained_layout=True)
+    try:
+        ok = [p for p in pts if not p.get("rises")]
+        ax.plot([p["trip_time_s"] for p in ok], [p["energy_kwh"] for p in ok], "o-", color="tab:blue", lw=1.5,
+                label=f"energy-optimal plans ({front.get('planner', '')})")
+        bad = [p for p in pts if p.get("rises")]
+        if bad:
+            ax.plot([p["trip_time_s"] for p in bad], [p["energy_kwh"] for p in bad], "o", mfc="none",
+                    color="tab:red", label="rises (planner resolution)")
+        base = front.get("baseline") or {}
+        if base.get("trip_time_s") is not None:
+            ax.plot([base["trip_time_s"]], [base["energy_kwh"]], "s", color="tab:orange", ms=9, label="baseline")
+            ax.axvline(base["trip_time_s"], color="tab:orange", lw=0.8, ls=":")
+        ax.set_xlabel("trip time (s)")
+        ax.set_ylabel("energy (kWh)")
+        ax.set_title(f"Energy against trip time; fastest {front.get('fastest_trip_time_s', float('nan')):.1f} s",
+                     fontsize=10)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
         buf = io.BytesIO()
         fig.savefig(buf, format="svg")
         return buf.getvalue()

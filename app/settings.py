@@ -129,6 +129,11 @@ class Settings(BaseSettings):
         description="Longest a planner run may be estimated to take (s); more is refused before it starts (422; "
         "the planners' estimates). `job_time_limit_s` still bounds the real run.",
     )
+    max_tradeoff_seconds: float = Field(
+        600.0, gt=0, le=86_400,
+        description="Longest a trade-off (`POST /v1/tradeoff`) may be estimated to take (s): the planner's estimate "
+        "for each point; more is refused before it starts (422 `limit-exceeded`).",
+    )
     max_header_bytes: int = Field(
         65_536, ge=4096, le=16_777_216,
         description="Largest request line plus headers (bytes); more gets 431 and the connection is closed.",

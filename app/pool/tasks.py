@@ -163,10 +163,22 @@ def _simulate(payload: Mapping[str, Any], progress: ProgressCallback | None, can
     return simulate_response(SimulateRequest.model_validate(payload["request"]), _limits(payload))
 
 
+def _tradeoff(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:
+    from app.convert.tradeoff import run_tradeoff
+    from app.schemas.tradeoff import TradeoffRequest
+
+    req = TradeoffRequest.model_validate(payload["request"])
+    if req.planner in _FAILED and req.planner not in REGISTRY:
+        raise UnknownPlannerError(f"planner {req.planner!r}: {_FAILED[req.planner]}", valid=list(REGISTRY),
+                                  loc=("planner",))
+    return run_tradeoff(req, _limits(payload), progress, cancel)
+
+
 KINDS: dict[str, Callable[[Mapping[str, Any], ProgressCallback | None, CancelCheck | None], Any]] = {
     "plan": _plan,
     "compare": _compare,
     "simulate": _simulate,
+    "tradeoff": _tradeoff,
 }
 
 

@@ -28,6 +28,7 @@ router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=JSONBodyRoute)
 
 _RESULT_SCHEMA = {"anyOf": [
     {"$ref": "#/components/schemas/PlanResponse"},
+    {"$ref": "#/components/schemas/TradeoffResponse"},
     {"type": "array", "items": {"anyOf": [{"$ref": "#/components/schemas/PlanResponse"}, {"type": "null"}]}},
 ]}
 
@@ -147,7 +148,7 @@ def get_job_result(job_id: str, store: JobStoreDep, tenant: TenantDep) -> Respon
     parts, legacy = store.result_parts(job_id=row.id)
     if not parts:  # a job finished before results had a table of their own
         return Response(encode(legacy), media_type="application/json")
-    if row.kind == "plan":
+    if row.kind != "batch":  # a plan, or a trade-off's front
         return Response(parts[0] or b"null", media_type="application/json")
     n = row.n_items
     parts += [None] * (n - len(parts))
@@ -206,4 +207,8 @@ def get_job_plot(job_id: str, store: JobStoreDep, tenant: TenantDep,
         plan = orjson.loads(first) if first else legacy
     if not isinstance(plan, dict):
         raise ApiProblem.of("not-found", f"job {row.id} has no stored plan")
+    if row.kind == "tradeoff":
+        from app.plot import tradeoff_svg
+
+        return Response(tradeoff_svg(plan), media_type="image/svg+xml")
     return Response(plan_svg(plan), media_type="image/svg+xml")

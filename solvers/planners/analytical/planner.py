@@ -4,11 +4,12 @@ lists the steps, ``docs/analytical.md`` has the derivations."""
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from solvers.baselines import baseline
-from solvers.evaluate import evaluate
+from solvers.errors import InfeasibleRouteError
+from solvers.evaluate import Evaluation, evaluate
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats
 from solvers.planners.analytical.cycle import mode_report
 from solvers.planners.analytical.fit import mean_speed_from_time_weight_mps
@@ -17,11 +18,11 @@ from solvers.planners.analytical.runner import CancelledError, CycleRunner, Prof
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
-from solvers.planners.trip_time import trip_time_goal
+from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
-__all__ = ["NAME", "OPTIMALITY", "plan"]
+__all__ = ["NAME", "OPTIMALITY", "plan", "plan_goals"]
 
 NAME = "analytical"
 OPTIMALITY = (
@@ -52,11 +53,57 @@ def plan(
     if progress:
         progress(0.05)
     run = CycleRunner.build(problem, opts, cancel)
-    goal = trip_time_goal(problem, base)
+    return _plan_goal(run, base, trip_time_goal(problem, base), t_start, progress)
+
+
+def plan_goals(
+    problem: PlanningProblem,
+    goals: Sequence[TripTimeGoal],
+    options: Mapping[str, Any] | AnalyticalOptions | None = None,
+    *,
+    progress: ProgressCallback | None = None,
+    cancel: CancelCheck | None = None,
+    then: Callable[[list[Plan | InfeasibleRouteError]], Sequence[TripTimeGoal]] | None = None,
+) -> list[Plan | InfeasibleRouteError]:
+    """One plan of ``problem`` per goal (a trade-off's points) from one baseline and one fit of the
+    simplified model (the fit and the sub-trips do not depend on the time weight). A goal out of
+    reach is its :class:`InfeasibleRouteError` in the list; ``progress`` gets the share of goals
+    done. ``solver.solve_time_ms`` of the first plan includes the fit. ``then(plans)``, when given,
+    is called once the goals are planned and returns more goals to plan from the same fit."""
+    opts = parse_options(AnalyticalOptions, options)
+    t_start = time.perf_counter()
+    base = baseline(problem)
+    run = CycleRunner.build(problem, opts, cancel)
+    out: list[Plan | InfeasibleRouteError] = []
+    todo = list(goals)
+    i = 0
+    while i < len(todo) or (then is not None and i == len(todo)):
+        if i == len(todo):  # the caller's next todo, from the plans so far (a trade-off's after its fastest)
+            assert then is not None
+            todo += list(then(list(out)))
+            then = None
+            continue
+        goal = todo[i]
+        solves = run.solves
+        try:
+            out.append(_plan_goal(run, base, goal, t_start, None, solves))
+        except InfeasibleRouteError as err:
+            out.append(err.with_traceback(None))
+        t_start = time.perf_counter()
+        if progress:
+            progress((i + 1) / len(todo))
+        i += 1
+    return out
+
+
+def _plan_goal(run: CycleRunner, base: Evaluation, goal: TripTimeGoal, t_start: float,
+               progress: ProgressCallback | None, solves_before: int = 0) -> Plan:
+    problem = run.problem
     try:
         choice = choose_time_weight(run, goal)
     except CancelledError:
-        stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, run.solves, {"optimality": OPTIMALITY})
+        stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, run.solves - solves_before,
+                            {"optimality": OPTIMALITY})
         return stopped(NAME, Status.CANCELLED, stats, baseline=base, detail="cancelled by the caller")
     if progress:
         progress(0.8)
@@ -70,7 +117,8 @@ def plan(
     warnings = [choice.warning] if choice.warning is not None else []
     if pref.max_jerk_mps3 is not None:
         warnings.append("the analytical planner does not bound jerk; max_jerk_mps3 is only checked")
-    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, run.solves, _extras(run, choice, prof))
+    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, run.solves - solves_before,
+                        _extras(run, choice, prof))
     if progress:
         progress(1.0)
     return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE, goal=choice.goal, warnings=warnings)

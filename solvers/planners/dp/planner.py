@@ -13,7 +13,7 @@ every path, the request is solved again on a speed grid of half the step (``refi
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +33,7 @@ from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
-__all__ = ["NAME", "plan"]
+__all__ = ["NAME", "plan", "plan_goals"]
 
 NAME = "dp"
 # The finest speed step the planner refines to by itself (m/s): the option's own lower bound.
@@ -144,7 +144,7 @@ def _plan_refining(run: _Run) -> Plan:
 
 
 def _plan_on_grid(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> Plan:
-    problem, opts = run.problem, run.opts
+    problem = run.problem
     st = _stages(run, dv_mps, dead_end)
     try:
         base = run.baseline()
@@ -157,6 +157,15 @@ def _plan_on_grid(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | Non
     run.check_cancel()
     tuner = run.tuner(st)
     beta, sol, miss = _solve_for_goal(run, tuner, goal)
+    return _finish_goal(run, st, tuner, base, goal, beta, sol, miss, dv_mps, dead_end)
+
+
+def _finish_goal(
+    run: _Run, st: Stages, tuner: WeightTuner, base: Evaluation, goal: TripTimeGoal, beta: float, sol: Solution,
+    miss: str | None, dv_mps: float, dead_end: InfeasibleRouteError | None,
+) -> Plan:
+    """The plan of one goal's solution: the grid error, the evaluation, the extras and the tail."""
+    problem, opts = run.problem, run.opts
     ge = None
     if opts.grid_error:
         run.check_cancel()
@@ -185,6 +194,59 @@ def _plan_on_grid(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | Non
                         f"dv_mps={dv_mps:g})")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL,
                   goal=goal if miss is None else None, warnings=warnings, detail=_detail(st, ge, evaluation))
+
+
+def plan_goals(
+    problem: PlanningProblem,
+    goals: Sequence[TripTimeGoal],
+    options: Mapping[str, Any] | DPOptions | None = None,
+    *,
+    progress: ProgressCallback | None = None,
+    cancel: CancelCheck | None = None,
+    then: Callable[[list[Plan | InfeasibleRouteError]], Sequence[TripTimeGoal]] | None = None,
+) -> list[Plan | InfeasibleRouteError]:
+    """One plan of ``problem`` per goal (a trade-off's points), on one grid: the tables are built
+    once and the tuning ladder's passes are shared (a pass of one goal starts the next one's
+    search). A goal out of the grid's reach is its :class:`InfeasibleRouteError` in the list.
+
+    ``solver.solve_time_ms`` and ``iterations`` of each plan count its own work (the first also the
+    tables). Raises what :func:`plan` would before any goal (no path on the speed grid: the caller
+    plans each goal with :func:`plan`, which refines the grid). ``progress`` gets the share of the
+    goals done; a cancelled request raises :class:`~solvers.planners.dp.solve.CancelledError`.
+    ``then(plans)``, when given, is called once the goals are planned and returns more goals to
+    plan on the same tables (a trade-off's trip times, known once its fastest plan is).
+    """
+    opts = parse_options(DPOptions, options)
+    run = _Run(problem, opts, None, cancel)
+    st = _stages(run, opts.dv_mps, None)
+    base = run.baseline()
+    tuner = run.tuner(st)
+    out: list[Plan | InfeasibleRouteError] = []
+    todo = list(goals)
+    i = 0
+    while i < len(todo) or (then is not None and i == len(todo)):
+        if i == len(todo):  # the caller's next todo, from the plans so far (a trade-off's after its fastest)
+            assert then is not None
+            todo += list(then(list(out)))
+            then = None
+            continue
+        goal = todo[i]
+        run.check_cancel()
+        if i:
+            run.t_start, run.passes, run.passes_fine = time.perf_counter(), 0, 0
+            run.backward_s = run.fine_backward_s = run.tables_s = 0.0
+        run.extras = {}
+        try:
+            beta, sol, miss = _solve_for_goal(run, tuner, goal)
+            out.append(_finish_goal(run, st, tuner, base, goal, beta, sol, miss, opts.dv_mps, None))
+        except InfeasibleRouteError as err:
+            if err.constraint in ("speed_grid", "torque_envelope") and not out:
+                raise
+            out.append(err.with_traceback(None))
+        if progress is not None:
+            progress((i + 1) / len(todo))
+        i += 1
+    return out
 
 
 def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> Stages:

@@ -1,0 +1,95 @@
+"""``POST /v1/tradeoff`` through HTTP: the front, its order, its plot, the job form and the cost bound."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from solvers.planners.trip_time import TRIP_TIME_RTOL
+from tests.app.conftest import wait_for
+
+ROUTE: dict[str, Any] = {
+    "segments": [{"length_m": 900, "speed_limit_kmh": 50}, {"length_m": 1200, "speed_limit_kmh": 80, "grade_pct": 1}],
+    "stops": [{"s_m": 900, "dwell_s": 10}],
+}
+DP = {"ds_m": 10, "dv_mps": 0.1, "grid_error": False}
+
+
+def _request(planner: str = "analytical", **more: Any) -> dict[str, Any]:
+    return {"vehicle": "compact-ev", "route": ROUTE, "planner": planner, "options": DP if planner == "dp" else {},
+            **more}
+
+
+@pytest.mark.parametrize("planner", ["analytical", "dp"])
+def test_front_from_the_fastest_never_rises(client: TestClient, planner: str) -> None:
+    r = client.post("/v1/tradeoff", json=_request(planner, points=5, max_slowdown_pct=20))
+    assert r.status_code == 200, r.text
+    front = r.json()
+    pts = front["points"]
+    assert len(pts) == 5 and front["planner"] == planner
+    assert pts[0]["fastest"] and pts[0]["trip_time_s"] == pytest.approx(front["fastest_trip_time_s"])
+    times = [p["trip_time_s"] for p in pts]
+    assert times == sorted(times)
+    assert times[-1] == pytest.approx(1.2 * times[0], rel=TRIP_TIME_RTOL * 1.0001)
+    for p in pts[1:]:  # each point meets its target and is a full summary against the baseline
+        assert p["trip_time_s"] == pytest.approx(p["target_trip_time_s"], rel=TRIP_TIME_RTOL * 1.0001)
+        assert p["status"] in ("optimal", "feasible") and p["time_weight_w"] > 0
+        assert p["savings_pct"] == pytest.approx(p["baseline"]["savings_pct"])
+        assert p["savings_pct"] == pytest.approx(
+            100 * (1 - p["energy_kwh"] / front["baseline"]["energy_kwh"]), rel=1e-9)
+        assert {"energy_wh_per_km", "mean_speed_kmh", "regen_kwh"} <= set(p)
+    # The front never rises with time; a point that would is flagged.
+    energies = [p["energy_kwh"] for p in pts if not p["rises"]]
+    assert all(b <= a * (1 + 1e-6) for a, b in itertools.pairwise(energies))
+    # More time bought less energy, and the time weight falls along the front.
+    assert pts[-1]["energy_kwh"] < pts[0]["energy_kwh"]
+    betas = [p["time_weight_w"] for p in pts]
+    assert betas == sorted(betas, reverse=True)
+
+
+def test_given_trip_times_and_a_time_faster_than_possible(client: TestClient) -> None:
+    r = client.post("/v1/tradeoff", json=_request(trip_times_s=[30.0, 200.0, 230.0]))
+    assert r.status_code == 200, r.text
+    pts = r.json()["points"]
+    planned = [p for p in pts if p["status"] != "failed"]
+    assert [round(p["target_trip_time_s"] or 0) for p in planned] == [0, 200, 230]
+    failed = [p for p in pts if p["status"] == "failed"]
+    assert len(failed) == 1 and failed[0]["target_trip_time_s"] == 30.0
+    assert "cannot be met" in failed[0]["error"]["detail"]
+
+
+def test_points_and_trip_times_together_name_both(client: TestClient) -> None:
+    r = client.post("/v1/tradeoff", json=_request(points=4, trip_times_s=[200.0]))
+    assert r.status_code == 422
+    assert {tuple(e["loc"]) for e in r.json()["errors"]} == {("body", "points"), ("body", "trip_times_s")}
+
+
+def test_plot_svg_marks_the_baseline(client: TestClient) -> None:
+    r = client.post("/v1/tradeoff/plot.svg", json=_request(points=3))
+    assert r.status_code == 200 and r.headers["content-type"].startswith("image/svg+xml")
+    assert b"<svg" in r.content and b"baseline" in r.content
+
+
+def test_job_form_result_and_plot(client: TestClient) -> None:
+    r = client.post("/v1/tradeoff?as_job=true", json=_request(points=3))
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert r.headers["Location"] == f"/v1/jobs/{job['id']}" and job["kind"] == "tradeoff"
+    assert wait_for(client, job["id"])["status"] == "succeeded"
+    front = client.get(f"/v1/jobs/{job['id']}/result").json()
+    assert len(front["points"]) == 3 and front["fastest_trip_time_s"] > 0
+    svg = client.get(f"/v1/jobs/{job['id']}/plot.svg")
+    assert svg.status_code == 200 and b"trip time" in svg.content
+
+
+def test_cost_is_bounded_before_work(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(max_tradeoff_seconds=0.001)
+    r = c.post("/v1/tradeoff", json=_request("dp", points=10))
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["type"].endswith("limit-exceeded") and "ECOPLAN_MAX_TRADEOFF_SECONDS" in body["detail"]
+    assert body["errors"][0]["loc"] == ["body", "points"]
