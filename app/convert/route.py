@@ -1,4 +1,4 @@
-"""The request's route (cycle, trace, segments, points, centre line or GeoJSON) -> :class:`~solvers.route.Route`.
+"""The request's route (cycle, trace, segments, points, centre line, GeoJSON, a shipped one) -> ``Route``.
 
 km/h and % become m/s and rad here; every error is located under ``route``. Numbers that look
 like a unit slip (every limit under 20 km/h, every grade under 0.1 %) are planned as given, with a
@@ -8,8 +8,9 @@ warning on the route that reaches every plan and simulation on it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,8 @@ from solvers import (
 )
 from solvers.centerline import route_from_centreline
 
-__all__ = ["SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "route_from_spec", "unit_slip_warnings"]
+__all__ = ["SHIPPED_ROUTES", "SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "ShippedRoute", "route_from_spec", "shipped_route",
+           "unit_slip_warnings"]
 
 FloatArray = npt.NDArray[np.float64]
 SLIP_SPEED_KMH = 20.0  # every limit below this: m/s sent as km/h? (50 km/h is 13.9 m/s)
@@ -149,6 +151,55 @@ def _geojson(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
     return dataclasses.replace(route, warnings=(*route.warnings, *slips)) if slips else route
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class ShippedRoute:
+    """A route the package ships: its id (``route.name`` of a request), a description and how to build it."""
+
+    id: str
+    title: str
+    description: str
+    build: Callable[[], Route]
+
+
+def _test_track() -> Route:
+    from solvers.tracks import build_test_track
+
+    return build_test_track().route
+
+
+def _hilly() -> Route:
+    from solvers.tracks import load_hilly_route
+
+    return load_hilly_route()
+
+
+SHIPPED_ROUTES: dict[str, ShippedRoute] = {r.id: r for r in (
+    ShippedRoute("hilly_118km", "118 km hilly route",
+                 "The long-horizon studies' hilly road (Hamednia et al. class): six sinusoids in elevation, the "
+                 "steepest 100 m at 4.5 %, limit 90 km/h with a 70 km/h town at 52-56 km, 80 km/h at both ends.",
+                 _hilly),
+    ShippedRoute("path_following_track", "Path-following test track",
+                 "The path-following studies' track (Rocha et al. class): straights, clothoids and arcs, 70 km/h, "
+                 "half width 3.5 m; starts and ends at the limit.", _test_track),
+)}
+"""The routes ``GET /v1/routes`` lists and ``{"route": {"name": ...}}`` accepts."""
+
+
+@functools.cache
+def shipped_route(route_id: str) -> Route:
+    """The shipped route ``route_id`` (built once per process)."""
+    if route_id not in SHIPPED_ROUTES:
+        raise ProblemError(f"no shipped route {route_id[:100]!r}; GET /v1/routes lists {sorted(SHIPPED_ROUTES)}",
+                           ("name",))
+    return SHIPPED_ROUTES[route_id].build()
+
+
+def _named_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
+    assert spec.name is not None
+    route = shipped_route(spec.name)
+    return dataclasses.replace(route, stops=tuple(stops)) if stops else route
+
+
 def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[Route, DriveCycle | None]:
     """The route, and the reference cycle when the route came from a cycle or trace."""
     stops = [Stop(st.s_m, st.dwell_s) for st in spec.stops]
@@ -158,7 +209,7 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
             route, cycle = _cycle_route(spec, stops, limits)
         else:
             route = {"segments": _segments_route, "points": _points_route, "centerline": _centerline_route,
-                     "geojson": _geojson}[spec.kind](spec, stops, limits)
+                     "geojson": _geojson, "name": _named_route}[spec.kind](spec, stops, limits)
     except ProblemError as err:
         raise _under_route(err) from None
     if route.length_m > limits.max_route_length_m:

@@ -38,6 +38,32 @@ class CycleResponse(CycleSummaryResponse):
     speed_kmh: list[float]
 
 
+class RouteSummaryResponse(BaseModel):
+    """A route the package ships (`{"route": {"name": id}}` in any request)."""
+
+    id: str
+    title: str
+    description: str
+    length_m: float
+    segments: int
+    min_speed_limit_kmh: float
+    max_speed_limit_kmh: float
+    max_grade_pct: float = Field(description="Steepest segment (%, climbing or descending).")
+    climb_m: float = Field(description="Sum of the elevation gained (m).")
+    initial_speed_kmh: float
+    final_speed_kmh: float
+
+
+class RouteResponse(RouteSummaryResponse):
+    """A shipped route with its profile: segment ends (m), elevation there (m), limit and grade per segment."""
+
+    breaks_m: list[float]
+    elevation_m: list[float]
+    speed_limit_kmh: list[float]
+    grade_pct: list[float]
+    curvature_1pm: list[float]
+
+
 class OptionResponse(BaseModel):
     """One planner option, in the API's names and units."""
 

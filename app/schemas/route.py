@@ -139,11 +139,11 @@ GeoJSONSpec = Annotated[
 ]
 
 
-_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline")
+_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline", "name")
 
 
 class RouteSpec(StrictModel):
-    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson`` or ``centerline``."""
+    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson``, ``centerline`` or ``name``."""
 
     cycle: str | None = Field(None, max_length=100, description="A built-in reference cycle id (`GET /v1/cycles`).",
                               examples=["wltc_class3b"])
@@ -152,7 +152,10 @@ class RouteSpec(StrictModel):
     points: ElevationProfileSpec | None = None
     geojson: GeoJSONSpec | None = None
     centerline: CenterlineSpec | None = None
-    stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
+    name: str | None = Field(None, max_length=100, description="A route the package ships (`GET /v1/routes`).",
+                             examples=["hilly_118km"])
+    stops: list[StopSpec] = Field(default_factory=list,
+                                  description="Stops (segments, points, geojson and named routes).")
     speed_limit_steps_kmh: list[SpeedKmh] | None = Field(
         None, max_length=100,
         description="Cycle or trace -> limits mapping (km/h); default [0, 35, 50, 70, 100, 130].",

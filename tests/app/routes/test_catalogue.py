@@ -46,3 +46,26 @@ def test_planners_list_every_planner_with_its_options(client: TestClient) -> Non
         planner = get_planner(name)
         assert rows[name]["options"] == jsonable(describe_planner(planner)["options"])
         assert (rows[name]["modes"] is not None) == bool(planner.modes)
+
+
+def test_shipped_routes_are_listed_and_plannable_by_name(client: TestClient) -> None:
+    rows = client.get("/v1/routes").json()
+    by_id = {r["id"]: r for r in rows}
+    assert {"hilly_118km", "path_following_track"} <= set(by_id)
+    hilly = by_id["hilly_118km"]
+    assert hilly["length_m"] == pytest.approx(118_000, rel=0.01) and hilly["max_speed_limit_kmh"] == pytest.approx(90)
+    full = client.get("/v1/routes/hilly_118km").json()
+    assert len(full["breaks_m"]) == full["segments"] + 1 == len(full["elevation_m"])
+    assert client.get("/v1/routes/nowhere").status_code == 404
+    # Named wherever a route is: simulate drives the heuristic baseline on it.
+    r = client.post("/v1/simulate", json={"vehicle": "ev-truck-40t", "route": {"name": "hilly_118km"},
+                                          "output_step_m": 1000})
+    assert r.status_code == 200, r.text
+    assert r.json()["summary"]["distance_m"] == pytest.approx(hilly["length_m"], rel=1e-9)
+
+
+def test_unknown_route_name_names_the_field(client: TestClient) -> None:
+    r = client.post("/v1/simulate", json={"vehicle": "compact-ev", "route": {"name": "atlantis"}})
+    assert r.status_code == 422
+    body = r.json()
+    assert body["errors"][0]["loc"] == ["body", "route", "name"] and "hilly_118km" in body["detail"]
