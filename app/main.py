@@ -24,7 +24,7 @@ from app.jobs import JobManager
 from app.logs import configure as configure_logs
 from app.metrics import Metrics
 from app.pool import Executor
-from app.routes import ops, v1
+from app.routes import ops, playground, v1
 from app.schemas.common import finish_openapi
 from app.settings import Settings, SettingsError, get_settings
 from app.store.jobs import JobStore
@@ -218,6 +218,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.api_keys = settings.api_key_map
     problems.install(app)
     app.include_router(ops.router)
+    app.include_router(playground.router)
     app.include_router(v1)
     app.add_middleware(EdgeMiddleware, max_body_bytes=settings.max_body_bytes, metrics=metrics,
                        read_timeout_s=settings.read_timeout_s)
