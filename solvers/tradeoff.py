@@ -8,7 +8,8 @@ trade-off answers it for a whole range at once:
    vehicle can spend in it, so the plan drives as fast as the limits and the powertrain allow);
 2. trip times from that fastest one up to ``max_slowdown`` (a fraction) more, evenly spaced, or
    the caller's ``trip_times_s``; each planned with its time weight tuned to that trip time (the
-   planners' shared rule, :mod:`solvers.planners.trip_time`, met within 0.2 %);
+   planners' shared rule, :mod:`solvers.planners.trip_time`): a given trip time within 0.2 %, an
+   evenly spaced one within a quarter of the spacing (:func:`points_rtol`, at most 1 %);
 3. the front, sorted by trip time, checked: energy must not rise with time (more time never costs
    energy at the optimum: the faster plan is admissible at the slower trip time by waiting). A
    point whose energy rises above the previous one's (a planner's grid, a closed form's
@@ -37,13 +38,13 @@ from solvers.plan import CancelCheck, Plan, ProgressCallback, WorkEstimate
 from solvers.planners import estimate as planner_estimate
 from solvers.planners import get_planner
 from solvers.planners import plan as planner_plan
-from solvers.planners.trip_time import TripTimeGoal
+from solvers.planners.trip_time import TRIP_TIME_RTOL, TripTimeGoal
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
 __all__ = [
-    "DEFAULT_MAX_SLOWDOWN", "DEFAULT_POINTS", "FASTEST_TIME_WEIGHT_W", "MAX_POINTS", "RISE_RTOL", "Tradeoff",
-    "TradeoffPoint", "estimate_tradeoff", "target_trip_times", "tradeoff",
+    "DEFAULT_MAX_SLOWDOWN", "DEFAULT_POINTS", "FASTEST_TIME_WEIGHT_W", "MAX_POINTS", "POINTS_RTOL_MAX", "RISE_RTOL",
+    "Tradeoff", "TradeoffPoint", "estimate_tradeoff", "points_rtol", "target_trip_times", "tradeoff",
 ]
 
 FASTEST_TIME_WEIGHT_W = 1e7
@@ -52,6 +53,8 @@ second saved outweighs any energy spent to save it."""
 DEFAULT_POINTS = 12
 DEFAULT_MAX_SLOWDOWN = 0.30
 MAX_POINTS = 100
+POINTS_RTOL_MAX = 0.01
+"""The widest band of an evenly spaced point's trip time (1 %); given ``trip_times_s`` get 0.2 %."""
 RISE_RTOL = 1e-6
 """A point's energy above the faster point's by more than this share "rises" (flagged)."""
 
@@ -103,6 +106,13 @@ def target_trip_times(fastest_s: float, points: int, max_slowdown: float) -> lis
     if points < 2:
         return []
     return [fastest_s * (1.0 + max_slowdown * i / (points - 1)) for i in range(1, points)]
+
+
+def points_rtol(points: int, max_slowdown: float) -> float:
+    """The band of an evenly spaced point's trip time: a quarter of the spacing, between the
+    requests' 0.2 % and :data:`POINTS_RTOL_MAX`. Every point is the optimum of its own trip time;
+    the band only says where the front is sampled, and a wider one saves passes."""
+    return min(max(0.25 * max_slowdown / max(points - 1, 1), TRIP_TIME_RTOL), POINTS_RTOL_MAX)
 
 
 def _validate(points: int, trip_times_s: Sequence[float] | None, max_slowdown: float) -> None:
@@ -216,6 +226,7 @@ def tradeoff(
             progress(min(max(done / n_total, 0.0), 1.0))
 
     fast_goal = TripTimeGoal("weight", "time_weight_w", time_weight_w=FASTEST_TIME_WEIGHT_W)
+    rtol = TRIP_TIME_RTOL if trip_times_s is not None else points_rtol(points, max_slowdown)
     found: dict[str, list[float]] = {}
 
     def targets_after(plans: list[Plan | InfeasibleRouteError]) -> list[TripTimeGoal]:
@@ -225,7 +236,7 @@ def tradeoff(
         t_fast = first.evaluation.summary.trip_time_s
         found["targets"] = (list(trip_times_s) if trip_times_s is not None
                             else target_trip_times(t_fast, points, max_slowdown))
-        return [TripTimeGoal("exact", "target_trip_time_s", trip_time_s=t) for t in found["targets"]]
+        return [TripTimeGoal("exact", "target_trip_time_s", trip_time_s=t, rtol=rtol) for t in found["targets"]]
 
     results: list[Plan | InfeasibleRouteError | None] = []
     fastest: Plan | InfeasibleRouteError | None = None

@@ -51,13 +51,16 @@ class TripTimeGoal:
     exactly (within :data:`TRIP_TIME_RTOL`) or as an upper bound (kind ``at_most``).
 
     ``source`` names where it came from: a preference field, or the default (``reference_cycle``,
-    ``baseline``). ``loc`` is the field an error about it names (empty for defaults).
+    ``baseline``). ``loc`` is the field an error about it names (empty for defaults). ``rtol`` is
+    the band of an exact goal (:data:`TRIP_TIME_RTOL` for every request; a trade-off's evenly spaced
+    points take a wider one, their trip times being only where the front is sampled).
     """
 
     kind: GoalKind
     source: GoalSource
     time_weight_w: float | None = None
     trip_time_s: float | None = None
+    rtol: float = TRIP_TIME_RTOL
 
     @property
     def user_given(self) -> bool:
@@ -72,10 +75,12 @@ class TripTimeGoal:
     def at_most(self) -> bool:
         return self.kind == "at_most"
 
-    def met_by(self, trip_time_s: float, rtol: float = TRIP_TIME_RTOL) -> bool:
-        """Whether a trip time (s) meets the goal (always, for a fixed weight)."""
+    def met_by(self, trip_time_s: float, rtol: float | None = None) -> bool:
+        """Whether a trip time (s) meets the goal within ``rtol`` (default the goal's; always, for a
+        fixed weight)."""
         if self.trip_time_s is None:
             return True
+        rtol = self.rtol if rtol is None else rtol
         err = trip_time_s / self.trip_time_s - 1.0
         return err <= rtol if self.at_most else abs(err) <= rtol
 
@@ -138,7 +143,7 @@ def tune_time_weight(
     *,
     beta_lo_w: float = 1.0,
     beta_hi_w: float = 1e5,
-    rtol: float = TRIP_TIME_RTOL,
+    rtol: float | None = None,
     max_evaluations: int = 40,
     nearest_on_miss: bool | None = None,
     beta_start_w: float | None = None,
@@ -158,6 +163,7 @@ def tune_time_weight(
     """
     if nearest_on_miss is None:
         nearest_on_miss = not goal.user_given
+    rtol = goal.rtol if rtol is None else rtol
     try:
         return _tune(solve, goal, beta_lo_w, beta_hi_w, rtol, max_evaluations, beta_start_w, log_slope)
     except _MissError as miss:

@@ -65,3 +65,32 @@ def test_the_front_shares_the_planners_work_and_falls(planner: str) -> None:
     assert tr.points[0].fastest and tr.points[0].trip_time_s == tr.fastest_trip_time_s
     if planner == "dp":  # the tables were built once: later points cost no table time
         assert all(p.plan is not None and p.plan.solver.extras["tables_ms"] == 0.0 for p in tr.points[1:])
+
+
+def test_a_limit_between_speed_grid_points_costs_no_time() -> None:
+    # 77 km/h is 21.39 m/s: between the 0.5 m/s grid's points, and on the grid as a cap.
+    from solvers import Preferences, baseline
+    from solvers.planners import plan
+
+    v = 77 / 3.6
+    route = Route.from_segments([Segment(3000, v)], initial_speed_mps=v, final_speed_mps=v)
+    p = PlanningProblem(load_preset("ev-truck-40t"), route, Preferences(time_weight_w=1e7))
+    fast = plan(p, "dp", {"ds_m": 10, "dv_mps": 0.5, "grid_error": False})
+    assert fast.evaluation is not None
+    assert fast.evaluation.summary.trip_time_s <= baseline(p).summary.trip_time_s * (1 + 1e-9)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 17 item 2, not fixed: one DP stage changes the speed by a whole grid "
+                   "step (v dv / ds of acceleration), so on a full-power climb the DP slows faster than the truck "
+                   "(docs/tradeoff.md)")
+def test_dp_fastest_on_a_climb_is_slower_than_the_baseline() -> None:
+    from solvers import Preferences, baseline
+    from solvers.planners import plan
+
+    v = 80 / 3.6
+    route = Route.from_segments([Segment(500, v), Segment(1500, v, grade_rad=math.atan(0.06)), Segment(1500, v)],
+                                initial_speed_mps=v, final_speed_mps=v)
+    p = PlanningProblem(load_preset("ev-truck-40t"), route, Preferences(time_weight_w=1e7))
+    fast = plan(p, "dp", {"grid_error": False})  # default grid: 173.1 s against 168.3 s when written
+    assert fast.evaluation is not None
+    assert fast.evaluation.summary.trip_time_s <= baseline(p).summary.trip_time_s * (1 + 1e-9)

@@ -39,7 +39,7 @@ from solvers.planners.analytical.fit import time_weight_from_mean_speed_w
 from solvers.planners.dp.grid import key_bands, subset
 from solvers.planners.dp.grid_error import COARSENING, GridError, grid_error_of
 from solvers.planners.dp.solve import Solution, Stages, gathered_stages, trip_time_s
-from solvers.planners.trip_time import DEFAULT_LOG_SLOPE, TRIP_TIME_RTOL, TripTimeGoal, tune_time_weight
+from solvers.planners.trip_time import DEFAULT_LOG_SLOPE, TripTimeGoal, tune_time_weight
 from solvers.problem import PlanningProblem
 
 __all__ = [
@@ -83,8 +83,8 @@ def _centred(goal: TripTimeGoal, share: float) -> tuple[TripTimeGoal, float]:
     """An exact goal at the centre of ``goal``'s band (``+-rtol`` for an exact goal, ``[-rtol, 0]``
     for a maximum) and its tolerance, ``share * rtol``."""
     assert goal.trip_time_s is not None
-    centre = goal.trip_time_s * (1 - TRIP_TIME_RTOL / 2) if goal.at_most else goal.trip_time_s
-    return dataclasses.replace(goal, kind="exact", trip_time_s=centre), share * TRIP_TIME_RTOL
+    centre = goal.trip_time_s * (1 - goal.rtol / 2) if goal.at_most else goal.trip_time_s
+    return dataclasses.replace(goal, kind="exact", trip_time_s=centre), share * goal.rtol
 
 
 def ladder_factors(ds_m: float, dv_mps: float) -> list[int]:

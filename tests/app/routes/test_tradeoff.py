@@ -10,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from solvers.planners.trip_time import TRIP_TIME_RTOL
+from solvers.tradeoff import points_rtol
 from tests.app.conftest import wait_for
 
 ROUTE: dict[str, Any] = {
@@ -34,9 +35,12 @@ def test_front_from_the_fastest_never_rises(client: TestClient, planner: str) ->
     assert pts[0]["fastest"] and pts[0]["trip_time_s"] == pytest.approx(front["fastest_trip_time_s"])
     times = [p["trip_time_s"] for p in pts]
     assert times == sorted(times)
-    assert times[-1] == pytest.approx(1.2 * times[0], rel=TRIP_TIME_RTOL * 1.0001)
+    # Evenly spaced points are met within a quarter of the spacing (5 %), at most 1 %.
+    band = points_rtol(5, 0.2)
+    assert band == 0.01
+    assert times[-1] == pytest.approx(1.2 * times[0], rel=band * 1.0001)
     for p in pts[1:]:  # each point meets its target and is a full summary against the baseline
-        assert p["trip_time_s"] == pytest.approx(p["target_trip_time_s"], rel=TRIP_TIME_RTOL * 1.0001)
+        assert p["trip_time_s"] == pytest.approx(p["target_trip_time_s"], rel=band * 1.0001)
         assert p["status"] in ("optimal", "feasible") and p["time_weight_w"] > 0
         assert p["savings_pct"] == pytest.approx(p["baseline"]["savings_pct"])
         assert p["savings_pct"] == pytest.approx(
@@ -57,6 +61,8 @@ def test_given_trip_times_and_a_time_faster_than_possible(client: TestClient) ->
     pts = r.json()["points"]
     planned = [p for p in pts if p["status"] != "failed"]
     assert [round(p["target_trip_time_s"] or 0) for p in planned] == [0, 200, 230]
+    for p in planned[1:]:  # given trip times are met as any request's: within 0.2 %
+        assert p["trip_time_s"] == pytest.approx(p["target_trip_time_s"], rel=TRIP_TIME_RTOL * 1.0001)
     failed = [p for p in pts if p["status"] == "failed"]
     assert len(failed) == 1 and failed[0]["target_trip_time_s"] == 30.0
     assert "cannot be met" in failed[0]["error"]["detail"]
