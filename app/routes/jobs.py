@@ -181,7 +181,7 @@ def get_job_plot(job_id: str, store: JobStoreDep, tenant: TenantDep,
                  index: Annotated[int, Query(ge=0, le=100_000)] = 0) -> Response:
     """An SVG of the plan: speed vs distance with the limit and the baseline, battery power, SOC
     (`index` picks the plan of a batch)."""
-    from app.plot import plan_svg  # matplotlib loads only when someone asks for a plot
+    from app.plot import describe_request, plan_svg  # matplotlib loads only when someone asks for a plot
 
     row = _get(store, job_id, tenant)
     if row.status != "succeeded" and not (row.kind == "batch" and row.status == "failed" and row.items):
@@ -211,4 +211,9 @@ def get_job_plot(job_id: str, store: JobStoreDep, tenant: TenantDep,
         from app.plot import tradeoff_svg
 
         return Response(tradeoff_svg(plan), media_type="image/svg+xml")
-    return Response(plan_svg(plan), media_type="image/svg+xml")
+    request = store.request_of(job_id=row.id)
+    if row.kind == "batch" and isinstance(request, dict):
+        reqs = request.get("requests") or []
+        request = reqs[index] if index < len(reqs) else None
+    title = describe_request(request) if isinstance(request, dict) else None
+    return Response(plan_svg(plan, title), media_type="image/svg+xml")
