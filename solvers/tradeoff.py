@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from solvers.baselines import baseline as baseline_evaluation
-from solvers.errors import InfeasibleRouteError, ProblemError
+from solvers.errors import InfeasibleRouteError, PlannerError, ProblemError
 from solvers.evaluate import Evaluation
 from solvers.plan import CancelCheck, Plan, ProgressCallback, WorkEstimate
 from solvers.planners import estimate as planner_estimate
@@ -208,7 +208,8 @@ def tradeoff(
     preference is ignored (each point sets its own). ``points`` (2..100) spaced from the fastest
     plan to ``1 + max_slowdown`` (a fraction) times its trip time, or the given ``trip_times_s``
     (s; a time faster than the fastest plan is a point with its error). Raises what the fastest plan
-    raises (an invalid problem or options, a route no profile can drive)."""
+    raises (an invalid problem or options, a route no profile can drive), and
+    :class:`~solvers.errors.PlannerError` when it ends without a profile (cancelled, for one)."""
     _validate(points, trip_times_s, max_slowdown)
     t0 = time.perf_counter()
     base = baseline_evaluation(problem)
@@ -256,9 +257,8 @@ def tradeoff(
         raise fastest
     if fastest is None:
         fastest = planner_plan(fast_problem, planner, options, cancel=cancel)
-    if fastest.evaluation is None:
-        raise InfeasibleRouteError(f"the fastest {planner} plan ended {fastest.status.value}: {fastest.message}",
-                                   s_m=0.0, constraint="trip_time", needed=0.0, limit=0.0)
+    if fastest.evaluation is None:  # cancelled, or a planner's status without a profile
+        raise PlannerError(f"the fastest {planner} plan ended {fastest.status.value}: {fastest.message}")
     fastest_s = fastest.evaluation.summary.trip_time_s
     report(1.0)
     targets = found.get("targets")

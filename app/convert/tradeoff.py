@@ -14,10 +14,10 @@ from app.convert.options import options_to_si
 from app.convert.problem import Prices, prices_from_request, problem_from_request
 from app.convert.response import evaluation_summary
 from app.convert.units import J_PER_KWH
-from app.problems import ApiProblem, problem_from_exception
+from app.problems import ApiProblem, problem_from_exception, status_problem
 from app.schemas.plan import BaselineResponse, SolverResponse
 from app.schemas.tradeoff import DEFAULT_POINTS, TradeoffPoint, TradeoffRequest, TradeoffResponse
-from solvers import PlanningProblem, Preferences
+from solvers import EcoplanError, PlanningProblem, Preferences, Status
 from solvers.plan import CancelCheck, ProgressCallback, WorkEstimate
 from solvers.tradeoff import Tradeoff, estimate_tradeoff, tradeoff
 
@@ -71,8 +71,19 @@ def run_tradeoff(req: TradeoffRequest, limits: Limits = DEFAULT_LIMITS, progress
     """Plan the request's front and convert it to the response."""
     args = _args(req)
     problem = problem_from_request(req, limits)
-    tr = tradeoff(problem, req.planner, options_to_si(req.options) or None, max_slowdown=req.max_slowdown_pct / 100,
-                  progress=progress, cancel=cancel, **args)
+
+    def cancelled() -> ApiProblem:
+        return ApiProblem(status_problem(Status.CANCELLED, req.planner, "(the trade-off was cancelled)"))
+
+    try:
+        tr = tradeoff(problem, req.planner, options_to_si(req.options) or None,
+                      max_slowdown=req.max_slowdown_pct / 100, progress=progress, cancel=cancel, **args)
+    except EcoplanError:
+        if cancel is not None and cancel():
+            raise cancelled() from None
+        raise
+    if cancel is not None and cancel():  # nobody waits for a cancelled front, however far it got
+        raise cancelled()
     return tradeoff_response(tr, problem, prices_from_request(req))
 
 

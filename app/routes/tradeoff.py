@@ -13,6 +13,7 @@ from app.convert.limits import Limits
 from app.convert.tradeoff import check_tradeoff_cost
 from app.deps import JobManagerDep, SettingsDep, TenantDep
 from app.jobs import worker_limits
+from app.pool.tasks import register_planner_modules
 from app.routes.body import JSONBodyRoute
 from app.routes.jobs import job_body
 from app.schemas.common import problem_responses
@@ -27,11 +28,15 @@ _AS_JOB_DOC = ("Queue the trade-off as a job (`202`, `Location: /v1/jobs/{id}`) 
                "estimated to take longer than `sync_timeout_s` is queued anyway.")
 
 
+def _cost_s(body: TradeoffRequest, settings: Settings) -> float:
+    register_planner_modules(settings.planner_module_map)  # the deployment's planners estimate here too
+    return check_tradeoff_cost(body, max_seconds=settings.max_tradeoff_seconds, max_memory_mb=settings.max_memory_mb,
+                               limits=Limits(**worker_limits(settings))).seconds
+
+
 async def _checked(body: TradeoffRequest, settings: Settings) -> float:
-    est = await run_in_threadpool(lambda: check_tradeoff_cost(
-        body, max_seconds=settings.max_tradeoff_seconds, max_memory_mb=settings.max_memory_mb,
-        limits=Limits(**worker_limits(settings))))
-    return est.seconds
+    seconds: float = await run_in_threadpool(_cost_s, body, settings)
+    return seconds
 
 
 async def _front(body: TradeoffRequest, manager: Any, tenant: str) -> bytes:

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 
 from solvers.planners.trip_time import TRIP_TIME_RTOL
 from solvers.tradeoff import points_rtol
-from tests.app.conftest import wait_for
+from tests.app.conftest import probe_request, wait_for
 
 ROUTE: dict[str, Any] = {
     "segments": [{"length_m": 900, "speed_limit_kmh": 50}, {"length_m": 1200, "speed_limit_kmh": 80, "grade_pct": 1}],
@@ -99,3 +99,22 @@ def test_cost_is_bounded_before_work(make_client: Callable[..., TestClient]) -> 
     body = r.json()
     assert body["type"].endswith("limit-exceeded") and "ECOPLAN_MAX_TRADEOFF_SECONDS" in body["detail"]
     assert body["errors"][0]["loc"] == ["body", "points"]
+
+
+def test_any_registered_planner_through_the_registry(client: TestClient) -> None:
+    # The probe planner (tests/app/probe_planner.py) shares nothing: one registry call per point.
+    r = client.post("/v1/tradeoff", json={**probe_request(), "points": 3})
+    assert r.status_code == 200, r.text
+    front = r.json()
+    assert front["solver"]["shared_work"] is False and len(front["points"]) == 3
+    assert all(p["status"] == "feasible" for p in front["points"])
+
+
+def test_cancelling_a_tradeoff_job(client: TestClient) -> None:
+    r = client.post("/v1/tradeoff?as_job=true", json={**probe_request(sleep_s=3.0), "points": 4})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    wait_for(client, job_id, ("running",))
+    assert client.delete(f"/v1/jobs/{job_id}").status_code == 200
+    assert wait_for(client, job_id)["status"] == "cancelled"
+    assert client.get(f"/v1/jobs/{job_id}/result").status_code == 409
