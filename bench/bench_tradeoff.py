@@ -77,3 +77,22 @@ def run() -> dict[str, Any]:
                          "ratio_cpu": round(c / cs, 2), "goal_ratio": GOAL_DP_RATIO,
                          "meets_goal_cpu": c / cs <= GOAL_DP_RATIO}
     return out
+
+
+def figure(path: str = "docs/tradeoff_wltc.svg") -> None:
+    """Write the figure of docs/tradeoff.md: the analytical front of 8 points on the WLTC, as the
+    service draws it (``app.plot.tradeoff_svg`` of the ``POST /v1/tradeoff`` response)."""
+    from pathlib import Path
+
+    from app.convert.problem import Prices
+    from app.convert.response import jsonable
+    from app.convert.tradeoff import tradeoff_response
+    from app.plot import tradeoff_svg
+
+    problem = _wltc()
+    front = jsonable(tradeoff_response(tradeoff(problem, "analytical", points=8), problem, Prices()))
+    Path(path).write_bytes(tradeoff_svg(front))
+
+
+if __name__ == "__main__":
+    figure()
