@@ -55,6 +55,8 @@ DEFAULT_MAX_SLOWDOWN = 0.30
 MAX_POINTS = 100
 POINTS_RTOL_MAX = 0.01
 """The widest band of an evenly spaced point's trip time (1 %); given ``trip_times_s`` get 0.2 %."""
+SLOWER_RTOL = 1e-4
+"""A fastest plan slower than the baseline by more than this share is warned about (0.01 %)."""
 RISE_RTOL = 1e-6
 """A point's energy above the faster point's by more than this share "rises" (flagged)."""
 
@@ -284,9 +286,9 @@ def tradeoff(
         else:
             pts.append(TradeoffPoint(t, None, None, error=res))
     ordered = _flag_rises(pts, warnings)
-    if fastest_s > base.summary.trip_time_s * (1 + 1e-9):
-        warnings.append(f"the fastest {planner} plan takes {fastest_s:.1f} s, slower than the baseline's "
-                        f"{base.summary.trip_time_s:.1f} s")
+    if fastest_s > base.summary.trip_time_s * (1 + SLOWER_RTOL):
+        warnings.append(f"the fastest {planner} plan takes {fastest_s:.2f} s, slower than the baseline's "
+                        f"{base.summary.trip_time_s:.2f} s ({100 * (fastest_s / base.summary.trip_time_s - 1):+.2f} %)")
     return Tradeoff(planner, tuple(ordered), fastest_s, base, tuple(warnings), (time.perf_counter() - t0) * 1e3,
                     shared is not None)
 

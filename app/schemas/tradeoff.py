@@ -47,7 +47,8 @@ class TradeoffPoint(BaseModel):
     trip_time_s: float | None
     energy_kwh: float | None
     status: str
-    time_weight_w: float | None = Field(description="beta of the plan (W); the fastest plan's is fixed.")
+    time_weight_w: float | None = Field(description="beta of the plan (W); the fastest plan's is fixed; null when the "
+                                        "planner reports none (MPC tunes a time costate instead).")
     target_trip_time_s: float | None = Field(description="The trip time aimed at (s); null for the fastest plan.")
     fastest: bool
     rises: bool
