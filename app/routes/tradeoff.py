@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 import orjson
 from fastapi import APIRouter, Query, Response
+from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
@@ -60,8 +61,8 @@ async def create_tradeoff(
     seconds = await _checked(body, settings)
     if as_job or seconds > settings.sync_timeout_s:
         row, _ = await manager.create_job(tenant=tenant, body=body, idempotency_key=None)
-        return JSONResponse(orjson.loads(orjson.dumps(job_body(row, manager.progress(row)), default=str)),
-                            status_code=202, headers={"Location": f"/v1/jobs/{row.id}"})
+        body_ = jsonable_encoder(JobResponse.model_validate(job_body(row, manager.progress(row))))
+        return JSONResponse(body_, status_code=202, headers={"Location": f"/v1/jobs/{row.id}"})
     return Response(await _front(body, manager, tenant), media_type="application/json")
 
 

@@ -118,3 +118,15 @@ def test_cancelling_a_tradeoff_job(client: TestClient) -> None:
     assert client.delete(f"/v1/jobs/{job_id}").status_code == 200
     assert wait_for(client, job_id)["status"] == "cancelled"
     assert client.get(f"/v1/jobs/{job_id}/result").status_code == 409
+
+
+def test_the_queued_job_is_a_job_response(client: TestClient) -> None:
+    from datetime import datetime
+
+    r = client.post("/v1/tradeoff?as_job=true", json=_request(points=2))
+    assert r.status_code == 202
+    job = r.json()
+    assert job["status"] in ("queued", "running", "succeeded") and job["kind"] == "tradeoff"
+    datetime.fromisoformat(job["created_at"])
+    assert "T" in job["created_at"]  # RFC 3339, as every other job answer
+    wait_for(client, job["id"])
