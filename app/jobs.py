@@ -424,7 +424,7 @@ class JobManager:
     # --- synchronous work (plans, compare, simulate) -------------------------------------------
 
     async def run_now(self, kind: str, request_json: Any, *, tenant: str, planner: str | None,
-                      keep_as_job: bool, request: Any = None) -> bytes:
+                      keep_as_job: bool, request: Any = None, job_kind: str = "plan") -> bytes:
         """Run a task and wait up to ``sync_timeout_s``; past it, 504 pointing to the job it becomes.
 
         With ``request`` (the validated request model), it is checked first (:meth:`check_request`,
@@ -453,7 +453,7 @@ class JobManager:
                 raise ApiProblem.of("sync-timeout", f"not done within {self.settings.sync_timeout_s:g} s") from None
             try:
                 row, _ = await self.db(
-                    self.store.create, tenant=tenant, kind="plan", planner=planner, request=request_json,
+                    self.store.create, tenant=tenant, kind=job_kind, planner=planner, request=request_json,
                     request_hash=request_hash(request_json), status="running", job_id=task_id, owner=self.owner,
                     lease_s=self.settings.job_lease_s)
             except BaseException:
@@ -461,7 +461,7 @@ class JobManager:
                 self._forget(task_id)
                 raise
             self._marked.add(task_id)
-            run = _Run(task_id, "plan", planner, tasks={task_id})
+            run = _Run(task_id, job_kind, planner, tasks={task_id})
             self._start_run(run, self._settle_plan(run, wrapped))
             raise ApiProblem.of(
                 "sync-timeout",
@@ -506,7 +506,8 @@ class JobManager:
             planner = names.pop() if len(names) == 1 else None
         items = [{"index": i, "status": "queued", "error": None} for i in range(n)] if batch else None
         row, created = await self.db(
-            self.store.create, tenant=tenant, kind="batch" if batch else "plan", planner=planner, request=data,
+            self.store.create, tenant=tenant, kind="batch" if batch else getattr(type(body), "JOB_KIND", "plan"),
+            planner=planner, request=data,
             request_hash=digest, idempotency_key=idempotency_key, items=items, owner=self.owner,
             lease_s=self.settings.job_lease_s)
         if not created:
@@ -551,7 +552,8 @@ class JobManager:
             self._start_run(run, self._run_batch(run, request["requests"], done, costs or []))
         else:
             run = _Run(job_id, kind, planner, tasks={job_id})
-            fut = self._submit("plan", request, job_id, force=True, encode=True, cost=costs[0] if costs else None)
+            fut = self._submit(kind, request, job_id, force=True, encode=True,  # plan or tradeoff
+                               cost=costs[0] if costs else None)
             self._start_run(run, self._settle_plan(run, asyncio.wrap_future(fut)))
 
     def _stop_run(self, run: _Run) -> None:

@@ -152,6 +152,11 @@ class Settings(BaseSettings):
         description="Most estimated seconds the requests of one batch job may take together; more is refused "
         "before anything is queued (422 `limit-exceeded`).",
     )
+    max_tradeoff_seconds: float = Field(
+        600.0, gt=0, le=86_400,
+        description="Longest a trade-off (`POST /v1/tradeoff`) may be estimated to take (s): the planner's estimate "
+        "for each point; more is refused before it starts (422 `limit-exceeded`).",
+    )
     max_header_bytes: int = Field(
         65_536, ge=4096, le=16_777_216,
         description="Largest request line plus headers (bytes); more gets 431 and the connection is closed.",

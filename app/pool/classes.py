@@ -1,10 +1,11 @@
 """Cost classes: each task is ``fast`` or ``slow`` by its estimated cost, before it is queued.
 
 A plan is classed by its planner's own estimate (``estimate(problem, options).seconds``, the
-figure the operator limits are checked against), a comparison by the sum of its planners'
-estimates, a simulation (one evaluation of a cycle or trace) is always fast. ``fast`` means at
-most ``fast_max_s`` (``ECOPLAN_FAST_MAX_S``). Both pools keep ``fast_workers`` workers for the fast
-class (``ECOPLAN_FAST_WORKERS``), so an analytical plan never waits behind a DP or MPC run.
+figure the operator limits are checked against), a trade-off by one plan per point, a comparison
+by the sum of its planners' estimates, a simulation (one evaluation of a cycle or trace) is always
+fast. ``fast`` means at most ``fast_max_s`` (``ECOPLAN_FAST_MAX_S``). Both pools keep
+``fast_workers`` workers for the fast class (``ECOPLAN_FAST_WORKERS``), so an analytical plan
+never waits behind a DP or MPC run.
 
 A request that cannot be converted is fast: its worker fails it at the same point, at once. A
 planner module without an estimate (``details["unestimated"]``) is slow: its cost is unknown.
@@ -59,6 +60,7 @@ def _estimate(kind: str, payload: Mapping[str, Any]) -> float | None:
     from app.convert import Limits, options_to_si, problem_from_request
     from app.pool.tasks import register_planner_modules
     from app.schemas.plan import CompareRequest, PlanRequest
+    from app.schemas.tradeoff import DEFAULT_POINTS, TradeoffRequest
     from solvers.planners import get_planner
 
     req: PlanRequest | CompareRequest
@@ -67,6 +69,11 @@ def _estimate(kind: str, payload: Mapping[str, Any]) -> float | None:
         if kind == "plan":
             req = PlanRequest.model_validate(payload["request"])
             runs = [(req.planner, req.options)]
+        elif kind == "tradeoff":  # a plan per point (each point costs about one plan)
+            treq = TradeoffRequest.model_validate(payload["request"])
+            req = treq
+            n = len(treq.trip_times_s) if treq.trip_times_s else (treq.points or DEFAULT_POINTS)
+            runs = [(treq.planner, treq.options)] * n
         elif kind == "compare":
             req = CompareRequest.model_validate(payload["request"])
             runs = [(name, req.options_by_planner.get(name, req.options)) for name in req.planners]

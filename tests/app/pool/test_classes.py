@@ -44,7 +44,7 @@ def test_compare_is_classed_by_the_sum_of_its_planners() -> None:
         "compare", compare("analytical"))
 
 
-def test_invalid_requests_are_fast_and_planners_without_estimate_slow() -> None:
+def test_invalid_requests_are_fast_and_planners_without_estimate_slow(registry: None) -> None:
     bad = _payload({"vehicle": "compact-ev", "route": {"cycle": "no-such-cycle"}, "planner": "dp"})
     assert estimated_seconds("plan", bad) == 0.0 and cost_class("plan", bad, 0.25) == FAST
     modules = {"plain": "tests.app.pool.plain_planner", "probe": PROBE.split("=", 1)[1]}

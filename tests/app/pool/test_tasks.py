@@ -3,29 +3,14 @@ responses encoded as before, option typos answered at the option."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import orjson
 import pytest
 
-from app.pool import tasks
 from app.pool.tasks import encode, register_planner_modules, run_task, run_task_safely
 from app.schemas.plan import PlanResponse
 from solvers.planners import REGISTRY, get_planner
 from tests.app import probe_planner
 from tests.app.conftest import probe_request
-
-
-@pytest.fixture()
-def registry() -> Iterator[None]:
-    saved, seen, failed = dict(REGISTRY), dict(tasks._REGISTERED), dict(tasks._FAILED)
-    yield
-    REGISTRY.clear()
-    REGISTRY.update(saved)
-    tasks._REGISTERED.clear()
-    tasks._REGISTERED.update(seen)
-    tasks._FAILED.clear()
-    tasks._FAILED.update(failed)
 
 
 def test_extra_planners_join_the_one_registry(registry: None) -> None:
