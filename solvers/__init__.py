@@ -18,6 +18,7 @@ from solvers.plan import Plan, SolverStats
 from solvers.planners import available_planners, get_planner, plan
 from solvers.problem import PlanningProblem, Preferences
 from solvers.route import Route, RouteGrid, Segment, Stop, SubTrip
+from solvers.signals import Signal
 from solvers.status import Status
 from solvers.vehicle import (
     Battery,
@@ -56,6 +57,7 @@ __all__ = [
     "Route",
     "RouteGrid",
     "Segment",
+    "Signal",
     "SolverStats",
     "Status",
     "Stop",

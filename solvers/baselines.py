@@ -3,7 +3,9 @@
 - A route built from a reference cycle: the cycle itself, driven as recorded.
 - A route given as segments: the heuristic driver of Hamednia et al., eq. (19)-(20): cruise at
   the limit (or ``(1 - tau)`` times it), accelerate as hard as comfort and the powertrain allow,
-  brake at the comfortable deceleration, stand at every stop for its dwell.
+  brake at the comfortable deceleration, stand at every stop for its dwell. At a traffic signal it
+  drives through when it would cross on green (the window shrunk by ``signal_margin_s``), else it
+  brakes comfortably to the stop line, waits, and starts at green.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from solvers._feasibility import decel_infeasible
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import Evaluation, evaluate, evaluate_trace
 from solvers.problem import PlanningProblem
+from solvers.signals import signal_passages
 from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain
 
 __all__ = ["baseline", "cycle_baseline", "heuristic_baseline", "heuristic_profile"]
@@ -120,10 +123,12 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
     cap[grid.stop_nodes] = 0.0
     rl = veh.road_load
     road = np.array([rl.f0_n, rl.f1_n_per_mps, rl.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg])
-    v_fwd, v, k_fail, f_res, f_max = _passes(
-        problem.v0, cap, ds, grid.sin_grade, grid.cos_grade, road, pref.max_accel_mps2, pref.max_decel_mps2,
-        _envelope_params(problem, float(np.max(cap))),
-    )
+    env_p = _envelope_params(problem, float(np.max(cap)))
+    args = (ds, grid.sin_grade, grid.cos_grade, road, pref.max_accel_mps2, pref.max_decel_mps2, env_p)
+    v_fwd, v, k_fail, f_res, f_max = _passes(problem.v0, cap, *args)
+    if route.signals and k_fail < 0:
+        v_fwd, v, k_fail, f_res, f_max = _stop_at_red(problem, grid.s_m, grid.signal_nodes, grid.dwell_s, cap, args,
+                                                      (v_fwd, v, k_fail, f_res, f_max))
     if k_fail >= 0:
         raise InfeasibleRouteError(
             f"the motors cannot climb the grade at s_m={s[k_fail]:.1f}: the road needs {f_res:.0f} N at "
@@ -159,8 +164,44 @@ def heuristic_profile(problem: PlanningProblem, ds_m: float | None = None) -> tu
     return s, v
 
 
+_PassesResult = tuple[FloatArray, FloatArray, int, float, float]
+
+
+def _stop_at_red(
+    problem: PlanningProblem, s: FloatArray, signal_nodes: npt.NDArray[np.int64], dwell: FloatArray,
+    cap: FloatArray, args: tuple[object, ...], first: _PassesResult,
+) -> _PassesResult:
+    """The passes with a stop at every signal the driver would cross on red: signals in route order,
+    the first red crossing becomes a stop (its braking and restart change every later arrival), then
+    the passes again, until every signal is crossed on green (with the margin) or stopped at."""
+    margin = problem.preferences.signal_margin_s
+    signals = problem.route.signals
+    out = first
+    stop_cap = cap.copy()
+    for _ in range(len(signals)):
+        passages, _ = signal_passages(signals, s, out[1], dwell, margin, 1e-9)
+        red = next((i for i, p in enumerate(passages)
+                    if not p.stopped and not signals[i].is_green(p.arrival_s, margin)), None)
+        if red is None:
+            break
+        stop_cap[signal_nodes[red]] = 0.0
+        out = _passes(problem.v0, stop_cap, *args)  # type: ignore[arg-type]
+        if out[2] >= 0:
+            return out
+    passages, _ = signal_passages(signals, s, out[1], dwell, margin, 1e-9)
+    for sig, p in zip(signals, passages, strict=True):
+        if p.stopped and math.isinf(p.next_green_s):
+            raise InfeasibleRouteError(
+                f"the signal at s_m={sig.s_m:.1f} has no green window (shrunk by signal_margin_s={margin:g} s) after "
+                f"the heuristic driver arrives at t={p.arrival_s:.1f} s (its last green ends at "
+                f"{sig.last_green_end_s(margin):.1f} s): no plan of this driver crosses it on green",
+                s_m=sig.s_m, constraint="signal", needed=p.arrival_s, limit=sig.last_green_end_s(margin),
+            )
+    return out
+
+
 def heuristic_baseline(problem: PlanningProblem, ds_m: float | None = None) -> Evaluation:
-    """The heuristic driver evaluated on the route."""
+    """The heuristic driver evaluated on the route (waits at red signals included)."""
     s, v = heuristic_profile(problem, ds_m)
     return evaluate(
         problem.vehicle,
@@ -169,6 +210,7 @@ def heuristic_baseline(problem: PlanningProblem, ds_m: float | None = None) -> E
         v,
         initial_speed_mps=problem.v0,
         final_speed_mps=problem.vf,
+        signal_margin_s=problem.preferences.signal_margin_s,
     )
 
 

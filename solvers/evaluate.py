@@ -20,6 +20,7 @@ doors run a fused compiled pass (Numba) that mirrors ``interval_response`` opera
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ import numpy.typing as npt
 
 from solvers.errors import ProblemError, TraceMissError
 from solvers.route import Route
+from solvers.signals import SignalPassage, signal_passages
 from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, PolynomialLoss, QuadraticLoss, Vehicle
 
 __all__ = [
@@ -449,7 +451,9 @@ class Evaluation:
     entry than interval arrays (``intervals``). At a stop with dwell the node appears twice (arrival
     and departure), so a distance profile reads like a time trace. For output on nodes, interval
     quantities are held from their start node (:meth:`node_values`). ``speed_limit_mps`` and
-    ``grade_rad`` are the route's at each node (the lower limit at a segment boundary).
+    ``grade_rad`` are the route's at each node (the lower limit at a segment boundary). ``signals``:
+    how the profile passes each traffic signal of the route (a wait at a red is a standing interval,
+    like a stop's dwell).
     """
 
     s_m: FloatArray
@@ -464,6 +468,7 @@ class Evaluation:
     summary: Summary
     violations: tuple[Violation, ...] = ()
     warnings: tuple[str, ...] = field(default=())
+    signals: tuple[SignalPassage, ...] = ()
 
     @property
     def trace_misses(self) -> tuple[Violation, ...]:
@@ -733,6 +738,7 @@ def evaluate(
     max_decel_mps2: float | None = None,
     max_jerk_mps3: float | None = None,
     trace_miss_policy: TraceMissPolicy = "flag",
+    signal_margin_s: float = 0.0,
 ) -> Evaluation:
     """Evaluate a distance profile: speeds ``speed_mps`` (m/s) at positions ``s_m`` (m) on ``route``.
 
@@ -741,6 +747,11 @@ def evaluate(
     profile is checked against the route's limits, the boundary speeds (the route's, or the
     ones given), the stops, the given comfort limits and the torque envelope; what fails is in
     ``violations``.
+
+    Traffic signals (``route.signals``): a profile standing still at a signal's stop line (a node)
+    waits there until the next green window shrunk by ``signal_margin_s`` (s); a crossing outside
+    every green window (no margin) is a ``signal`` violation (value: the crossing time, limit: the
+    next green start, s). ``Evaluation.signals`` has each passage.
     """
     _check_policy(trace_miss_policy)
     s = np.asarray(s_m, dtype=float)
@@ -794,7 +805,16 @@ def evaluate(
 
     # A flat road (every standard cycle) has sin 0 and cos 1 everywhere (Route.mean_sin_cos).
     sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:]) if route.grade_rad.any() else (None, None)
-    # Insert the standing intervals at stops with dwell (node k repeated).
+    passages: list[SignalPassage] = []
+    if route.signals:
+        dwell_at = np.zeros(s.size)
+        for k, d in stop_idx:
+            dwell_at[k] += d
+        passages, waits = signal_passages(route.signals, s, v, dwell_at, signal_margin_s, SPEED_TOL_MPS)
+        stop_idx = stop_idx + waits
+        extra += [Violation("signal", p.s_m, p.s_m, p.departure_s, 1, p.departure_s, p.next_green_s, "s")
+                  for p in passages if not p.green]
+    # Insert the standing intervals at stops with dwell and signal waits (node k repeated).
     ins = sorted((k, d) for k, d in stop_idx if d > 0)
     pos = np.array([k for k, _ in ins], dtype=np.int64)
     dwell = np.array([d for _, d in ins], dtype=float)
@@ -813,8 +833,9 @@ def evaluate(
         np.ascontiguousarray(limits, dtype=float), limit_at_break, np.ascontiguousarray(route.grade_rad, dtype=float),
         limit_nodes, grade_nodes,
     )
-    return _assemble(vehicle, r, nodes, s_nodes, v_nodes, limit_nodes, grade_nodes, extra, trace_miss_policy,
-                     max_accel_mps2, max_decel_mps2, max_jerk_mps3, route.warnings)
+    out = _assemble(vehicle, r, nodes, s_nodes, v_nodes, limit_nodes, grade_nodes, extra, trace_miss_policy,
+                    max_accel_mps2, max_decel_mps2, max_jerk_mps3, route.warnings)
+    return dataclasses.replace(out, signals=tuple(passages)) if passages else out
 
 
 def evaluate_trace(

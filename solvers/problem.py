@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from solvers.errors import ProblemError
 from solvers.route import Route
+from solvers.signals import check_margin
 from solvers.vehicle import Vehicle
 
 __all__ = ["PlanningProblem", "Preferences"]
@@ -24,7 +25,8 @@ class Preferences:
     Trip time is set by at most one of ``time_weight_w`` (beta: J of energy worth one second),
     ``target_trip_time_s`` (beta tuned to meet it within 0.2 %) or ``max_trip_time_s``.
     ``speed_reduction`` (tau): cruise at ``(1 - tau)`` times the limit. Comfort limits in m/s^2 and
-    m/s^3. (Prices are not the planners' business: the service prices energy in its report.)
+    m/s^3. ``signal_margin_s``: a plan crosses a traffic signal only inside a green window shrunk by
+    this (s) at both ends. (Prices are not the planners' business: the service prices energy in its report.)
     """
 
     time_weight_w: float | None = None
@@ -35,6 +37,7 @@ class Preferences:
     max_decel_mps2: float = 2.5
     max_jerk_mps3: float | None = None
     jerk_weight: float = 0.0
+    signal_margin_s: float = 1.0
 
     def __post_init__(self) -> None:
         set_ = [n for n in ("time_weight_w", "target_trip_time_s", "max_trip_time_s") if getattr(self, n) is not None]
@@ -57,6 +60,10 @@ class Preferences:
         _opt_positive(self.max_jerk_mps3, "max_jerk_mps3", "m/s^3")
         if not (math.isfinite(self.jerk_weight) and self.jerk_weight >= 0):
             raise ProblemError(f"must be >= 0; got {self.jerk_weight!r}", ("preferences", "jerk_weight"))
+        if not (math.isfinite(self.signal_margin_s) and 0 <= self.signal_margin_s <= 60):
+            raise ProblemError(
+                f"must be in [0, 60] s; got {self.signal_margin_s!r}", ("preferences", "signal_margin_s")
+            )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -89,6 +96,7 @@ class PlanningProblem:
                 )
         object.__setattr__(self, "initial_speed_mps", float(v0))
         object.__setattr__(self, "final_speed_mps", float(vf))
+        check_margin(self.route.signals, self.preferences.signal_margin_s)
         if (self.reference_time_s is None) != (self.reference_speed_mps is None):
             raise ProblemError("give both reference_time_s and reference_speed_mps, or neither", ("route",))
 

@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import ProblemError
+from solvers.signals import Signal, check_signals
 
 __all__ = [
     "MAX_GRADE_RAD",
@@ -26,6 +27,7 @@ __all__ = [
     "Route",
     "RouteGrid",
     "Segment",
+    "Signal",
     "Stop",
     "SubTrip",
 ]
@@ -93,7 +95,8 @@ class RouteGrid:
     ``cos`` of the grade (exact for piecewise-constant grade), the speed limit, curvature and
     half-width (NaN where none). Node arrays (length N+1): ``max_speed_mps`` (the lower of the
     adjacent limits, 0 at stops, the boundary speeds at both ends when they are fixed), and
-    ``dwell_s`` (standing time at that node, 0 where there is no stop).
+    ``dwell_s`` (standing time at that node, 0 where there is no stop). ``signal_nodes``: the node of
+    each traffic signal (the route's order).
     """
 
     s_m: FloatArray
@@ -106,6 +109,7 @@ class RouteGrid:
     dwell_s: FloatArray
     stop_nodes: npt.NDArray[np.int64]
     segment_index: npt.NDArray[np.int64]
+    signal_nodes: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def ds_m(self) -> FloatArray:
@@ -125,7 +129,8 @@ class Route:
     ``breaks_m`` (K+1 values, from 0 to the length) bound K segments with the per-segment arrays.
     Build with :meth:`from_segments`, :meth:`from_elevation` or ``solvers.cycles.route_from_cycle``.
     ``max_lateral_accel_mps2`` caps each segment's limit at ``sqrt(a_y,max / |kappa|)`` (Rocha et
-    al., eq. 10).
+    al., eq. 10). ``signals`` (:class:`~solvers.signals.Signal`, sorted by position) are nodes of
+    every grid; a plan crosses each only on green.
     """
 
     breaks_m: FloatArray
@@ -139,6 +144,7 @@ class Route:
     max_lateral_accel_mps2: float | None = None
     name: str = "route"
     warnings: tuple[str, ...] = ()
+    signals: tuple[Signal, ...] = ()
     _elevation_m: FloatArray = field(init=False, repr=False)
     _horizontal_m: FloatArray = field(init=False, repr=False)
     _subtrips: tuple[SubTrip, ...] | None = field(init=False, repr=False, default=None)
@@ -215,6 +221,7 @@ class Route:
             raise ProblemError("a stop at the route end needs final_speed_mps = 0", ("final_speed_mps",))
         clamped = tuple(Stop(min(max(st.s_m, 0.0), length), st.dwell_s) for st in stops)
         object.__setattr__(self, "stops", clamped)
+        object.__setattr__(self, "signals", check_signals(tuple(self.signals), length, [st.s_m for st in clamped]))
         elevation = np.concatenate([[0.0], np.cumsum(np.diff(b) * np.sin(self.grade_rad))])
         object.__setattr__(self, "_elevation_m", elevation)
         horizontal = np.concatenate([[0.0], np.cumsum(np.diff(b) * np.cos(self.grade_rad))])
@@ -233,6 +240,7 @@ class Route:
         max_lateral_accel_mps2: float | None = None,
         name: str = "route",
         warnings: Sequence[str] = (),
+        signals: Sequence[Signal] = (),
     ) -> Route:
         """A route from consecutive segments (see :class:`Segment`); ``warnings`` travel with it to every
         evaluation on it."""
@@ -254,6 +262,7 @@ class Route:
             max_lateral_accel_mps2=max_lateral_accel_mps2,
             name=name,
             warnings=tuple(warnings),
+            signals=tuple(signals),
         )
 
     @classmethod
@@ -363,11 +372,12 @@ class Route:
     def discretise(self, ds_m: float) -> RouteGrid:
         """Lay a grid of step at most ``ds_m`` (m) on the route.
 
-        Every segment boundary and stop is a node; each piece between them is split evenly.
+        Every segment boundary, stop and signal is a node; each piece between them is split evenly.
         """
         if not (math.isfinite(ds_m) and ds_m > 0):
             raise ProblemError(f"must be > 0 m; got {ds_m!r}", ("ds_m",))
-        fixed = np.unique(np.concatenate([self.breaks_m, [st.s_m for st in self.stops]]))
+        fixed = np.unique(np.concatenate([self.breaks_m, [st.s_m for st in self.stops],
+                                          [sg.s_m for sg in self.signals]]))
         # Merge points closer than the tolerance (a stop right at a boundary).
         keep = np.concatenate([[True], np.diff(fixed) > _POS_TOL_M])
         fixed = fixed[keep]
@@ -411,6 +421,7 @@ class Route:
             dwell_s=dwell,
             stop_nodes=stop_nodes,
             segment_index=seg,
+            signal_nodes=np.asarray(np.searchsorted(s, [sg.s_m - _POS_TOL_M for sg in self.signals]), dtype=np.int64),
         )
 
     def speed_limit_at(self, s_m: FloatArray | float) -> FloatArray:

@@ -30,6 +30,7 @@ from solvers import (
     route_from_cycle,
 )
 from solvers.centerline import route_from_centreline
+from solvers.signals import Signal
 
 __all__ = ["SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "route_from_spec", "unit_slip_warnings"]
 
@@ -159,6 +160,8 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
         else:
             route = {"segments": _segments_route, "points": _points_route, "centerline": _centerline_route,
                      "geojson": _geojson}[spec.kind](spec, stops, limits)
+        if spec.signals:
+            route = dataclasses.replace(route, signals=_signals(spec))
     except ProblemError as err:
         raise _under_route(err) from None
     if route.length_m > limits.max_route_length_m:
@@ -166,6 +169,23 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
             f"the route is {route.length_m:.0f} m long; the limit is {limits.max_route_length_m:.0f} m", ("route",)
         )
     return route, cycle
+
+
+def _signals(spec: RouteSpec) -> tuple[Signal, ...]:
+    """The route's signals in SI (already seconds and metres); the fixed-time fields and the windows
+    are checked against each other by :class:`~solvers.route.Route`."""
+    out = []
+    for i, sg in enumerate(spec.signals):
+        if sg.green_windows_s is not None and (sg.cycle_s, sg.green_s, sg.offset_s) != (None, None, None):
+            raise ProblemError("give either cycle_s/green_s/offset_s (fixed time) or green_windows_s (a forecast), "
+                               "not both", ("signals", i))
+        if sg.green_windows_s is None and (sg.cycle_s is None or sg.green_s is None):
+            missing = "cycle_s" if sg.cycle_s is None else "green_s"
+            raise ProblemError("a fixed-time signal needs cycle_s and green_s; a forecast needs green_windows_s",
+                               ("signals", i, missing))
+        windows = None if sg.green_windows_s is None else tuple((float(a), float(b)) for a, b in sg.green_windows_s)
+        out.append(Signal(sg.s_m, sg.cycle_s, sg.green_s, sg.offset_s or 0.0, windows))
+    return tuple(out)
 
 
 def _under_route(err: ProblemError) -> ProblemError:

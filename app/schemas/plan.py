@@ -33,6 +33,8 @@ class PreferencesSpec(StrictModel):
     max_jerk_mps3: float | None = Field(None, ge=0.01, le=100, description="Jerk limit (m/s^3).")
     jerk_weight: float = Field(0.0, ge=0, le=1e9, description="Weight of the squared jerk in the cost (J s^5/m^2).")
     energy_price_per_kwh: float = Field(0.18, ge=0, le=10_000, description="Price of 1 kWh in the report's currency.")
+    signal_margin_s: float = Field(1.0, ge=0, le=60, description="A plan crosses a traffic signal only inside a "
+                                   "green window shrunk by this at both ends (s).")
 
 
 _PLAN_EXAMPLE: dict[str, Any] = {

@@ -48,6 +48,31 @@ class StopSpec(StrictModel):
     dwell_s: float = Field(0.0, ge=0, le=MAX_DURATION_S, description="Standing time (s).", examples=[20.0])
 
 
+MAX_SIGNALS = 1000  # solvers.signals.MAX_SIGNALS
+MAX_WINDOWS = 10_000  # solvers.signals.MAX_WINDOWS
+SignalTime = Annotated[float, Field(ge=-MAX_DURATION_S, le=MAX_DURATION_S)]
+
+
+class SignalSpec(StrictModel):
+    """A traffic signal: a fixed-time plan (``cycle_s``, ``green_s``, ``offset_s``: green while
+    ``(t - offset_s) mod cycle_s < green_s``, ``t`` in s after departure) or a signal phase and timing
+    forecast (``green_windows_s``: ``[start, end]`` pairs in s after departure, in time order,
+    disjoint; red outside them)."""
+
+    s_m: float = Field(ge=0, le=MAX_DISTANCE_M, description="Position of the stop line from the start (m), inside "
+                       "the route.", examples=[850.0])
+    cycle_s: float | None = Field(None, gt=0, le=86_400, description="Fixed time: cycle length (s).", examples=[90.0])
+    green_s: float | None = Field(None, gt=0, le=86_400, description="Fixed time: green per cycle (s), shorter than "
+                                  "the cycle.", examples=[40.0])
+    offset_s: float | None = Field(None, ge=-86_400, le=86_400, description="Fixed time: start of a green (s after "
+                                   "departure); default 0.", examples=[12.0])
+    green_windows_s: list[tuple[SignalTime, SignalTime]] | None = Field(
+        None, min_length=1, max_length=MAX_WINDOWS,
+        description="Forecast: green windows [start, end] (s after departure), in time order and disjoint.",
+        examples=[[[0, 20], [75, 120]]],
+    )
+
+
 class TraceSpec(StrictModel):
     """A recorded trip or custom cycle: speed against time."""
 
@@ -153,6 +178,11 @@ class RouteSpec(StrictModel):
     geojson: GeoJSONSpec | None = None
     centerline: CenterlineSpec | None = None
     stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
+    signals: list[SignalSpec] = Field(
+        default_factory=list, max_length=MAX_SIGNALS,
+        description="Traffic signals: a plan crosses each only on green (preferences.signal_margin_s inside each "
+        "window's edges) and may stop at its line and wait.",
+    )
     speed_limit_steps_kmh: list[SpeedKmh] | None = Field(
         None, max_length=100,
         description="Cycle or trace -> limits mapping (km/h); default [0, 35, 50, 70, 100, 130].",

@@ -12,6 +12,7 @@ from solvers.planners.analytical.tuning import RETUNE_ROUNDS
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
 from solvers.route import SubTrip
+from solvers.signals import refuse_signals
 
 __all__ = ["estimate"]
 
@@ -84,6 +85,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     baseline (``tracemalloc`` peak of ``plan``: ~0.5 MB + 190 B per node of both).
     """
     opts = parse_options(AnalyticalOptions, options)
+    refuse_signals(problem.route.signals, "analytical")
     route, pref = problem.route, problem.preferences
     subs = route.subtrips()
     n_sub = len(subs)

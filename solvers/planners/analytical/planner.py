@@ -19,6 +19,7 @@ from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
 from solvers.planners.trip_time import trip_time_goal
 from solvers.problem import PlanningProblem
+from solvers.signals import refuse_signals
 from solvers.status import Status
 
 __all__ = ["NAME", "OPTIMALITY", "plan"]
@@ -47,6 +48,7 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
+    refuse_signals(problem.route.signals, "analytical")
     t_start = time.perf_counter()
     base = baseline(problem)
     if progress:

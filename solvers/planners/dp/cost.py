@@ -50,6 +50,7 @@ from solvers.planners.dp import kernel
 from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
+from solvers.planners.dp.timed import timed_estimate
 from solvers.planners.dp.tuning import ladder_factors
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
@@ -337,6 +338,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
     """Memory (bytes), work, seconds and nodes of ``plan(problem, options)``, from the inputs alone
     (see the module docstring for the formulas); validates ``options`` as ``plan`` does."""
     opts = parse_options(DPOptions, options)
+    if problem.route.signals:  # the time-expanded pass (docs/signals.md)
+        return _signals_estimate(problem, opts)
     geo = _geometry(problem, opts.ds_m)
     chunked = kernel.chunked(problem.vehicle)
     req = _request(problem, geo, opts, opts.dv_mps, chunked)
@@ -371,3 +374,10 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
     nodes = fine.stages + 1 + sum(st.dwell_s > 0 for st in problem.route.stops)
     return WorkEstimate(memory_bytes=int(memory), work=float(req.work), seconds=req.seconds(problem), nodes=nodes,
                         details=details)
+
+
+def _signals_estimate(problem: PlanningProblem, opts: DPOptions) -> WorkEstimate:
+    """:func:`~solvers.planners.dp.timed.timed_estimate` as a :class:`WorkEstimate`."""
+    d = timed_estimate(problem, opts.signal_ds_m, opts.signal_dv_mps, opts.time_step_s)
+    return WorkEstimate(memory_bytes=int(d["memory_bytes"]), work=d["transitions"] + d["table_entries"],
+                        seconds=d["seconds"], nodes=int(d["nodes"]), details={**d, "passes": 1.0})

@@ -57,3 +57,20 @@ class DPOptions:
         "Estimate the grid's error: one more backward pass at the plan's time weight on a speed grid of "
         "2 dv_mps (about a quarter of a pass; solver.grid_error_estimate_j); false skips it.",
     )
+    time_step_s: float = option(
+        1.0,
+        "Routes with traffic signals: the time bin of the time-expanded state (each bin keeps the cheapest path "
+        "into it with its exact time; window checks use the exact time).",
+        unit="s", ge=0.01, le=60.0,
+    )
+    signal_ds_m: float = option(
+        10.0,
+        "Routes with traffic signals: the distance step (time in the state multiplies the work; ds_m applies to "
+        "routes without signals).",
+        unit="m", ge=0.5, le=1000.0,
+    )
+    signal_dv_mps: float = option(
+        0.25,
+        "Routes with traffic signals: the speed grid step (dv_mps applies to routes without signals).",
+        unit="m/s", ge=0.01, le=5.0,
+    )

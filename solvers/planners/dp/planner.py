@@ -26,6 +26,7 @@ from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import GridError
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
 from solvers.planners.dp.solve import CancelledError, Solution, Stages, backward, build_stages, stages_bytes
+from solvers.planners.dp.timed import timed_bytes, timed_solve
 from solvers.planners.dp.tuning import WeightTuner
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
@@ -117,6 +118,8 @@ def plan(
     opts = parse_options(DPOptions, options)
     run = _Run(problem, opts, progress, cancel)
     try:
+        if problem.route.signals:
+            return _plan_signals(run)
         return _plan_refining(run)
     except CancelledError:
         return stopped(NAME, Status.CANCELLED, run.stats(), baseline=run.base,
@@ -206,6 +209,53 @@ def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> 
     run.tables_s += time.perf_counter() - t0
     run.peak_bytes = max(run.peak_bytes, st.memory_bytes)
     return st
+
+
+def _plan_signals(run: _Run) -> Plan:
+    """A route with traffic signals: the time-expanded pass (:mod:`~solvers.planners.dp.timed`) on
+    the signal grid (``signal_ds_m``, ``signal_dv_mps``, ``time_step_s``); the trip-time goal is read
+    off its last node, so no time weight is tuned and no grid-error pass runs."""
+    problem, opts, pref = run.problem, run.opts, run.problem.preferences
+    t0 = time.perf_counter()
+    layout = lay_out(problem, opts.signal_ds_m, opts.signal_dv_mps)
+    bands = key_bands(layout, pref.max_accel_mps2, pref.max_decel_mps2)
+    st = build_stages(problem, layout, bands, opts.accel_weight)
+    run.tables_s += time.perf_counter() - t0
+    base = run.baseline()
+    goal = trip_time_goal(problem, base)
+    run.check_cancel()
+    t1 = time.perf_counter()
+    sol = timed_solve(problem, st, goal, base.summary.trip_time_s, opts.time_step_s)
+    run.passes += 1
+    run.passes_fine += 1
+    run.backward_s += time.perf_counter() - t1
+    run.fine_backward_s += time.perf_counter() - t1
+    nodes = layout.grid.s_m.size + base.s_m.size
+    run.peak_bytes = max(run.peak_bytes, st.memory_bytes + timed_bytes(sol.cells, layout)
+                         + kernel.EVALUATION_BYTES_PER_NODE * nodes)
+    if run.progress is not None:
+        run.progress(1.0)
+    evaluation = evaluate(
+        problem.vehicle, problem.route, layout.grid.s_m, sol.speed_mps,
+        initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+        max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2,
+        signal_margin_s=pref.signal_margin_s,
+    )
+    run.extras.update({
+        "grid": {"ds_m": layout.ds_m, "dv_mps": layout.dv_mps, "time_step_s": opts.time_step_s,
+                 "stages": layout.stages, "speeds": int(layout.speeds.size)},
+        "time_expanded": True, "cells": sol.cells, "labels": sol.labels, "transitions": sol.transitions,
+        "time_weight_w": goal.time_weight_w, "objective_j": sol.energy_j, "backend": "numba",
+        "optimality": (f"Least energy of the evaluation model over the profiles whose speed at every node "
+                       f"(ds_m={layout.ds_m:g}) is on the speed grid (dv_mps={layout.dv_mps:g}) and that cross every "
+                       f"signal inside a green window shrunk by signal_margin_s={pref.signal_margin_s:g} s (or stop "
+                       f"at its line and wait), for the trip-time goal; up to the time bins' dominance "
+                       f"(time_step_s={opts.time_step_s:g})."),
+    })
+    detail = (f"optimal on its grid (ds_m={layout.ds_m:g}, dv_mps={layout.dv_mps:g}, time bins of "
+              f"{opts.time_step_s:g} s) through {len(problem.route.signals)} signals")
+    return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL, goal=goal,
+                  warnings=_jerk_warning(problem), detail=detail)
 
 
 def _solve_for_goal(run: _Run, tuner: WeightTuner, goal: TripTimeGoal) -> tuple[float, Solution, str | None]:

@@ -23,6 +23,7 @@ from solvers.planners.mpc.long_horizon import LongHorizonOptions
 from solvers.planners.mpc.path_following import PathFollowingOptions
 from solvers.planners.options import option, parse_options
 from solvers.problem import PlanningProblem
+from solvers.signals import refuse_signals
 
 __all__ = [
     "DEFAULT_MODE",
@@ -81,6 +82,7 @@ def plan(
     """Plan with the MPC mode named in ``options["mode"]`` (default ``long_horizon``); an unknown
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
+    refuse_signals(problem.route.signals, f"mpc ({mode})")
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -99,6 +101,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     """What the plan would cost (:class:`~solvers.plan.WorkEstimate`), by the mode's own estimate;
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
+    refuse_signals(problem.route.signals, f"mpc ({mode})")
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 
