@@ -129,7 +129,7 @@ class Route:
     ``breaks_m`` (K+1 values, from 0 to the length) bound K segments with the per-segment arrays.
     Build with :meth:`from_segments`, :meth:`from_elevation` or ``solvers.cycles.route_from_cycle``.
     ``max_lateral_accel_mps2`` caps each segment's limit at ``sqrt(a_y,max / |kappa|)`` (Rocha et
-    al., eq. 10). ``signals`` (:class:`~solvers.signals.Signal`, sorted by position) are nodes of
+    al., eq. 10). ``signals`` (:class:`~solvers.signals.Signal`, in route order) are nodes of
     every grid; a plan crosses each only on green.
     """
 

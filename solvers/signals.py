@@ -13,7 +13,6 @@ SI throughout (m, s). :func:`check_signals` validates a route's signals (locatio
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -99,8 +98,8 @@ def _finite(x: object) -> bool:
 
 
 def check_signals(signals: Sequence[Signal], length_m: float, stop_s_m: Sequence[float] = ()) -> tuple[Signal, ...]:
-    """The route's signals validated and sorted by position; a :class:`ProblemError` located at
-    ``signals[i].<field>`` otherwise (``i`` as given)."""
+    """The route's signals validated (in route order, increasing ``s_m``); a :class:`ProblemError`
+    located at ``signals[i].<field>`` otherwise."""
     if len(signals) > MAX_SIGNALS:
         raise ProblemError(f"at most {MAX_SIGNALS} signals; got {len(signals)}", ("signals",))
     for i, sig in enumerate(signals):
@@ -123,11 +122,15 @@ def check_signals(signals: Sequence[Signal], length_m: float, stop_s_m: Sequence
             _check_fixed(sig, loc)
         else:
             _check_windows(sig.green_windows_s, loc)
-    order = sorted(range(len(signals)), key=lambda i: signals[i].s_m)
-    for a, b in itertools.pairwise(order):
-        if signals[b].s_m - signals[a].s_m <= _POS_TOL_M:
-            raise ProblemError(f"two signals at the same place ({signals[b].s_m:g} m)", ("signals", b, "s_m"))
-    return tuple(signals[i] for i in order)
+    for i in range(1, len(signals)):
+        if signals[i].s_m - signals[i - 1].s_m <= _POS_TOL_M:
+            same = abs(signals[i].s_m - signals[i - 1].s_m) <= _POS_TOL_M
+            raise ProblemError(
+                f"two signals at the same place ({signals[i].s_m:g} m)" if same else
+                f"signals are listed in route order (increasing s_m); {signals[i].s_m:g} m follows "
+                f"{signals[i - 1].s_m:g} m", ("signals", i, "s_m"),
+            )
+    return tuple(signals)
 
 
 def _check_fixed(sig: Signal, loc: tuple[str | int, ...]) -> None:

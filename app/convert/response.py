@@ -38,6 +38,7 @@ from app.schemas.plan import (
     CompareRow,
     PlanResponse,
     ProfileResponse,
+    SignalPassageResponse,
     SimulateRequest,
     SimulateResponse,
     SolverResponse,
@@ -45,7 +46,7 @@ from app.schemas.plan import (
     TraceProfileResponse,
     ViolationResponse,
 )
-from solvers import Evaluation, Plan, PlanningProblem, Preferences, Route, Violation
+from solvers import Evaluation, Plan, PlanningProblem, Preferences, Route, Signal, Violation
 
 __all__ = [
     "EXTRAS_TO_API",
@@ -151,6 +152,9 @@ def evaluation_summary(ev: Evaluation, prefs: Preferences, prices: Prices, basel
         final_soc=s.final_soc,
         min_soc=s.min_soc,
         baseline=None if baseline is None else _baseline(ev, baseline),
+        signals=[SignalPassageResponse.model_construct(s_m=p.s_m, arrival_s=p.arrival_s, departure_s=p.departure_s,
+                                                       stopped=p.stopped, wait_s=p.wait_s)
+                 for p in ev.signals] if ev.signals else None,
         **{k: extras[k] for k in SUMMARY_FROM_EXTRAS if extras and k in extras},
     )
 
@@ -158,8 +162,9 @@ def evaluation_summary(ev: Evaluation, prefs: Preferences, prices: Prices, basel
 # --- profile -------------------------------------------------------------------------------
 
 
-def output_grid(ev: Evaluation, step_m: float) -> tuple[FloatArray, IntArray, IntArray]:
-    """Output positions every ``step_m`` (plus the end), with both copies of each standing node.
+def output_grid(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) -> tuple[FloatArray, IntArray, IntArray]:
+    """Output positions every ``step_m`` (plus the end and the ``extra_m`` positions: traffic signals),
+    with both copies of each standing node.
 
     Returns the positions, the interval each lies in (for held interval values; the departure
     interval at a stop) and, for the standing nodes taken as they are, their node index (else -1).
@@ -169,6 +174,8 @@ def output_grid(ev: Evaluation, step_m: float) -> tuple[FloatArray, IntArray, In
     n_out = max(1, math.ceil(length / step_m - 1e-9))
     grid = np.minimum(np.arange(n_out + 1) * step_m, length)
     grid[-1] = length
+    if len(extra_m):
+        grid = np.unique(np.concatenate([grid, np.clip(np.asarray(extra_m, dtype=float), 0.0, length)]))
     standing = np.flatnonzero(np.diff(s) <= 0)
     dup_nodes = np.unique(np.concatenate([standing, standing + 1])).astype(np.int64)
     dup_s = s[dup_nodes]  # sorted: s never decreases
@@ -198,9 +205,9 @@ class _Core:
     soc: FloatArray
 
 
-def _profile_core(ev: Evaluation, step_m: float) -> _Core:
+def _profile_core(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) -> _Core:
     s, v, t = ev.s_m, ev.speed_mps, ev.t_s
-    pos, k, node = output_grid(ev, step_m)
+    pos, k, node = output_grid(ev, step_m, extra_m)
     s_k, s_k1 = s[k], s[k + 1]
     ds = np.where(s_k1 > s_k, s_k1 - s_k, 1.0)
     frac = np.clip((pos - s_k) / ds, 0.0, 1.0)
@@ -231,8 +238,9 @@ def _finite_list(values: Any) -> list[float | None]:
     return out.tolist()  # type: ignore[no-any-return]
 
 
-def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, list[float | None]]:
-    core = _profile_core(ev, step_m)
+def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, list[Any]]:
+    signals = route.signals if route is not None else ()
+    core = _profile_core(ev, step_m, [sg.s_m for sg in signals])
     pos, k = core.pos, core.k
     r = ev.intervals
     if route is not None:
@@ -257,7 +265,20 @@ def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, li
         "energy_kwh": core.e / J_PER_KWH,
         "soc": core.soc,
     }
-    return {key: _finite_list(val) for key, val in out.items()}
+    cols: dict[str, list[Any]] = {key: _finite_list(val) for key, val in out.items()}
+    if signals:
+        cols["signal_state"] = signal_states(signals, core.pos, core.t)
+    return cols
+
+
+def signal_states(signals: Sequence[Signal], pos: FloatArray, t_s: FloatArray) -> list[str | None]:
+    """``green``/``red`` on the rows at a signal's stop line (the light at that row's time, no margin),
+    None elsewhere."""
+    out: list[str | None] = [None] * pos.size
+    for sg in signals:
+        for i in np.flatnonzero(np.abs(pos - sg.s_m) <= 1e-6).tolist():
+            out[i] = "green" if sg.is_green(float(t_s[i])) else "red"
+    return out
 
 
 def evaluation_profile(ev: Evaluation, step_m: float, route: Route | None = None,

@@ -160,6 +160,9 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
         else:
             route = {"segments": _segments_route, "points": _points_route, "centerline": _centerline_route,
                      "geojson": _geojson}[spec.kind](spec, stops, limits)
+        if spec.signals and spec.kind in ("cycle", "trace", "centerline"):
+            raise ProblemError(f"traffic signals need a segments, points or geojson route (a {spec.kind} route's "
+                               "baseline and stops do not know them)", ("signals",))
         if spec.signals:
             route = dataclasses.replace(route, signals=_signals(spec))
     except ProblemError as err:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -111,6 +111,16 @@ class BaselineResponse(BaseModel):
     savings_pct: float = Field(description="(baseline energy - plan energy) / baseline energy, in %.")
 
 
+class SignalPassageResponse(BaseModel):
+    """How the profile passes one traffic signal (times in s after departure)."""
+
+    s_m: float = Field(description="Position of the stop line (m).")
+    arrival_s: float = Field(description="Arrival at the stop line (s).")
+    departure_s: float = Field(description="Crossing of the stop line (s); equal to arrival_s when driving through.")
+    stopped: bool = Field(description="The vehicle stood still at the line.")
+    wait_s: float = Field(description="Time standing at the line (s).")
+
+
 class SummaryResponse(BaseModel):
     """Totals from the evaluation model."""
 
@@ -134,6 +144,10 @@ class SummaryResponse(BaseModel):
     final_soc: float
     min_soc: float
     baseline: BaselineResponse | None = None
+    signals: list[SignalPassageResponse] | None = Field(
+        None, description="Routes with traffic signals: each signal's arrival, departure, stop and wait, in route "
+        "order."
+    )
     mad_lateral_offset_m: float | None = Field(
         None, description="Path following: mean absolute lateral offset from the centre line (m)."
     )
@@ -163,6 +177,9 @@ class ProfileResponse(BaseModel):
     battery_power_kw: list[float]
     energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
     soc: list[float]
+    signal_state: list[Literal["green", "red"] | None] | None = Field(
+        None, description="Routes with traffic signals: at a signal's stop line the light's state at that row's time "
+        "(red at the arrival of a vehicle that waits, green when it leaves or drives through); null elsewhere.")
     lead_speed_kmh: list[float] | None = Field(None, description="Car following: the lead vehicle's speed (km/h).")
     gap_m: list[float] | None = Field(None, description="Car following: bumper-to-bumper gap to the lead (m).")
     tiv_s: list[float | None] | None = Field(None, description="Car following: time gap (TIV), gap / ego speed (s).")

@@ -180,8 +180,8 @@ class RouteSpec(StrictModel):
     stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
     signals: list[SignalSpec] = Field(
         default_factory=list, max_length=MAX_SIGNALS,
-        description="Traffic signals: a plan crosses each only on green (preferences.signal_margin_s inside each "
-        "window's edges) and may stop at its line and wait.",
+        description="Traffic signals in route order (increasing s_m): a plan crosses each only on green "
+        "(preferences.signal_margin_s inside each window's edges) and may stop at its line and wait.",
     )
     speed_limit_steps_kmh: list[SpeedKmh] | None = Field(
         None, max_length=100,

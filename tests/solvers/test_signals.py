@@ -62,9 +62,10 @@ def test_route_refuses_bad_signals_naming_the_field(signal: Signal, field: str |
         assert field in err.value.loc
 
 
-def test_route_sorts_signals_refuses_duplicates_and_a_stop_there() -> None:
-    r = _route(Signal(700, 60, 30), Signal(300, 60, 30))
-    assert [s.s_m for s in r.signals] == [300, 700]
+def test_route_wants_signals_in_order_and_refuses_duplicates_and_a_stop_there() -> None:
+    with pytest.raises(ProblemError, match="route order") as err:
+        _route(Signal(700, 60, 30), Signal(300, 60, 30))
+    assert err.value.loc == ("signals", 1, "s_m")
     with pytest.raises(ProblemError, match="same place"):
         _route(Signal(300, 60, 30), Signal(300, 90, 30))
     with pytest.raises(ProblemError, match="either a stop or a signal"):
