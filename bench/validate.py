@@ -728,6 +728,90 @@ def part_side_by_side(report: Report) -> None:
 
 # --- driver ---------------------------------------------------------------------------------------
 
+# --- part 6: traffic signals (issue 16) -----------------------------------------------------------
+
+SIGNAL_PUBLISHED = (
+    "Published figures for reading beside these (not inputs): eco-approach and departure on real corridors "
+    "averages 14 % for heavy trucks (TRR 2024, doi 10.1177/03611981241254112); up to 24 % for a battery-electric "
+    "car in vehicle-in-the-loop tests (Kim et al., arXiv 2503.23228)."
+)
+SIGNAL_VEHICLES = ("compact-ev", "ev-truck-40t", "diesel-truck-40t")
+
+
+def part_signals(report: Report) -> None:
+    from bench.bench_signals import corridor, stops
+
+    report.add("## 6. Traffic signals: a 5 km corridor with 8 fixed-time signals, against the stop-at-red driver\n")
+    report.add(
+        "The corridor of `bench/bench_signals.py`: 5 km at 50/60/50 km/h, signals at 0.42 to 4.56 km with cycles "
+        "of 80 to 100 s and greens of 35 to 50 s; *coordinated* offsets follow a green wave at 45 km/h, "
+        "*uncoordinated* ones are fixed pseudo-random numbers. The baseline is the heuristic driver that brakes "
+        "comfortably to a red stop line, waits and starts at green (margin 1 s); the plans are matched to its trip "
+        "time (the default). Every crossing of every plan below is on green (checked from the profile's own "
+        "times). " + SIGNAL_PUBLISHED + "\n"
+    )
+    rows = []
+    plotted = False
+    for vid in SIGNAL_VEHICLES:
+        try:
+            veh = sv.load_preset(vid)
+        except sv.ProblemError:
+            rows.append([vid, "-", "preset not in this checkout (issue 15)", "", "", "", "", "", "", ""])
+            continue
+        for kind in ("uncoordinated", "coordinated"):
+            problem = sv.PlanningProblem(veh, corridor(kind))
+            res, ms = _timed(lambda p=problem: sv.plan(p, "dp"))
+            ev, base = res.evaluation, res.baseline
+            if ev is None or base is None:
+                rows.append([vid, kind, f"dp: {res.status} {res.message}", "", "", "", "", "", "", ""])
+                continue
+            red = sum(not p.green for p in ev.signals)
+            saving = 100 * (1 - ev.summary.energy_j / base.summary.energy_j)
+            rows.append([vid, kind, f"{base.summary.energy_j / 3.6e6:.3f}", f"{base.summary.trip_time_s:.0f}",
+                         stops(base), f"{ev.summary.energy_j / 3.6e6:.3f}", f"{ev.summary.trip_time_s:.0f}",
+                         f"{stops(ev)} ({red} on red)", f"{saving:.1f}", f"{ms / 1e3:.1f}"])
+            if not plotted and kind == "uncoordinated":
+                _plot_signals(report, problem, base, ev)
+                plotted = True
+    report.add(_table(["vehicle", "offsets", "baseline kWh", "baseline s", "baseline stops", "DP kWh", "DP s",
+                       "DP stops", "DP saving %", "DP wall s"], rows))
+    refusals = []
+    for name in ("analytical", "mpc"):
+        try:
+            sv.plan(sv.PlanningProblem(sv.load_preset("compact-ev"), corridor("uncoordinated")), name)
+            refusals.append(f"{name}: planned")
+        except sv.ProblemError as err:
+            refusals.append(f"{name}: refused ({err.msg})")
+    report.add("**Not yet through signals:** " + "; ".join(refusals) + ". The analytical planner's window "
+               "choice with fixed-time legs and the MPC's time constraints are not built (docs/signals.md).\n")
+    if plotted:
+        report.add("![distance-time diagram](validation/signals_corridor.png)\n")
+
+
+def _plot_signals(report: Report, problem: sv.PlanningProblem, base: Evaluation, dp: Evaluation) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    horizon = float(max(base.t_s[-1], dp.t_s[-1])) + 10
+    fig, ax = plt.subplots(figsize=(10, 5))
+    for sig in problem.route.signals:
+        ax.hlines(sig.s_m / 1e3, 0, horizon, color="tab:red", lw=2.5)
+        for a, b in sig.windows(0.0, horizon):
+            ax.hlines(sig.s_m / 1e3, max(a, 0.0), min(b, horizon), color="tab:green", lw=3.5)
+    ax.plot(base.t_s, base.s_m / 1e3, color="0.4", lw=1.2, label="baseline: stops at red")
+    ax.plot(dp.t_s, dp.s_m / 1e3, color="tab:blue", lw=1.4, label="DP")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance [km]")
+    ax.set_title("Distance-time diagram with each signal's green (green) and red (red) over time")
+    ax.set_xlim(0, horizon)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(report.figure("signals_corridor.png"), dpi=110)
+    plt.close(fig)
+
+
 PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("wulf", part_wulf),
     ("hamednia", part_hamednia),
@@ -735,6 +819,7 @@ PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("dehkordi_table2", part_dehkordi_table2),
     ("rocha", part_rocha),
     ("side_by_side", part_side_by_side),
+    ("signals", part_signals),
 ]
 
 
