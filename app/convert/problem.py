@@ -83,7 +83,8 @@ def simulate_evaluation(req: SimulateRequest, limits: Limits = DEFAULT_LIMITS) -
             raise ProblemError(f"needs one speed per position ({len(p.s_m)}); got {len(p.speed_kmh)}",
                                ("profile", "speed_kmh"))
         ev = evaluate(problem.vehicle, problem.route, p.s_m, np.asarray(p.speed_kmh, dtype=float) / KMH_PER_MPS,
-                      initial_speed_mps=problem.v0, final_speed_mps=problem.vf, **comfort)
+                      initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+                      signal_margin_s=pref.signal_margin_s, **comfort)
     elif problem.reference_time_s is not None and problem.reference_speed_mps is not None:
         ev = evaluate_trace(problem.vehicle, problem.reference_time_s, problem.reference_speed_mps,
                             route=problem.route, **comfort)

@@ -80,3 +80,14 @@ def test_signals_on_a_cycle_route_are_refused(client: TestClient) -> None:
                                        "route": {"cycle": "ece15", "signals": [{"s_m": 100, "cycle_s": 60,
                                                                                 "green_s": 30}]}})
     assert r.status_code == 422 and "segments, points or geojson" in r.text
+
+
+def test_simulate_a_profile_standing_at_a_red_waits_with_the_margin(client: TestClient) -> None:
+    route = {"segments": [{"length_m": 200, "speed_limit_kmh": 50}],
+             "signals": [{"s_m": 100, "cycle_s": 60, "green_s": 20, "offset_s": 30}]}
+    profile = {"s_m": [0, 50, 100, 150, 200], "speed_kmh": [0, 36, 0, 36, 0]}
+    r = client.post("/v1/simulate", json={"vehicle": "compact-ev", "route": route, "profile": profile,
+                                          "preferences": {"signal_margin_s": 2}})
+    assert r.status_code == 200, r.text
+    (p,) = r.json()["summary"]["signals"]
+    assert p["stopped"] and p["arrival_s"] == pytest.approx(20.0) and p["departure_s"] == pytest.approx(32.0)
