@@ -756,34 +756,35 @@ def part_signals(report: Report) -> None:
         try:
             veh = sv.load_preset(vid)
         except sv.ProblemError:
-            rows.append([vid, "-", "preset not in this checkout (issue 15)", "", "", "", "", "", "", ""])
+            rows.append([vid, "-", "-", "preset not in this checkout (issue 15)", "", "", "", "", "", "", ""])
             continue
         for kind in ("uncoordinated", "coordinated"):
             problem = sv.PlanningProblem(veh, corridor(kind))
-            res, ms = _timed(lambda p=problem: sv.plan(p, "dp"))
-            ev, base = res.evaluation, res.baseline
-            if ev is None or base is None:
-                rows.append([vid, kind, f"dp: {res.status} {res.message}", "", "", "", "", "", "", ""])
-                continue
-            red = sum(not p.green for p in ev.signals)
-            saving = 100 * (1 - ev.summary.energy_j / base.summary.energy_j)
-            rows.append([vid, kind, f"{base.summary.energy_j / 3.6e6:.3f}", f"{base.summary.trip_time_s:.0f}",
-                         stops(base), f"{ev.summary.energy_j / 3.6e6:.3f}", f"{ev.summary.trip_time_s:.0f}",
-                         f"{stops(ev)} ({red} on red)", f"{saving:.1f}", f"{ms / 1e3:.1f}"])
-            if not plotted and kind == "uncoordinated":
-                _plot_signals(report, problem, base, ev)
-                plotted = True
-    report.add(_table(["vehicle", "offsets", "baseline kWh", "baseline s", "baseline stops", "DP kWh", "DP s",
-                       "DP stops", "DP saving %", "DP wall s"], rows))
+            for name in ("analytical", "dp"):
+                res, ms = _timed(lambda p=problem, n=name: sv.plan(p, n))
+                ev, base = res.evaluation, res.baseline
+                if ev is None or base is None:
+                    rows.append([vid, kind, name, f"{res.status} {res.message}", "", "", "", "", "", ""])
+                    continue
+                red = sum(not p.green for p in ev.signals)
+                saving = 100 * (1 - ev.summary.energy_j / base.summary.energy_j)
+                rows.append([vid, kind, name, f"{base.summary.energy_j / 3.6e6:.3f}", f"{base.summary.trip_time_s:.0f}",
+                             stops(base), f"{ev.summary.energy_j / 3.6e6:.3f}", f"{ev.summary.trip_time_s:.0f}",
+                             f"{stops(ev)} ({red} on red)", f"{saving:.1f}", f"{ms / 1e3:.2f}"])
+                if not plotted and kind == "uncoordinated" and name == "dp":
+                    _plot_signals(report, problem, base, ev)
+                    plotted = True
+    report.add(_table(["vehicle", "offsets", "planner", "baseline kWh", "baseline s", "baseline stops", "kWh", "s",
+                       "stops", "saving %", "wall s"], rows))
     refusals = []
-    for name in ("analytical", "mpc"):
+    for name in ("mpc",):
         try:
             sv.plan(sv.PlanningProblem(sv.load_preset("compact-ev"), corridor("uncoordinated")), name)
             refusals.append(f"{name}: planned")
         except sv.ProblemError as err:
             refusals.append(f"{name}: refused ({err.msg})")
-    report.add("**Not yet through signals:** " + "; ".join(refusals) + ". The analytical planner's window "
-               "choice with fixed-time legs and the MPC's time constraints are not built (docs/signals.md).\n")
+    report.add("**Not yet through signals:** " + "; ".join(refusals) + ". The MPC's time constraints are not "
+               "built (docs/signals.md).\n")
     if plotted:
         report.add("![distance-time diagram](validation/signals_corridor.png)\n")
 

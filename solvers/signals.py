@@ -13,6 +13,7 @@ SI throughout (m, s). :func:`check_signals` validates a route's signals (locatio
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ import numpy.typing as npt
 
 from solvers.errors import ProblemError
 
-__all__ = ["MAX_SIGNALS", "Signal", "SignalPassage", "check_margin", "check_signals", "refuse_signals",
+__all__ = ["MAX_SIGNALS", "Signal", "SignalPassage", "check_margin", "check_signals", "longest_red_s", "refuse_signals",
            "signal_passages", "windows_array"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -86,6 +87,19 @@ class Signal:
             return math.inf
         w = self.windows(-math.inf, math.inf, margin_s)
         return float(w[-1, 1]) if w.size else -math.inf
+
+
+def longest_red_s(signals: Sequence[Signal], cap_s: float = 120.0) -> float:
+    """The longest red of the signals (s, at most ``cap_s``): a fixed-time cycle's red, a forecast's
+    longest gap between windows."""
+    red = 0.0
+    for sig in signals:
+        if sig.green_windows_s is None:
+            red = max(red, float(sig.cycle_s or 0.0) - float(sig.green_s or 0.0))
+        else:
+            w = sig.green_windows_s
+            red = max(red, *(b[0] - a[1] for a, b in itertools.pairwise(w)), 0.0)
+    return min(red, cap_s)
 
 
 def windows_array(signal: Signal, horizon_s: float, margin_s: float) -> FloatArray:
@@ -200,7 +214,7 @@ def refuse_signals(signals: Sequence[Signal], planner: str) -> None:
     if signals:
         raise ProblemError(
             f"the {planner} planner does not plan through traffic signals yet ({len(signals)} on this route); "
-            "use the dp planner, or give the route without signals",
+            "use the dp or analytical planner, or give the route without signals",
             ("route", "signals"),
         )
 

@@ -107,7 +107,7 @@ def test_passages_wait_at_the_line_until_the_shrunk_green() -> None:
     assert waits == []
 
 
-@pytest.mark.parametrize("planner", ["analytical", "mpc"])
+@pytest.mark.parametrize("planner", ["mpc"])
 def test_planners_without_signals_refuse_them(compact_ev: Vehicle, planner: str) -> None:
     p = PlanningProblem(compact_ev, _route(Signal(400, 60, 30)))
     for call in (lambda: plan(p, planner), lambda: estimate(p, planner)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -10,9 +11,8 @@ from solvers.plan import WorkEstimate
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.tuning import RETUNE_ROUNDS
 from solvers.planners.options import parse_options
-from solvers.problem import PlanningProblem
+from solvers.problem import PlanningProblem, Preferences
 from solvers.route import SubTrip
-from solvers.signals import refuse_signals
 
 __all__ = ["estimate"]
 
@@ -85,7 +85,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     baseline (``tracemalloc`` peak of ``plan``: ~0.5 MB + 190 B per node of both).
     """
     opts = parse_options(AnalyticalOptions, options)
-    refuse_signals(problem.route.signals, "analytical")
+    if problem.route.signals:
+        return _signals_estimate(problem, opts)
     route, pref = problem.route, problem.preferences
     subs = route.subtrips()
     n_sub = len(subs)
@@ -110,4 +111,32 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
         nodes=nodes,
         details={"subtrips": n_sub, "expected_solves": solves, "tuning_rounds": rounds, "profiles": profiles,
                  "baseline_nodes": base_nodes, "decelerations": decels},
+    )
+
+
+# A leg's plan costs more than its estimate says (its own fit and baseline on a short route): measured
+# 61 ms CPU for the 9 legs of the 5 km signal corridor (bench/bench_signals.py) against 13 ms estimated.
+_SIGNAL_LEG_S = 5e-3
+
+
+def _signals_estimate(problem: PlanningProblem, opts: AnalyticalOptions) -> WorkEstimate:
+    """A route with signals: one tuned plan per leg between signals (each with its own fit and
+    baseline) plus the baseline of the whole route (``details["legs"]``)."""
+    from solvers.planners.analytical.signals import leg_route
+
+    route, pref = problem.route, problem.preferences
+    bounds = [0.0, *(sg.s_m for sg in route.signals), route.length_m]
+    leg_pref = Preferences(target_trip_time_s=1.0, max_accel_mps2=pref.max_accel_mps2,
+                           max_decel_mps2=pref.max_decel_mps2, speed_reduction=pref.speed_reduction)
+    legs = [estimate(PlanningProblem(problem.vehicle, leg_route(route, a, b), leg_pref), opts)
+            for a, b in itertools.pairwise(bounds)]
+    base_nodes = math.ceil(route.length_m / max(1.0, route.length_m / 200_000)) + 1
+    nodes = sum(x.nodes for x in legs)
+    seconds = (sum(x.seconds for x in legs) + _SIGNAL_LEG_S * len(legs) + _HEURISTIC_NODE_S * base_nodes
+               + _EVAL_NODE_S * nodes)
+    return WorkEstimate(
+        memory_bytes=max(x.memory_bytes for x in legs) + int(_NODE_BYTES * (nodes + base_nodes)),
+        work=float(sum(x.work for x in legs)), seconds=seconds, nodes=nodes,
+        details={"legs": float(len(legs)), "subtrips": float(sum(x.details["subtrips"] for x in legs)),
+                 "baseline_nodes": float(base_nodes)},
     )

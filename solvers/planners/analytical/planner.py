@@ -8,23 +8,27 @@ from collections.abc import Mapping
 from typing import Any
 
 from solvers.baselines import baseline
+from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import evaluate
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats
 from solvers.planners.analytical.cycle import mode_report
 from solvers.planners.analytical.fit import mean_speed_from_time_weight_mps
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.runner import CancelledError, CycleRunner, Profile
+from solvers.planners.analytical.signals import choose_crossings, plan_legs
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
 from solvers.planners.trip_time import trip_time_goal
 from solvers.problem import PlanningProblem
-from solvers.signals import refuse_signals
+from solvers.signals import longest_red_s
 from solvers.status import Status
 
 __all__ = ["NAME", "OPTIMALITY", "plan"]
 
 NAME = "analytical"
+# Widenings of a default trip-time goal the signal legs cannot meet (one red each).
+_SIGNAL_TRIES = 4
 OPTIMALITY = (
     "each sub-trip is the closed-form PMP optimum of the simplified model fitted to the vehicle (Wulf Ribelles "
     "et al.), joined at the eq. (20) boundary speeds; not proven optimal for the evaluation model or across "
@@ -48,7 +52,8 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
-    refuse_signals(problem.route.signals, "analytical")
+    if problem.route.signals:
+        return _plan_signals(problem, opts)
     t_start = time.perf_counter()
     base = baseline(problem)
     if progress:
@@ -76,6 +81,55 @@ def plan(
     if progress:
         progress(1.0)
     return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE, goal=choice.goal, warnings=warnings)
+
+
+def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
+    """A route with traffic signals (:mod:`~solvers.planners.analytical.signals`): the crossing times
+    chosen over the green windows, then each leg by the closed forms at its fixed time."""
+    t_start = time.perf_counter()
+    base = baseline(problem)
+    goal = trip_time_goal(problem, base)
+    warnings = []
+    end = goal.trip_time_s
+    if end is None:
+        end = base.summary.trip_time_s
+        warnings.append("with traffic signals the analytical planner plans at the baseline's trip time; "
+                        "time_weight_w is not used")
+    # A default goal the legs cannot meet through the windows: the nearest later end time, in steps
+    # of 0.25 % up to 10 %, then of one red.
+    red = longest_red_s(problem.route.signals)
+    ends = [end] if goal.user_given else [end * (1 + 0.0025 * k) for k in range(41)] + [
+        end * 1.1 + red * k for k in range(1, _SIGNAL_TRIES)]
+    crossings = None
+    for i, end_i in enumerate(ends):
+        try:
+            crossings = choose_crossings(problem, end_i)
+            s, v, legs = plan_legs(problem, crossings, lambda sub: plan(sub, opts))
+            break
+        except InfeasibleRouteError as err:
+            if goal.user_given and goal.trip_time_s is not None:
+                raise InfeasibleRouteError(f"{goal.source}={end_i:g} s: {err.msg}", s_m=err.s_m,
+                                           constraint=err.constraint, needed=err.needed, limit=err.limit,
+                                           loc=("preferences", goal.source)) from None
+            if i == len(ends) - 1:
+                raise
+    assert crossings is not None
+    pref = problem.preferences
+    ev = evaluate(
+        problem.vehicle, problem.route, s, v, initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+        max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, max_jerk_mps3=pref.max_jerk_mps3,
+        signal_margin_s=pref.signal_margin_s,
+    )
+    extras: dict[str, Any] = {
+        "optimality": OPTIMALITY + "; through signals: crossing times chosen by a DP over the green windows on the "
+        "cruise energy of each leg's mean speed, each leg then at its fixed time",
+        "crossing_times_s": crossings.times_s.tolist(), "crossing_speeds_mps": crossings.speeds_mps.tolist(),
+        "legs": len(legs), "leg_time_weights_w": [leg.solver.extras.get("time_weight_w") for leg in legs],
+    }
+    solves = sum(leg.solver.iterations for leg in legs)
+    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, solves, extras)
+    return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE,
+                  goal=goal if goal.trip_time_s is not None else None, warnings=warnings)
 
 
 def _extras(run: CycleRunner, choice: TimeWeightChoice, prof: Profile) -> dict[str, Any]:

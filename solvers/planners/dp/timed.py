@@ -24,7 +24,6 @@ exhaustive search on a small case).
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,7 +36,7 @@ from solvers.planners.dp.grid import Layout, key_bands, lay_out
 from solvers.planners.dp.solve import Stages
 from solvers.planners.trip_time import TRIP_TIME_RTOL, TripTimeGoal
 from solvers.problem import PlanningProblem
-from solvers.signals import Signal
+from solvers.signals import longest_red_s
 
 __all__ = ["TimedSolution", "horizon_s", "time_bounds", "timed_bytes", "timed_cells", "timed_solve"]
 
@@ -75,19 +74,6 @@ def horizon_s(goal: TripTimeGoal, baseline_time_s: float) -> float:
     if goal.trip_time_s is not None:
         return goal.trip_time_s * (1 + TRIP_TIME_RTOL + GOAL_HORIZON_SLACK)
     return WEIGHT_HORIZON_FACTOR * baseline_time_s
-
-
-def longest_red_s(signals: tuple[Signal, ...], cap_s: float = 120.0) -> float:
-    """The longest red of the signals (s, at most ``cap_s``): a fixed-time cycle's red, a forecast's
-    longest gap between windows."""
-    red = 0.0
-    for sig in signals:
-        if sig.green_windows_s is None:
-            red = max(red, float(sig.cycle_s or 0.0) - float(sig.green_s or 0.0))
-        else:
-            w = sig.green_windows_s
-            red = max(red, *(b[0] - a[1] for a, b in itertools.pairwise(w)), 0.0)
-    return min(red, cap_s)
 
 
 def time_bounds(layout: Layout, horizon: float) -> tuple[FloatArray, FloatArray]:
@@ -395,16 +381,22 @@ _SIGNAL_BASELINE_NODE_S = 5e-7
 
 
 def estimated_horizon_s(problem: PlanningProblem, layout: Layout, t_fast_s: float) -> float:
-    """The first pass's horizon (s) without running the baseline: the goal's time, or a bound on the
-    stop-at-red driver's (the fastest profile, plus at every signal its longest red and the time a
-    stop and a start at the comfort limits lose at the limit)."""
+    """The first pass's horizon (s) without running the baseline: the goal's time, or the stop-at-red
+    driver's expected time (the fastest profile, plus at every signal the expected loss of meeting
+    it at a random time: the share of red times half the red and the time a stop and a start at the
+    comfort limits lose at the limit)."""
     pref = problem.preferences
     target = pref.target_trip_time_s or pref.max_trip_time_s
     if target is not None:
         return target * (1 + TRIP_TIME_RTOL + GOAL_HORIZON_SLACK)
     v = float(np.max(layout.cap_mps))
     per_stop = 0.5 * v * (1 / pref.max_accel_mps2 + 1 / pref.max_decel_mps2)
-    base = t_fast_s + sum(longest_red_s((sig,)) + per_stop for sig in problem.route.signals)
+    base = t_fast_s
+    for sig in problem.route.signals:  # the expected loss at a signal met at a random time
+        red = longest_red_s((sig,))
+        cycle = float(sig.cycle_s) if sig.cycle_s is not None else red + max(b - a for a, b in sig.green_windows_s or
+                                                                              ((0.0, 1.0),))
+        base += red / max(cycle, 1e-9) * (0.5 * red + per_stop)
     if pref.time_weight_w is not None:
         return WEIGHT_HORIZON_FACTOR * base
     return base * (1 + TRIP_TIME_RTOL + GOAL_HORIZON_SLACK)

@@ -21,12 +21,13 @@ def _solver_signals() -> list[Signal]:
     return [Signal(350, 80, 35, 50), Signal(800, green_windows_s=((0, 20), (75, 120)))]
 
 
-def test_dp_plans_through_signals_and_reports_each_crossing(client: TestClient) -> None:
-    r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": "dp",
+@pytest.mark.parametrize(("planner", "status"), [("dp", "optimal"), ("analytical", "feasible")])
+def test_plans_through_signals_report_each_crossing(client: TestClient, planner: str, status: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": planner,
                                        "output_step_m": 25, "preferences": {"signal_margin_s": 1.5}})
     assert r.status_code == 200, r.text
     plan = r.json()
-    assert plan["status"] == "optimal"
+    assert plan["status"] == status
     passages = plan["summary"]["signals"]
     assert [p["s_m"] for p in passages] == [350, 800]
     assert set(passages[0]) == {"s_m", "arrival_s", "departure_s", "stopped", "wait_s"}
@@ -45,7 +46,7 @@ def test_dp_plans_through_signals_and_reports_each_crossing(client: TestClient) 
     assert base is not None and plan["summary"]["energy_kwh"] < base["energy_kwh"]
 
 
-@pytest.mark.parametrize("planner", ["analytical", "mpc"])
+@pytest.mark.parametrize("planner", ["mpc"])
 def test_planners_without_signal_support_refuse_with_a_422(client: TestClient, planner: str) -> None:
     r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": planner})
     assert r.status_code == 422, r.text

@@ -1,0 +1,69 @@
+"""The analytical planner through traffic signals (solvers/planners/analytical/signals.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solvers import InfeasibleRouteError, PlanningProblem, Preferences, Route, Segment, Stop, Vehicle
+from solvers.planners import estimate, plan
+from solvers.planners.analytical.signals import choose_crossings, leg_route
+from solvers.signals import Signal
+from tests.conftest import KMH, TRIP_TIME_RTOL
+
+SIGNALS = [Signal(350, 80, 35, 50), Signal(800, 90, 40, 10), Signal(1300, 80, 30, 65)]
+
+
+def _problem(vehicle: Vehicle, with_stop: bool = True, **prefs: float) -> PlanningProblem:
+    if with_stop:
+        route = Route.from_segments([Segment(900, 50 * KMH), Segment(700, 60 * KMH)], [Stop(1000, 5.0)],
+                                    signals=SIGNALS)
+    else:
+        route = Route.from_segments([Segment(1600, 50 * KMH)], signals=SIGNALS)
+    return PlanningProblem(vehicle, route, Preferences(**prefs))
+
+
+@pytest.mark.parametrize("with_stop", [False, True])
+def test_analytical_crosses_only_on_green_near_the_dp(compact_ev: Vehicle, with_stop: bool) -> None:
+    problem = _problem(compact_ev, with_stop)
+    res = plan(problem, "analytical")
+    ev, base = res.evaluation, res.baseline
+    assert res.status == "feasible" and ev is not None and base is not None
+    assert ev.feasible and all(p.green and not p.stopped for p in ev.signals)
+    margin = problem.preferences.signal_margin_s
+    for sig in SIGNALS:  # the crossing read from the returned columns
+        k = np.flatnonzero(np.abs(ev.s_m - sig.s_m) < 1e-6)
+        assert k.size == 1 and sig.is_green(float(ev.t_s[k[0]]), margin - 1e-6)
+    if with_stop:  # the baseline catches its last green at the limit: the nearest time, with a warning
+        assert base.summary.trip_time_s < ev.summary.trip_time_s <= 1.02 * base.summary.trip_time_s
+        assert any("baseline's trip time" in w for w in res.warnings)
+    else:
+        assert ev.summary.trip_time_s == pytest.approx(base.summary.trip_time_s, rel=TRIP_TIME_RTOL)
+    dp = plan(problem, "dp")
+    assert dp.evaluation is not None
+    assert ev.summary.energy_j <= 1.05 * dp.evaluation.summary.energy_j
+    assert ev.summary.energy_j < base.summary.energy_j
+    assert res.solver.extras["legs"] == 4 and len(res.solver.extras["crossing_times_s"]) == 3
+    assert estimate(problem, "analytical").details["legs"] == 4
+
+
+def test_crossing_choice_keeps_inside_the_shrunk_windows(compact_ev: Vehicle) -> None:
+    problem = _problem(compact_ev, signal_margin_s=2.0)
+    cr = choose_crossings(problem, 200.0)
+    for sig, t in zip(SIGNALS, cr.times_s, strict=True):
+        assert sig.is_green(float(t), 2.0)
+    assert np.all(np.diff(cr.times_s) > 0) and cr.end_s == 200.0
+
+
+def test_a_window_the_legs_cannot_reach_is_reported(compact_ev: Vehicle) -> None:
+    route = Route.from_segments([Segment(600, 50 * KMH)], signals=[Signal(300, green_windows_s=((0, 10),))])
+    with pytest.raises(InfeasibleRouteError) as err:
+        choose_crossings(PlanningProblem(compact_ev, route), 100.0)
+    assert err.value.constraint == "signal" and err.value.s_m == 300
+
+
+def test_leg_route_cuts_segments_and_moves_stops() -> None:
+    route = Route.from_segments([Segment(900, 50 * KMH), Segment(700, 60 * KMH)], [Stop(1000, 5.0)])
+    leg = leg_route(route, 800.0, 1300.0)
+    assert leg.length_m == pytest.approx(500.0) and leg.breaks_m.tolist() == pytest.approx([0, 100, 500])
+    assert [(st.s_m, st.dwell_s) for st in leg.stops] == [(pytest.approx(200.0), 5.0)]
