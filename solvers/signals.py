@@ -67,15 +67,23 @@ class Signal:
 
     def is_green(self, t_s: float, margin_s: float = 0.0) -> bool:
         """Whether ``t_s`` lies in a green window shrunk by ``margin_s`` (edges included)."""
+        if self.green_windows_s is None:  # the phase in the cycle, without arrays (the baseline asks often)
+            phase = (t_s - self.offset_s) % float(self.cycle_s or 1.0)
+            return margin_s <= phase <= float(self.green_s or 0.0) - margin_s
         w = self.windows(t_s, t_s, margin_s)
         return bool(np.any((w[:, 0] <= t_s) & (t_s <= w[:, 1])))
 
     def next_green_s(self, t_s: float, margin_s: float = 0.0) -> float:
         """The earliest time >= ``t_s`` inside a shrunk green window (s); ``inf`` when none follows."""
-        if self.green_windows_s is not None:
-            w = self.windows(t_s, math.inf, margin_s)
-        else:
-            w = self.windows(t_s, t_s + 2 * float(self.cycle_s or 0.0), margin_s)
+        if self.green_windows_s is None:
+            cyc, green = float(self.cycle_s or 1.0), float(self.green_s or 0.0)
+            if green - margin_s < margin_s:
+                return math.inf
+            phase = (t_s - self.offset_s) % cyc
+            if margin_s <= phase <= green - margin_s:
+                return t_s
+            return t_s + (margin_s - phase if phase < margin_s else cyc - phase + margin_s)
+        w = self.windows(t_s, math.inf, margin_s)
         for a, b in w:
             if b >= t_s:
                 return float(max(a, t_s))

@@ -114,3 +114,14 @@ def test_planners_without_signals_refuse_them(compact_ev: Vehicle, planner: str)
         with pytest.raises(ProblemError) as err:
             call()
         assert err.value.loc == ("route", "signals") and "does not plan through traffic signals" in str(err.value)
+
+
+@pytest.mark.parametrize("margin", [0.0, 1.0, 2.5])
+def test_fixed_time_shortcuts_agree_with_the_windows(margin: float) -> None:
+    sig = Signal(400, cycle_s=70, green_s=25, offset_s=-13.3)
+    for t in np.linspace(-50, 400, 1801):
+        w = sig.windows(float(t) - 200, float(t) + 200, margin)
+        inside = bool(np.any((w[:, 0] <= t) & (t <= w[:, 1])))
+        assert sig.is_green(float(t), margin) == inside, t
+        nxt = next((max(a, t) for a, b in w if b >= t), math.inf)
+        assert sig.next_green_s(float(t), margin) == pytest.approx(nxt, abs=1e-9), t

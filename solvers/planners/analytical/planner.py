@@ -3,6 +3,7 @@ lists the steps, ``docs/analytical.md`` has the derivations."""
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -19,7 +20,7 @@ from solvers.planners.analytical.signals import choose_crossings, plan_legs
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
-from solvers.planners.trip_time import trip_time_goal
+from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.signals import longest_red_s
 from solvers.status import Status
@@ -104,7 +105,8 @@ def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
     for i, end_i in enumerate(ends):
         try:
             crossings = choose_crossings(problem, end_i)
-            s, v, legs = plan_legs(problem, crossings, lambda sub: plan(sub, opts))
+            counts = {"legs": 0, "solves": 0}
+            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts))
             break
         except InfeasibleRouteError as err:
             if goal.user_given and goal.trip_time_s is not None:
@@ -124,12 +126,23 @@ def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
         "optimality": OPTIMALITY + "; through signals: crossing times chosen by a DP over the green windows on the "
         "cruise energy of each leg's mean speed, each leg then at its fixed time",
         "crossing_times_s": crossings.times_s.tolist(), "crossing_speeds_mps": crossings.speeds_mps.tolist(),
-        "legs": len(legs), "leg_time_weights_w": [leg.solver.extras.get("time_weight_w") for leg in legs],
+        "legs": counts["legs"],
     }
-    solves = sum(leg.solver.iterations for leg in legs)
-    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, solves, extras)
+    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, counts["solves"], extras)
     return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE,
                   goal=goal if goal.trip_time_s is not None else None, warnings=warnings)
+
+
+def _leg(sub: PlanningProblem, opts: AnalyticalOptions, counts: dict[str, int]) -> tuple[Any, Any, float]:
+    """One leg between signals at its fixed time (``sub.preferences.target_trip_time_s``): the
+    closed forms with beta tuned to it (no baseline: the goal is the leg's time)."""
+    run = CycleRunner.build(sub, opts, None)
+    target = sub.preferences.target_trip_time_s
+    choice = choose_time_weight(run, TripTimeGoal("exact", "target_trip_time_s", trip_time_s=target))
+    prof = run.profile(choice.cycle)
+    counts["legs"] += 1
+    counts["solves"] += run.solves
+    return prof.s_m, prof.speed_mps, run.sampled_trip_time_s(choice.cycle)
 
 
 def _extras(run: CycleRunner, choice: TimeWeightChoice, prof: Profile) -> dict[str, Any]:

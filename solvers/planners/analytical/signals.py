@@ -28,13 +28,12 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import InfeasibleRouteError
-from solvers.plan import Plan
 from solvers.planners.analytical.fit import cruise_power_w
 from solvers.planners.trip_time import TRIP_TIME_RTOL
 from solvers.problem import PlanningProblem, Preferences
 from solvers.route import Route, Segment, Stop
 
-__all__ = ["Crossings", "choose_crossings", "leg_route", "plan_legs"]
+__all__ = ["Crossings", "LegPlanner", "choose_crossings", "leg_route", "plan_legs"]
 
 FloatArray = npt.NDArray[np.float64]
 TIME_GRID_S = 1.0
@@ -159,18 +158,19 @@ def leg_route(route: Route, a_m: float, b_m: float) -> Route:
                                max_lateral_accel_mps2=route.max_lateral_accel_mps2, name=f"{route.name} leg")
 
 
-def plan_legs(
-    problem: PlanningProblem, crossings: Crossings, plan_leg: Callable[[PlanningProblem], Plan]
-) -> tuple[FloatArray, FloatArray, list[Plan]]:
-    """Each leg planned by ``plan_leg`` at its fixed time; the joined profile (positions m, speeds
-    m/s) and the legs' plans. Each leg's time is the time left to its crossing."""
+LegPlanner = Callable[[PlanningProblem], tuple[FloatArray, FloatArray, float]]
+"""A leg's plan: its nodes (m from the leg's start), speeds (m/s) and trip time (s)."""
+
+
+def plan_legs(problem: PlanningProblem, crossings: Crossings, plan_leg: LegPlanner) -> tuple[FloatArray, FloatArray]:
+    """Each leg planned by ``plan_leg`` at its fixed time (``target_trip_time_s``); the joined
+    profile (positions m, speeds m/s). Each leg's time is the time left to its crossing."""
     pref = problem.preferences
     b = crossings.bounds_m
     targets = np.concatenate([crossings.times_s, [crossings.end_s]])
     speeds = np.concatenate([[problem.v0], crossings.speeds_mps, [problem.vf]])
     s_out: list[FloatArray] = []
     v_out: list[FloatArray] = []
-    plans = []
     t_now = 0.0
     for i in range(b.size - 1):
         route = leg_route(problem.route, float(b[i]), float(b[i + 1]))
@@ -181,23 +181,13 @@ def plan_legs(
         )
         sub = PlanningProblem(problem.vehicle, route, leg_pref, initial_speed_mps=float(speeds[i]),
                               final_speed_mps=float(speeds[i + 1]))
-        res = plan_leg(sub)
-        plans.append(res)
-        ev = res.evaluation
-        if ev is None or not res.success:
-            raise InfeasibleRouteError(
-                f"the leg {b[i]:.1f}..{b[i + 1]:.1f} m at a fixed time of {targets[i] - t_now:.1f} s has no "
-                f"closed-form plan ({res.status}: {res.message})", s_m=float(b[i]), constraint="signal",
-                needed=float(targets[i] - t_now),
-            )
-        # The leg's own nodes (a stop's two copies are one node of the route profile).
-        keep = np.concatenate([[True], np.diff(ev.s_m) > 0])
-        s_leg, v_leg = ev.s_m[keep] + b[i], ev.speed_mps[keep]
+        s_leg, v_leg, t_leg = plan_leg(sub)
+        s_leg = s_leg + b[i]
         if s_out:
             s_leg, v_leg = s_leg[1:], v_leg[1:]
         s_out.append(s_leg)
         v_out.append(v_leg)
-        t_now += ev.summary.trip_time_s
+        t_now += t_leg
         if abs(t_now - targets[i]) > max(TRIP_TIME_RTOL * targets[i], 1.0):
             raise InfeasibleRouteError(
                 f"the leg ending at {b[i + 1]:.1f} m arrives at {t_now:.1f} s, not at its crossing time "
@@ -206,4 +196,4 @@ def plan_legs(
             )
     s = np.concatenate(s_out)
     s[-1] = problem.route.length_m
-    return s, np.concatenate(v_out), plans
+    return s, np.concatenate(v_out)
