@@ -15,7 +15,7 @@ PUBLIC = [
     "DEFAULT_SPEED_LIMIT_STEPS_MPS", "Battery", "Chassis", "DriveCycle", "Driveline", "EcoplanError",
     "ElectricPowertrain", "Evaluation", "InfeasibleRouteError", "MapLoss", "Motor", "Plan", "PlannerError",
     "PlanningProblem", "PolynomialLoss", "Preferences", "ProblemError", "QuadraticLoss", "RoadLoad", "Route",
-    "RouteGrid", "Segment", "SolverStats", "Status", "Stop", "SubTrip", "Summary", "TraceMissError",
+    "RouteGrid", "Segment", "Signal", "SolverStats", "Status", "Stop", "SubTrip", "Summary", "TraceMissError",
     "UnknownPlannerError", "Vehicle", "Violation", "available_planners", "baseline", "cycle_baseline", "cycle_names",
     "evaluate", "evaluate_trace", "get_planner", "heuristic_baseline", "heuristic_profile", "interval_response",
     "list_presets", "load_cycle", "load_preset", "plan", "preset_spec", "route_from_cycle", "vehicle_from_spec",

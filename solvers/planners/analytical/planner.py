@@ -8,6 +8,8 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from solvers.baselines import baseline
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import evaluate
@@ -16,7 +18,7 @@ from solvers.planners.analytical.cycle import mode_report
 from solvers.planners.analytical.fit import mean_speed_from_time_weight_mps
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.runner import CancelledError, CycleRunner, Profile
-from solvers.planners.analytical.signals import choose_crossings, plan_legs
+from solvers.planners.analytical.signals import Crossings, choose_crossings, plan_legs
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
@@ -102,11 +104,10 @@ def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
     ends = [end] if goal.user_given else [end * (1 + 0.0025 * k) for k in range(41)] + [
         end * 1.1 + red * k for k in range(1, _SIGNAL_TRIES)]
     crossings = None
+    floors = np.full(len(problem.route.signals) + 1, np.nan)
     for i, end_i in enumerate(ends):
         try:
-            crossings = choose_crossings(problem, end_i)
-            counts = {"legs": 0, "solves": 0}
-            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts))
+            crossings, s, v, counts = _crossings_and_legs(problem, opts, end_i, floors)
             break
         except InfeasibleRouteError as err:
             if goal.user_given and goal.trip_time_s is not None:
@@ -131,6 +132,27 @@ def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
     stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, counts["solves"], extras)
     return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE,
                   goal=goal if goal.trip_time_s is not None else None, warnings=warnings)
+
+
+def _crossings_and_legs(
+    problem: PlanningProblem, opts: AnalyticalOptions, end_s: float, floors: Any
+) -> tuple[Crossings, Any, Any, dict[str, int]]:
+    """The crossing times for an end time, then the legs; a leg the closed forms cannot drive that
+    fast raises its floor (``floors``, updated in place) and the crossings are chosen again."""
+    for _ in range(2 * floors.size):
+        crossings = choose_crossings(problem, end_s, floors)
+        counts = {"legs": 0, "solves": 0}
+        try:
+            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts))
+        except InfeasibleRouteError as err:
+            if err.constraint != "leg_time" or err.limit is None:
+                raise
+            leg = int(err.details["leg"])
+            floors[leg] = err.limit * (1 + 1e-3) + 0.05
+            continue
+        return crossings, s, v, counts
+    raise InfeasibleRouteError(f"no crossing times let the closed-form legs reach the end by {end_s:.1f} s",
+                               s_m=problem.route.length_m, constraint="trip_time", limit=end_s)
 
 
 def _leg(sub: PlanningProblem, opts: AnalyticalOptions, counts: dict[str, int]) -> tuple[Any, Any, float]:

@@ -67,8 +67,22 @@ def _leg_limits(route: Route, bounds: FloatArray) -> FloatArray:
     return out
 
 
-def choose_crossings(problem: PlanningProblem, end_time_s: float) -> Crossings:
-    """The crossing times of least summed leg cost that reach the end by ``end_time_s`` (s).
+def _start_loss_s(problem: PlanningProblem, v_top_mps: float) -> float:
+    """Time (s) a start from rest to ``v_top_mps`` loses against cruising at it, at the lower of the
+    comfort acceleration and what the powertrain gives on the flat (a heavy truck's motors)."""
+    veh, a_comf = problem.vehicle, problem.preferences.max_accel_mps2
+    v = np.linspace(0.05, v_top_mps, 200)
+    f_max = np.asarray(veh.powertrain.max_wheel_force_n(v), dtype=float)
+    a = np.minimum(a_comf, (f_max - np.asarray(veh.resistance_force_n(v), dtype=float)) / veh.effective_mass_kg)
+    a = np.maximum(a, 1e-3)
+    t = float(np.trapezoid(1.0 / a, v))
+    x = float(np.trapezoid(v / a, v))
+    return t - x / max(v_top_mps, 1e-9)
+
+
+def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: FloatArray | None = None) -> Crossings:
+    """The crossing times of least summed leg cost that reach the end by ``end_time_s`` (s);
+    ``min_leg_s``: per leg a shortest time learnt from the closed forms (s, NaN for none).
 
     Raises :class:`InfeasibleRouteError` naming the first signal no candidate reaches.
     """
@@ -80,12 +94,14 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float) -> Crossings:
     dwell = np.array([sum(st.dwell_s for st in route.stops if bounds[i] < st.s_m <= bounds[i + 1] or
                           (i == 0 and st.s_m <= _POS_TOL_M)) for i in range(lengths.size)])
     # Time a start from rest and a stop lose against cruising at the cap (s), and one per stop.
-    start = 0.5 * v_cap / pref.max_accel_mps2
+    start = np.array([_start_loss_s(problem, float(v)) for v in v_cap])
     halt = 0.5 * v_cap / pref.max_decel_mps2
     n_stops = np.array([sum(bounds[i] < st.s_m < bounds[i + 1] for st in route.stops) for i in range(lengths.size)])
     t_min = _T_MIN_FACTOR * lengths / v_cap + dwell + n_stops * (start + halt)
     t_min[0] += start[0] if problem.v0 < v_cap[0] else 0.0
     t_min[-1] += halt[-1] if problem.vf < v_cap[-1] else 0.0
+    if min_leg_s is not None:
+        t_min = np.fmax(t_min, min_leg_s)
     aux = veh.battery.auxiliary_power_w
     v_tab = np.linspace(0.5, float(v_cap.max()) + 0.5, 400)
     p_tab = cruise_power_w(veh, v_tab) + aux
@@ -181,7 +197,18 @@ def plan_legs(problem: PlanningProblem, crossings: Crossings, plan_leg: LegPlann
         )
         sub = PlanningProblem(problem.vehicle, route, leg_pref, initial_speed_mps=float(speeds[i]),
                               final_speed_mps=float(speeds[i + 1]))
-        s_leg, v_leg, t_leg = plan_leg(sub)
+        try:
+            s_leg, v_leg, t_leg = plan_leg(sub)
+        except InfeasibleRouteError as err:
+            if err.constraint != "trip_time" or err.limit is None:
+                raise
+            # The closed forms' fastest leg is slower than the window choice assumed: say so, with
+            # the leg and its fastest time, so that the choice can be made again.
+            raise InfeasibleRouteError(
+                f"the leg {b[i]:.1f}..{b[i + 1]:.1f} m cannot be driven in {targets[i] - t_now:.1f} s by the closed "
+                f"forms (the fastest takes {err.limit:.1f} s)", s_m=float(b[i]), constraint="leg_time",
+                needed=float(targets[i] - t_now), limit=float(err.limit), leg=i,
+            ) from None
         s_leg = s_leg + b[i]
         if s_out:
             s_leg, v_leg = s_leg[1:], v_leg[1:]
