@@ -3,6 +3,7 @@ lists the steps, ``docs/analytical.md`` has the derivations."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Mapping
@@ -139,11 +140,14 @@ def _crossings_and_legs(
 ) -> tuple[Crossings, Any, Any, dict[str, int]]:
     """The crossing times for an end time, then the legs; a leg the closed forms cannot drive that
     fast raises its floor (``floors``, updated in place) and the crossings are chosen again."""
+    whole = CycleRunner.build(dataclasses.replace(problem, route=dataclasses.replace(problem.route, signals=())),
+                              opts)
+    fitted = (whole.model, whole.table)
     for _ in range(2 * floors.size):
         crossings = choose_crossings(problem, end_s, floors)
         counts = {"legs": 0, "solves": 0}
         try:
-            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts))
+            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts, fitted=fitted))
         except InfeasibleRouteError as err:
             if err.constraint != "leg_time" or err.limit is None:
                 raise
@@ -155,10 +159,12 @@ def _crossings_and_legs(
                                s_m=problem.route.length_m, constraint="trip_time", limit=end_s)
 
 
-def _leg(sub: PlanningProblem, opts: AnalyticalOptions, counts: dict[str, int]) -> tuple[Any, Any, float]:
+def _leg(sub: PlanningProblem, opts: AnalyticalOptions, counts: dict[str, int],
+         fitted: tuple[Any, Any] | None = None) -> tuple[Any, Any, float]:
     """One leg between signals at its fixed time (``sub.preferences.target_trip_time_s``): the
-    closed forms with beta tuned to it (no baseline: the goal is the leg's time)."""
-    run = CycleRunner.build(sub, opts, None)
+    closed forms with beta tuned to it (no baseline: the goal is the leg's time; ``fitted``: the
+    whole route's simplified model and cruise table)."""
+    run = CycleRunner.build(sub, opts, None, fitted)
     target = sub.preferences.target_trip_time_s
     choice = choose_time_weight(run, TripTimeGoal("exact", "target_trip_time_s", trip_time_s=target))
     prof = run.profile(choice.cycle)

@@ -56,16 +56,24 @@ class CycleRunner:
     _last: tuple[EcoCycle, Profile] | None = field(default=None, repr=False)
 
     @classmethod
-    def build(cls, problem: PlanningProblem, opts: AnalyticalOptions, cancel: CancelCheck | None = None) -> CycleRunner:
-        """Fit the simplified model over the route's speeds, cut the legs, tabulate cruise power."""
+    def build(
+        cls, problem: PlanningProblem, opts: AnalyticalOptions, cancel: CancelCheck | None = None,
+        fitted: tuple[SimplifiedModel, CruiseTable] | None = None,
+    ) -> CycleRunner:
+        """Fit the simplified model over the route's speeds, cut the legs, tabulate cruise power;
+        ``fitted``: a model and table already fitted for these speeds (the legs between signals
+        share the whole route's)."""
         veh, pref = problem.vehicle, problem.preferences
         v_top = float(np.max(problem.route.effective_speed_limit_mps))
-        model = fit_simplified_model(
-            veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2,
-            n_speed=opts.fit_speed_points, n_accel=opts.fit_accel_points,
-        )
+        if fitted is not None:
+            model, table = fitted
+        else:
+            model = fit_simplified_model(
+                veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2,
+                n_speed=opts.fit_speed_points, n_accel=opts.fit_accel_points,
+            )
+            table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
         legs = prepare_legs(problem, model, opts.traction_margin)
-        table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
         return cls(problem, opts, model, legs, table, cancel)
 
     def _count(self) -> None:
