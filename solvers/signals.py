@@ -31,6 +31,9 @@ MAX_SIGNALS = 1000
 """Signals on one route at most (a 100 km urban route has a few hundred)."""
 MAX_WINDOWS = 10_000
 """Green windows of one forecast at most."""
+MIN_CYCLE_S = 10.0
+"""The shortest fixed-time cycle (s): real cycles run 30 to 180 s; a shorter one would only make the
+windows over a trip countless."""
 _POS_TOL_M = 1e-6
 
 
@@ -159,8 +162,9 @@ def _check_fixed(sig: Signal, loc: tuple[str | int, ...]) -> None:
     if sig.cycle_s is None or sig.green_s is None:
         missing = "cycle_s" if sig.cycle_s is None else "green_s"
         raise ProblemError("a fixed-time signal needs cycle_s and green_s (or give green_windows_s)", (*loc, missing))
-    if not (_finite(sig.cycle_s) and 0 < sig.cycle_s <= 86_400):
-        raise ProblemError(f"must be in (0, 86400] s; got {sig.cycle_s!r}", (*loc, "cycle_s"))
+    if not (_finite(sig.cycle_s) and MIN_CYCLE_S <= sig.cycle_s <= 86_400):
+        raise ProblemError(f"must be in [{MIN_CYCLE_S:g}, 86400] s (a signal's cycle); got {sig.cycle_s!r}",
+                           (*loc, "cycle_s"))
     if not (_finite(sig.green_s) and 0 < sig.green_s < sig.cycle_s):
         raise ProblemError(
             f"must be > 0 s and shorter than the cycle ({sig.cycle_s:g} s); got {sig.green_s!r} s", (*loc, "green_s")

@@ -61,7 +61,8 @@ class SignalSpec(StrictModel):
 
     s_m: float = Field(ge=0, le=MAX_DISTANCE_M, description="Position of the stop line from the start (m), inside "
                        "the route.", examples=[850.0])
-    cycle_s: float | None = Field(None, gt=0, le=86_400, description="Fixed time: cycle length (s).", examples=[90.0])
+    cycle_s: float | None = Field(None, ge=10, le=86_400, description="Fixed time: cycle length (s), at least 10.",
+                                  examples=[90.0])
     green_s: float | None = Field(None, gt=0, le=86_400, description="Fixed time: green per cycle (s), shorter than "
                                   "the cycle.", examples=[40.0])
     offset_s: float | None = Field(None, ge=-86_400, le=86_400, description="Fixed time: start of a green (s after "

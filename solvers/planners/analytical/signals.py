@@ -37,7 +37,9 @@ __all__ = ["Crossings", "LegPlanner", "choose_crossings", "leg_route", "plan_leg
 
 FloatArray = npt.NDArray[np.float64]
 TIME_GRID_S = 1.0
-"""Step of the candidate crossing times (s)."""
+"""Step of the candidate crossing times (s), coarser on long routes (``MAX_CANDIDATES``)."""
+MAX_CANDIDATES = 1000
+"""Candidate crossing times per signal at most about this many (the pass is dense in them)."""
 GUARD_S = 0.5
 """Candidates stay this far inside the shrunk windows (s): each leg meets its time within 0.2 %."""
 _POS_TOL_M = 1e-6
@@ -113,12 +115,18 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: Flo
         return np.where(ok, np.interp(v, v_tab, p_tab) * moving + aux * dwell[leg], np.inf)
 
     margin = pref.signal_margin_s + GUARD_S
+    # At most about MAX_CANDIDATES times per signal (a long route's horizon coarsens the grid), and
+    # only those the legs' shortest times leave reachable before and after.
+    step = max(TIME_GRID_S, end_time_s / MAX_CANDIDATES)
+    earliest = np.cumsum(t_min)
+    latest = end_time_s - (np.cumsum(t_min[::-1])[::-1][1:])
     times = [np.zeros(1)]
     values = [np.zeros(1)]
     back: list[npt.NDArray[np.int64]] = []
     for i, sg in enumerate(sigs):
-        w = sg.windows(0.0, end_time_s, margin)
-        cand = np.concatenate([np.arange(math.ceil(a / TIME_GRID_S), math.floor(b / TIME_GRID_S) + 1) * TIME_GRID_S
+        w = sg.windows(float(earliest[i]), float(latest[i]), margin)
+        cand = np.concatenate([np.arange(math.ceil(max(a, earliest[i]) / step),
+                                         math.floor(min(b, latest[i]) / step) + 1) * step
                                for a, b in w]) if w.size else np.zeros(0)
         prev_t, prev_v = times[-1], values[-1]
         dt = cand[None, :] - prev_t[:, None]
