@@ -130,7 +130,8 @@ def _signals_estimate(problem: PlanningProblem, opts: AnalyticalOptions) -> Work
                            max_decel_mps2=pref.max_decel_mps2, speed_reduction=pref.speed_reduction)
     legs = [estimate(PlanningProblem(problem.vehicle, leg_route(route, a, b), leg_pref), opts)
             for a, b in itertools.pairwise(bounds)]
-    base_nodes = math.ceil(route.length_m / max(1.0, route.length_m / 200_000)) + 1
+    # The stop-at-red driver: one pass more per signal it stops at (at most all of them).
+    base_nodes = (math.ceil(route.length_m / max(1.0, route.length_m / 200_000)) + 1) * (1 + len(route.signals))
     nodes = sum(x.nodes for x in legs)
     seconds = (sum(x.seconds for x in legs) + _SIGNAL_LEG_S * len(legs) + _HEURISTIC_NODE_S * base_nodes
                + _EVAL_NODE_S * nodes)

@@ -417,11 +417,13 @@ def timed_estimate(problem: PlanningProblem, ds_m: float, dv_mps: float, time_st
     cells = float(off[-1])
     band = entries / max(rows, 1.0)
     relaxations = cells * band
-    baseline_nodes = problem.route.length_m + 1  # the heuristic driver's 1 m grid
+    # The heuristic driver's 1 m grid, one pass more per signal it stops at (at most all of them).
+    baseline_nodes = (problem.route.length_m + 1) * (1 + len(problem.route.signals))
     seconds = (_SIGNAL_SETUP_S + relaxations * _RELAXATION_S + entries * _SIGNAL_ENTRY_S
                + baseline_nodes * _SIGNAL_BASELINE_NODE_S)
     width = float(((layout.node_hi - layout.node_lo) * nb).max())
-    memory = 16.0 * entries + 40.0 * rows + 4.0 * cells + 32.0 * width + 300.0 * (layout.stages + baseline_nodes)
+    memory = (16.0 * entries + 40.0 * rows + 4.0 * cells + 32.0 * width
+              + 300.0 * (layout.stages + problem.route.length_m + 1))
     return {"stages": float(layout.stages), "speeds": float(layout.speeds.size), "cells": cells,
             "transitions": relaxations, "table_entries": entries, "horizon_s": horizon, "memory_bytes": memory,
             "seconds": seconds, "nodes": float(layout.stages + 1)}
