@@ -6,6 +6,8 @@ from solvers.cycles import load_cycle, route_from_cycle
 from solvers.planners.analytical.warm import tiny_problem
 from solvers.planners.dp.planner import plan
 from solvers.problem import PlanningProblem, Preferences
+from solvers.route import Route, Segment
+from solvers.signals import Signal
 from solvers.vehicle_spec import load_preset
 
 __all__ = ["warm_up"]
@@ -16,9 +18,14 @@ def warm_up() -> None:
     table fill, stage costs, the backward pass, rollout, the gather of the coarse grids, the
     heuristic driver and the evaluation model): a plan on two segments matched to the heuristic's
     trip time (the coarse ladder and the grid-error pass included), and one from the ECE-15 cycle
-    at a coarse grid (the cycle's own baseline) — about 30 ms once loaded."""
+    at a coarse grid (the cycle's own baseline) — about 30 ms once loaded; and a 300 m route with one
+    signal (the time-expanded pass)."""
     plan(tiny_problem())
     cyc = load_cycle("ece15")
     plan(PlanningProblem(load_preset("compact-ev"), route_from_cycle(cyc), Preferences(),
                          reference_time_s=tuple(cyc.time_s), reference_speed_mps=tuple(cyc.speed_mps)),
          {"ds_m": 10.0, "dv_mps": 0.25})
+    # The time-expanded pass of routes with traffic signals (solvers.planners.dp.timed).
+    signal_route = Route.from_segments([Segment(300.0, 40 / 3.6)], signals=[Signal(150.0, 40.0, 20.0, 5.0)])
+    plan(PlanningProblem(load_preset("compact-ev"), signal_route, Preferences(time_weight_w=1000.0)),
+         {"signal_dv_mps": 0.5})
