@@ -178,16 +178,25 @@ def _stop_at_red(
     signals = problem.route.signals
     out = first
     stop_cap = cap.copy()
+    ds, sin_g, cos_g, rest = args[0], args[1], args[2], args[3:]
     for _ in range(len(signals)):
         passages, _ = signal_passages(signals, s, out[1], dwell, margin, 1e-9)
         red = next((i for i, p in enumerate(passages)
                     if not p.stopped and not signals[i].is_green(p.arrival_s, margin)), None)
         if red is None:
             break
-        stop_cap[signal_nodes[red]] = 0.0
-        out = _passes(problem.v0, stop_cap, *args)  # type: ignore[arg-type]
-        if out[2] >= 0:
-            return out
+        node = int(signal_nodes[red])
+        stop_cap[node] = 0.0
+        # Nothing before a node where the driver stands depends on what comes after it, and the
+        # reverse: the passes again from the last such node before the new stop only.
+        standing = np.flatnonzero(stop_cap[:node] <= 0.0)
+        k0 = int(standing[-1]) if standing.size else 0
+        v_start = 0.0 if standing.size else problem.v0
+        part = _passes(v_start, stop_cap[k0:], ds[k0:], sin_g[k0:], cos_g[k0:], *rest)  # type: ignore[arg-type,index]
+        if part[2] >= 0:
+            return (np.concatenate([out[0][:k0], part[0]]), np.concatenate([out[1][:k0], part[1]]), part[2] + k0,
+                    part[3], part[4])
+        out = (np.concatenate([out[0][:k0], part[0]]), np.concatenate([out[1][:k0], part[1]]), -1, 0.0, 0.0)
     passages, _ = signal_passages(signals, s, out[1], dwell, margin, 1e-9)
     for sig, p in zip(signals, passages, strict=True):
         if p.stopped and math.isinf(p.next_green_s):
