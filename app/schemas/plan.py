@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -38,6 +38,8 @@ class PreferencesSpec(StrictModel):
     max_jerk_mps3: float | None = Field(None, ge=0.01, le=100, description="Jerk limit (m/s^3).")
     jerk_weight: float = Field(0.0, ge=0, le=1e9, description="Weight of the squared jerk in the cost (J s^5/m^2).")
     energy_price_per_kwh: float = Field(0.18, ge=0, le=10_000, description="Price of 1 kWh in the report's currency.")
+    signal_margin_s: float = Field(1.0, ge=0, le=60, description="A plan crosses a traffic signal only inside a "
+                                   "green window shrunk by this at both ends (s).")
 
 
 _PLAN_EXAMPLE: dict[str, Any] = {
@@ -114,6 +116,16 @@ class BaselineResponse(BaseModel):
     savings_pct: float = Field(description="(baseline energy - plan energy) / baseline energy, in %.")
 
 
+class SignalPassageResponse(BaseModel):
+    """How the profile passes one traffic signal (times in s after departure)."""
+
+    s_m: float = Field(description="Position of the stop line (m).")
+    arrival_s: float = Field(description="Arrival at the stop line (s).")
+    departure_s: float = Field(description="Crossing of the stop line (s); equal to arrival_s when driving through.")
+    stopped: bool = Field(description="The vehicle stood still at the line.")
+    wait_s: float = Field(description="Time standing at the line (s).")
+
+
 class SummaryResponse(BaseModel):
     """Totals from the evaluation model."""
 
@@ -137,6 +149,10 @@ class SummaryResponse(BaseModel):
     final_soc: float
     min_soc: float
     baseline: BaselineResponse | None = None
+    signals: list[SignalPassageResponse] | None = Field(
+        None, description="Routes with traffic signals: each signal's arrival, departure, stop and wait, in route "
+        "order."
+    )
     mad_lateral_offset_m: float | None = Field(
         None, description="Path following: mean absolute lateral offset from the centre line (m)."
     )
@@ -166,6 +182,9 @@ class ProfileResponse(BaseModel):
     battery_power_kw: list[float]
     energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
     soc: list[float]
+    signal_state: list[Literal["green", "red"] | None] | None = Field(
+        None, description="Routes with traffic signals: at a signal's stop line the light's state at that row's time "
+        "(red at the arrival of a vehicle that waits, green when it leaves or drives through); null elsewhere.")
     lead_speed_kmh: list[float] | None = Field(None, description="Car following: the lead vehicle's speed (km/h).")
     gap_m: list[float] | None = Field(None, description="Car following: bumper-to-bumper gap to the lead (m).")
     tiv_s: list[float | None] | None = Field(None, description="Car following: time gap (TIV), gap / ego speed (s).")

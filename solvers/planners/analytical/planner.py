@@ -3,9 +3,13 @@ lists the steps, ``docs/analytical.md`` has the derivations."""
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
+
+import numpy as np
 
 from solvers.baselines import baseline
 from solvers.errors import InfeasibleRouteError
@@ -15,16 +19,20 @@ from solvers.planners.analytical.cycle import mode_report
 from solvers.planners.analytical.fit import mean_speed_from_time_weight_mps
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.runner import CancelledError, CycleRunner, Profile
+from solvers.planners.analytical.signals import Crossings, choose_crossings, plan_legs
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
 from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
+from solvers.signals import longest_red_s
 from solvers.status import Status
 
 __all__ = ["NAME", "OPTIMALITY", "plan", "plan_goals"]
 
 NAME = "analytical"
+# Widenings of a default trip-time goal the signal legs cannot meet (one red each).
+_SIGNAL_TRIES = 4
 OPTIMALITY = (
     "each sub-trip is the closed-form PMP optimum of the simplified model fitted to the vehicle (Wulf Ribelles "
     "et al.), joined at the eq. (20) boundary speeds; not proven optimal for the evaluation model or across "
@@ -48,6 +56,8 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
+    if problem.route.signals:
+        return _plan_signals(problem, opts)
     t_start = time.perf_counter()
     base = baseline(problem)
     if progress:
@@ -122,6 +132,92 @@ def _plan_goal(run: CycleRunner, base: Evaluation, goal: TripTimeGoal, t_start: 
     if progress:
         progress(1.0)
     return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE, goal=choice.goal, warnings=warnings)
+
+
+def _plan_signals(problem: PlanningProblem, opts: AnalyticalOptions) -> Plan:
+    """A route with traffic signals (:mod:`~solvers.planners.analytical.signals`): the crossing times
+    chosen over the green windows, then each leg by the closed forms at its fixed time."""
+    t_start = time.perf_counter()
+    base = baseline(problem)
+    goal = trip_time_goal(problem, base)
+    warnings = []
+    end = goal.trip_time_s
+    if end is None:
+        end = base.summary.trip_time_s
+        warnings.append("with traffic signals the analytical planner plans at the baseline's trip time; "
+                        "time_weight_w is not used")
+    # A default goal the legs cannot meet through the windows: the nearest later end time, in steps
+    # of 0.25 % up to 10 %, then of one red.
+    red = longest_red_s(problem.route.signals)
+    ends = [end] if goal.user_given else [end * (1 + 0.0025 * k) for k in range(41)] + [
+        end * 1.1 + red * k for k in range(1, _SIGNAL_TRIES)]
+    crossings = None
+    floors = np.full(len(problem.route.signals) + 1, np.nan)
+    for i, end_i in enumerate(ends):
+        try:
+            crossings, s, v, counts = _crossings_and_legs(problem, opts, end_i, floors)
+            break
+        except InfeasibleRouteError as err:
+            if goal.user_given and goal.trip_time_s is not None:
+                raise InfeasibleRouteError(f"{goal.source}={end_i:g} s: {err.msg}", s_m=err.s_m,
+                                           constraint=err.constraint, needed=err.needed, limit=err.limit,
+                                           loc=("preferences", goal.source)) from None
+            if i == len(ends) - 1:
+                raise
+    assert crossings is not None
+    pref = problem.preferences
+    ev = evaluate(
+        problem.vehicle, problem.route, s, v, initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+        max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, max_jerk_mps3=pref.max_jerk_mps3,
+        signal_margin_s=pref.signal_margin_s,
+    )
+    extras: dict[str, Any] = {
+        "optimality": OPTIMALITY + "; through signals: crossing times chosen by a DP over the green windows on the "
+        "cruise energy of each leg's mean speed, each leg then at its fixed time",
+        "crossing_times_s": crossings.times_s.tolist(), "crossing_speeds_mps": crossings.speeds_mps.tolist(),
+        "legs": counts["legs"],
+    }
+    stats = SolverStats(NAME, (time.perf_counter() - t_start) * 1e3, counts["solves"], extras)
+    return finish(NAME, ev, stats, baseline=base, claim=Status.FEASIBLE,
+                  goal=goal if goal.trip_time_s is not None else None, warnings=warnings)
+
+
+def _crossings_and_legs(
+    problem: PlanningProblem, opts: AnalyticalOptions, end_s: float, floors: Any
+) -> tuple[Crossings, Any, Any, dict[str, int]]:
+    """The crossing times for an end time, then the legs; a leg the closed forms cannot drive that
+    fast raises its floor (``floors``, updated in place) and the crossings are chosen again."""
+    whole = CycleRunner.build(dataclasses.replace(problem, route=dataclasses.replace(problem.route, signals=())),
+                              opts)
+    fitted = (whole.model, whole.table)
+    for _ in range(2 * floors.size):
+        crossings = choose_crossings(problem, end_s, floors)
+        counts = {"legs": 0, "solves": 0}
+        try:
+            s, v = plan_legs(problem, crossings, functools.partial(_leg, opts=opts, counts=counts, fitted=fitted))
+        except InfeasibleRouteError as err:
+            if err.constraint != "leg_time" or err.limit is None:
+                raise
+            leg = int(err.details["leg"])
+            floors[leg] = err.limit * (1 + 1e-3) + 0.05
+            continue
+        return crossings, s, v, counts
+    raise InfeasibleRouteError(f"no crossing times let the closed-form legs reach the end by {end_s:.1f} s",
+                               s_m=problem.route.length_m, constraint="trip_time", limit=end_s)
+
+
+def _leg(sub: PlanningProblem, opts: AnalyticalOptions, counts: dict[str, int],
+         fitted: tuple[Any, Any] | None = None) -> tuple[Any, Any, float]:
+    """One leg between signals at its fixed time (``sub.preferences.target_trip_time_s``): the
+    closed forms with beta tuned to it (no baseline: the goal is the leg's time; ``fitted``: the
+    whole route's simplified model and cruise table)."""
+    run = CycleRunner.build(sub, opts, None, fitted)
+    target = sub.preferences.target_trip_time_s
+    choice = choose_time_weight(run, TripTimeGoal("exact", "target_trip_time_s", trip_time_s=target))
+    prof = run.profile(choice.cycle)
+    counts["legs"] += 1
+    counts["solves"] += run.solves
+    return prof.s_m, prof.speed_mps, run.sampled_trip_time_s(choice.cycle)
 
 
 def _extras(run: CycleRunner, choice: TimeWeightChoice, prof: Profile) -> dict[str, Any]:
