@@ -86,6 +86,7 @@ class Soak:
         self.cuts: list[tuple[float, float]] = []
         self.jobs: list[str] = []
         self.healthz_ms: list[float] = []
+        self.latency_ms: dict[str, list[float]] = {}
         self.kills = 0
         self.stop = False
 
@@ -105,6 +106,7 @@ class Soak:
             return None
         t_end = self._now()
         self.statuses[f"{op} {r.status_code}"] += 1
+        self.latency_ms.setdefault(op, []).append((t_end - t_start) * 1e3)
         if r.status_code >= 500:  # judged at the end, against the cuts' windows
             self.server_errors.append({"op": op, "status": r.status_code, "t_s": round(t_start, 2),
                                        "t_end_s": round(t_end, 2), "body": r.text[:300]})
@@ -286,6 +288,9 @@ async def _run(url: str, proxy: TcpProxy, server: psutil.Process, duration_s: fl
         "statuses": dict(sorted(soak.statuses.items())), "unexpected_5xx": unexpected[:20],
         "unexpected_5xx_count": len(unexpected), "503_in_cuts": len(soak.server_errors) - len(unexpected),
         "transport_errors": dict(soak.transport_errors),
+        # Per operation: median and largest answer time (ms); `too_costly` is refused before any work.
+        "latency_ms": {op: {"p50": round(statistics.median(v), 1), "max": round(max(v), 1)}
+                       for op, v in sorted(soak.latency_ms.items())},
         "worker_kills": soak.kills, "database_cuts_s": [[round(a, 1), round(b, 1)] for a, b in soak.cuts],
         "jobs": jobs, "healthz": healthz, "server_rss": server_rss, "worker_rss": worker_rss,
         "rss_samples": len(samples), "goals": goals, "goals_met": all(goals.values()),
