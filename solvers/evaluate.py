@@ -20,6 +20,7 @@ doors run a fused compiled pass (Numba) that mirrors ``interval_response`` opera
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -80,6 +81,9 @@ class IntervalResponse:
     battery_power_w: FloatArray
     energy_j: FloatArray
     miss: BoolArray
+    # Conventional powertrain only (None otherwise): gear (1-based, 0 standing still) and fuel rate.
+    gear: IntArray | None = None
+    fuel_rate_kg_per_s: FloatArray | None = None
 
 
 def interval_response(
@@ -108,7 +112,9 @@ def interval_response(
     f_res = np.where(moving, vehicle.resistance_force_n(v_bar, sin_grade, cos_grade), 0.0)
     f_w = np.where(moving, vehicle.effective_mass_kg * accel + f_res, 0.0)
     pt = vehicle.powertrain.respond(np.where(moving, v_bar, 0.0), f_w)
-    p_batt = pt.electric_power_w + vehicle.battery.auxiliary_power_w
+    # The energy source's power: the battery's (motors + its auxiliaries), or the engine's fuel power.
+    p_batt = pt.source_power_w + vehicle.source_auxiliary_power_w
+    engine = pt.gear is not None  # an idling engine has a torque (its auxiliaries) standing still
     return IntervalResponse(
         dt_s=dt,
         ds_m=ds,
@@ -117,13 +123,15 @@ def interval_response(
         resistance_force_n=f_res,
         wheel_force_n=f_w,
         brake_force_n=np.where(moving, pt.brake_force_n, 0.0),
-        torque_nm=np.where(moving, pt.torque_nm, 0.0),
+        torque_nm=pt.torque_nm if engine else np.where(moving, pt.torque_nm, 0.0),
         omega_radps=pt.omega_radps,
         max_torque_nm=pt.max_torque_nm,
         electric_power_w=pt.electric_power_w,
         battery_power_w=p_batt,
         energy_j=p_batt * dt,
         miss=pt.miss & moving,
+        gear=pt.gear,
+        fuel_rate_kg_per_s=pt.fuel_rate_kg_per_s,
     )
 
 
@@ -258,7 +266,7 @@ def _one_interval(
 def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None:
     """Kernel parameters of ``vehicle``, or None when its model is not one the kernel mirrors."""
     pt = vehicle.powertrain
-    if type(vehicle) is not Vehicle or type(pt) is not ElectricPowertrain:
+    if type(vehicle) is not Vehicle or type(pt) is not ElectricPowertrain or vehicle.battery is None:
         return None
     loss = pt.motor.loss
     if type(loss) is QuadraticLoss:
@@ -435,6 +443,17 @@ class Summary:
     rms_jerk_mps3: float
     final_soc: float
     min_soc: float
+    # Conventional powertrain only (None otherwise): fuel burnt (kg, l) and the CO2 it makes (kg).
+    fuel_kg: float | None = None
+    fuel_l: float | None = None
+    co2_kg: float | None = None
+
+    @property
+    def fuel_l_per_100km(self) -> float | None:
+        """Fuel volume per 100 km (l), None without an engine or a distance."""
+        if self.fuel_l is None or self.distance_m <= 0:
+            return None
+        return self.fuel_l / self.distance_m * 1e5
 
     @property
     def mean_speed_mps(self) -> float:
@@ -464,6 +483,8 @@ class Evaluation:
     summary: Summary
     violations: tuple[Violation, ...] = ()
     warnings: tuple[str, ...] = field(default=())
+    # Conventional powertrain only: cumulative fuel mass on nodes (kg).
+    fuel_kg: FloatArray | None = None
 
     @property
     def trace_misses(self) -> tuple[Violation, ...]:
@@ -567,6 +588,28 @@ def _totals(
     sums[5], sums[6], sums[7], sums[8] = trac, a_max, d_max, min_soc
 
 
+def _auxiliary_power_w(vehicle: Vehicle) -> float:
+    """The vehicle's auxiliary load (W): the battery's, or the engine-driven one of an engine."""
+    if vehicle.battery is not None:
+        return vehicle.battery.auxiliary_power_w
+    return float(getattr(vehicle.powertrain, "auxiliary_power_w", 0.0))
+
+
+def _fuel_totals(vehicle: Vehicle, r: IntervalResponse, t: FloatArray) -> tuple[FloatArray | None, dict[str, float]]:
+    """Cumulative fuel on nodes (kg) and the summary's fuel fields, for an engine; (None, {}) otherwise."""
+    if r.fuel_rate_kg_per_s is None:
+        return None, {}
+    fuel = getattr(vehicle.powertrain, "fuel", None)
+    cum = np.empty(t.size)
+    cum[0] = 0.0
+    np.cumsum(r.fuel_rate_kg_per_s * r.dt_s, out=cum[1:])
+    kg = float(cum[-1])
+    density = fuel.density_kg_per_l if fuel is not None else math.nan
+    co2 = fuel.co2_kg_per_kg if fuel is not None else math.nan
+    return cum, {"fuel_kg": kg, "fuel_l": kg / density, "co2_kg": kg * co2, "final_soc": math.nan,
+                 "min_soc": math.nan}
+
+
 def _over(value: FloatArray, limit: FloatArray | float) -> BoolArray:
     """Where ``value`` exceeds ``limit`` beyond the checks' one tolerance (LIMIT_RTOL, LIMIT_ATOL)."""
     lim = np.asarray(limit, dtype=float)
@@ -591,13 +634,17 @@ def _assemble(
     t, e, soc, jerk = nodes.t_s, nodes.energy_j, nodes.soc, nodes.jerk_mps3
     sums = np.empty(9)
     c = np.ascontiguousarray
+    bat = vehicle.battery
+    # No battery (an engine): the state of charge is undefined (NaN, reported as null).
+    soc0, capacity = (bat.initial_soc, bat.capacity_j) if bat is not None else (math.nan, 1.0)
     _totals(
         c(r.dt_s), c(r.energy_j), c(r.accel_mps2), c(r.v_bar_mps), c(r.electric_power_w), c(r.brake_force_n),
-        c(r.ds_m), float(vehicle.battery.initial_soc), float(vehicle.battery.capacity_j), t, e, soc, jerk, sums,
+        c(r.ds_m), float(soc0), float(capacity), t, e, soc, jerk, sums,
     )
     total_mid, jerk_sq, dist, regen, fric, trac, a_max, d_max, min_soc = sums.tolist()
     # Jerk between consecutive intervals, over the time between their midpoints.
     rms_jerk = math.sqrt(jerk_sq / total_mid) if total_mid > 0 else 0.0
+    fuel_nodes, fuel_fields = _fuel_totals(vehicle, r, t)
     summary = Summary(
         energy_j=float(e[-1]),
         distance_m=dist,
@@ -605,13 +652,15 @@ def _assemble(
         regen_j=regen,
         friction_brake_j=fric,
         traction_j=trac,
-        auxiliary_j=float(vehicle.battery.auxiliary_power_w * t[-1]),
+        auxiliary_j=float(_auxiliary_power_w(vehicle) * t[-1]),
         max_accel_mps2=a_max,
         max_decel_mps2=d_max,
         rms_jerk_mps3=rms_jerk,
         final_soc=float(soc[-1]),
         min_soc=min_soc,
     )
+    if fuel_fields:
+        summary = dataclasses.replace(summary, **fuel_fields)
     s_a, s_b, t_a = s_nodes[:-1], s_nodes[1:], t[:-1]
     viol = list(extra_violations)
     # Each check builds its value arrays only when its mask has a hit (most profiles have none).
@@ -658,6 +707,7 @@ def _assemble(
         summary=summary,
         violations=tuple(viol),
         warnings=tuple(warnings),
+        fuel_kg=fuel_nodes,
     )
 
 

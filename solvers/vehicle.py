@@ -3,8 +3,8 @@
 Everything is SI: kg, N, m, rad/s, N m, W, J. The evaluation model (``solvers.evaluate``) asks
 the vehicle's :class:`Powertrain` one question, vectorised over intervals: *given the mean speed
 and the wheel force demanded, what does the battery see?* A single-gear electric powertrain
-(:class:`ElectricPowertrain`) answers it here; a multi-gear conventional one can be added later
-behind the same protocol without touching the planners.
+(:class:`ElectricPowertrain`) answers it here; the multi-gear conventional one (engine fuel map,
+gearbox) in :mod:`solvers.powertrain.conventional`, behind the same protocol.
 
 All classes are frozen dataclasses validated on construction; a bad field raises
 :class:`~solvers.errors.ProblemError` naming the field as spelt here (SI, e.g. ``motor.max_power_w``)
@@ -34,6 +34,7 @@ __all__ = [
     "Motor",
     "PolynomialLoss",
     "Powertrain",
+    "PowertrainKind",
     "PowertrainResponse",
     "QuadraticLoss",
     "RoadLoad",
@@ -345,10 +346,15 @@ class Chassis:
 class PowertrainResponse:
     """What the powertrain does over each interval (arrays of one length).
 
-    ``torque_nm`` and ``omega_radps`` are the machine side (total over all motors);
-    ``brake_force_n >= 0`` is the friction brake at the wheel; ``miss`` marks intervals whose
-    demand exceeds the traction envelope (then the torque is the demanded one, flagged, not clipped);
-    ``max_torque_nm`` / ``min_torque_nm`` the envelope at that speed.
+    ``torque_nm`` and ``omega_radps`` are the machine side (the motors' total, or the engine's);
+    ``brake_force_n >= 0`` is the friction (service) brake at the wheel; ``miss`` marks intervals
+    whose demand exceeds the traction envelope (then the torque is the demanded one, flagged, not
+    clipped); ``max_torque_nm`` / ``min_torque_nm`` the envelope at that speed.
+    ``source_power_w`` is the power drawn from the energy source (W): the electric power for a
+    battery (its auxiliary load is the vehicle's, added by the evaluation model), the fuel power
+    ``mdot * LHV`` for an engine (its engine-driven auxiliaries included). ``electric_power_w`` is
+    0 for a powertrain without an electric machine. The conventional powertrain adds the chosen
+    ``gear`` (1-based, 0 standing still) and the ``fuel_rate_kg_per_s``; None for others.
     """
 
     torque_nm: FloatArray
@@ -359,13 +365,31 @@ class PowertrainResponse:
     max_torque_nm: FloatArray
     min_torque_nm: FloatArray
     miss: npt.NDArray[np.bool_]
+    source_power_w: FloatArray
+    gear: npt.NDArray[np.int64] | None = None
+    fuel_rate_kg_per_s: FloatArray | None = None
 
 
+PowertrainKind = Literal["electric", "conventional"]
+
+
+@runtime_checkable
 class Powertrain(Protocol):
-    """From the wheel to the battery; vectorised over intervals."""
+    """From the wheel to the energy source; vectorised over intervals.
+
+    The one place where the drive's physics lives: planners, fits and the evaluation model ask it
+    for the traction envelope at a speed, the source power and operating point at a speed and a
+    wheel force, and the cost of standing still.
+    """
+
+    @property
+    def kind(self) -> PowertrainKind:
+        """``"electric"`` or ``"conventional"``."""
+        ...
 
     def respond(self, speed_mps: FloatArray, wheel_force_n: FloatArray) -> PowertrainResponse:
-        """Battery-side response to a wheel force (N) at a mean speed (m/s), per interval."""
+        """Source-side response to a wheel force (N) at a mean speed (m/s), per interval; a speed
+        of 0 is standing still (no traction)."""
         ...
 
     def max_wheel_force_n(self, speed_mps: FloatArray) -> FloatArray:
@@ -373,7 +397,13 @@ class Powertrain(Protocol):
         ...
 
     def max_regen_wheel_force_n(self, speed_mps: FloatArray) -> FloatArray:
-        """Largest braking force (N, >= 0) it can take back by regeneration at this speed."""
+        """Largest braking force (N, >= 0) it can take back into the energy source at this speed
+        (0 for an engine: fuel is never recovered)."""
+        ...
+
+    def standstill_power_w(self) -> float:
+        """Source power (W) while standing still, besides the vehicle's battery-side auxiliaries
+        (0 for an electric drive; the idling engine's fuel power, or 0 with stop-start)."""
         ...
 
 
@@ -383,6 +413,14 @@ class ElectricPowertrain:
 
     driveline: Driveline
     motor: Motor
+
+    @property
+    def kind(self) -> PowertrainKind:
+        return "electric"
+
+    def standstill_power_w(self) -> float:
+        """The motors draw nothing standing still; the battery's auxiliaries are the vehicle's."""
+        return 0.0
 
     def __post_init__(self) -> None:
         # A loss model must not produce negative power on the envelope.
@@ -451,6 +489,7 @@ class ElectricPowertrain:
             max_torque_nm=t_max,
             min_torque_nm=t_min,
             miss=miss,
+            source_power_w=p_elec,
         )
 
     def max_wheel_force_n(self, speed_mps: FloatArray) -> FloatArray:
@@ -469,13 +508,18 @@ class ElectricPowertrain:
 
 @dataclass(frozen=True, slots=True)
 class Vehicle:
-    """A vehicle as every planner and the evaluation model read it (SI units)."""
+    """A vehicle as every planner and the evaluation model read it (SI units).
+
+    ``powertrain`` is an :class:`ElectricPowertrain` (then ``battery`` is required) or a
+    :class:`~solvers.powertrain.conventional.ConventionalPowertrain` (no battery: the fuel tank is
+    not modelled as a state).
+    """
 
     mass_kg: float
     rotating_mass_kg: float
     road_load: RoadLoad
-    powertrain: ElectricPowertrain
-    battery: Battery
+    powertrain: Powertrain
+    battery: Battery | None = None
     name: str = "vehicle"
     chassis: Chassis | None = None
 
@@ -487,6 +531,37 @@ class Vehicle:
                 f"must be between 0 and half the mass ({0.5 * self.mass_kg:g} kg); got {self.rotating_mass_kg!r}",
                 ("rotating_mass_kg",),
             )
+        if self.powertrain.kind == "electric" and self.battery is None:
+            raise ProblemError("is required for an electric powertrain", ("battery",))
+        if self.powertrain.kind == "conventional" and self.battery is not None:
+            raise ProblemError("a conventional powertrain has no traction battery; leave it out", ("battery",))
+
+    @property
+    def is_electric(self) -> bool:
+        """True for a battery-electric powertrain."""
+        return self.powertrain.kind == "electric"
+
+    @property
+    def source_auxiliary_power_w(self) -> float:
+        """Auxiliary load the energy source carries besides the powertrain's response (W): the
+        battery's auxiliaries; 0 for an engine (its auxiliaries load the engine itself)."""
+        return self.battery.auxiliary_power_w if self.battery is not None else 0.0
+
+    @property
+    def standstill_power_w(self) -> float:
+        """Source power while standing still (W): battery auxiliaries, or the idling engine's fuel power."""
+        return self.powertrain.standstill_power_w() + self.source_auxiliary_power_w
+
+    def electric(self, what: str = "this planner") -> tuple[ElectricPowertrain, Battery]:
+        """The electric powertrain and battery, or a 422 saying that ``what`` needs an electric vehicle."""
+        pt, b = self.powertrain, self.battery
+        if not isinstance(pt, ElectricPowertrain) or b is None:
+            raise ProblemError(
+                f"{what} supports electric vehicles only (its model is fitted to a motor and a battery); "
+                f"this vehicle has a {pt.kind} powertrain: use planner 'dp' or /v1/simulate",
+                ("vehicle", "powertrain"),
+            )
+        return pt, b
 
     @property
     def effective_mass_kg(self) -> float:

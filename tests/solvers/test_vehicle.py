@@ -168,7 +168,7 @@ def test_unknown_field_is_an_error() -> None:
 
 def test_presets_ship_with_sources_and_round_trip() -> None:
     ids = {p["id"] for p in list_presets()}
-    assert ids == {"compact-ev", "sports-ev-4wd", "ev-truck-40t"}
+    assert ids == {"compact-ev", "sports-ev-4wd", "ev-truck-40t", "diesel-truck-40t"}
     for pid in ids:
         veh = load_preset(pid)
         assert all(p["source"] for p in list_presets())

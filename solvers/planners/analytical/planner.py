@@ -47,6 +47,7 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
+    problem.vehicle.electric("planner 'analytical'")  # its fitted model has regeneration: a 422 for an engine
     t_start = time.perf_counter()
     base = baseline(problem)
     if progress:

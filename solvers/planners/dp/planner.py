@@ -230,7 +230,7 @@ def _extras(
         "tables": int(st.tables.key_ds_m.size),
         "transitions": sol.transitions,
         "time_weight_w": beta,
-        "objective_j": sol.objective_j + (run.problem.vehicle.battery.auxiliary_power_w + beta) * dwell,
+        "objective_j": sol.objective_j + (run.problem.vehicle.standstill_power_w + beta) * dwell,
         "backend": "numba",
         "optimality": _optimality(run.opts, lay.ds_m, lay.dv_mps, ge),
         "grid_error_estimate_j": ge.estimate_j if ge is not None else None,

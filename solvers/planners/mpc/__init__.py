@@ -81,6 +81,7 @@ def plan(
     """Plan with the MPC mode named in ``options["mode"]`` (default ``long_horizon``); an unknown
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
+    problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")  # a 422 for an engine, before any work
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -99,6 +100,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     """What the plan would cost (:class:`~solvers.plan.WorkEstimate`), by the mode's own estimate;
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
+    problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 

@@ -97,8 +97,9 @@ def fit_battery_power(vehicle: Vehicle, v_lo_mps: float, v_hi_mps: float) -> Bat
     frac = np.linspace(0.0, 1.0, _FIT_FORCES)[:, None]
     ff = (f_lo + frac * (f_hi - f_lo)).ravel()
     vv = np.broadcast_to(v, (_FIT_FORCES, v.size)).ravel()
+    _, battery = vehicle.electric("the battery-power fit")
     resp = vehicle.powertrain.respond(vv, ff)
-    target = resp.electric_power_w + vehicle.battery.auxiliary_power_w
+    target = resp.electric_power_w + battery.auxiliary_power_w
     cols = np.stack([np.ones_like(vv), vv**3, vv * ff, vv * ff * ff], axis=1)
     # Scale the columns so NNLS sees a well-conditioned problem.
     scale = np.maximum(np.abs(cols).max(axis=0), 1e-300)
@@ -117,7 +118,8 @@ def fit_battery_power(vehicle: Vehicle, v_lo_mps: float, v_hi_mps: float) -> Bat
 
 def _corner_speed(vehicle: Vehicle, upper: bool) -> float:
     """Speed (m/s) above which the envelope is power-limited (torque cap below it)."""
-    m, d = vehicle.powertrain.motor, vehicle.powertrain.driveline
+    pt, _ = vehicle.electric("the force-limit fit")
+    m, d = pt.motor, pt.driveline
     torque, power = (m.max_torque_nm, m.max_power_w) if upper else (m.max_regen_torque_nm, m.max_regen_power_w)
     if torque <= 0:
         return math.inf

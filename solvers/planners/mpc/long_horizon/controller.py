@@ -90,7 +90,7 @@ class _Controller:
         self.t_h_int[-1] += g.dwell_s[-1]  # standing at a stop at the route's end counts too
         self.t_max = goal.trip_time_s if goal.trip_time_s is not None else ref.baseline.summary.trip_time_s
         self.fixed_lambda = goal.time_weight_w
-        motor = problem.vehicle.powertrain.motor
+        motor = problem.vehicle.electric("planner 'mpc'")[0].motor
         self.costate = TimeCostate(opts.time_costate_max_w or 2.0 * motor.count * motor.max_power_w)
         self.executed = self.lin  # nodes <= k are executed; the rest is the current plan
         self.planned: Trajectory | None = None  # the last converged plan

@@ -98,7 +98,8 @@ class BicycleParams:
         lf, lr = ch.cg_to_front_axle_m, ch.cg_to_rear_axle_m
         weight_n = vehicle.mass_kg * GRAVITY_MPS2
         fz_f, fz_r = weight_n * lr / (lf + lr), weight_n * lf / (lf + lr)
-        d = vehicle.powertrain.driveline
+        pt, _ = vehicle.electric("path following")
+        d = pt.driveline
         c = np.asarray(loss_coefficients, dtype=float)
         if c.shape != (6, 3):
             raise ValueError(f"loss_coefficients must be 6 x 3; got {c.shape}")
@@ -114,7 +115,7 @@ class BicycleParams:
             rolling_force_n=vehicle.road_load.f0_n,
             drag_linear_n_per_mps=vehicle.road_load.f1_n_per_mps,
             drag_quadratic_n_per_mps2=vehicle.road_load.f2_n_per_mps2,
-            motor_count=vehicle.powertrain.motor.count,
+            motor_count=pt.motor.count,
             loss_coefficients=tuple((float(r[0]), float(r[1]), float(r[2])) for r in c),
         )
 
@@ -127,7 +128,7 @@ def fit_loss_polynomial(vehicle: Vehicle, max_speed_mps: float) -> tuple[FloatAr
     ``p42 = p51 = p52 = 0``) and the fit's RMS error (W). Scaled variables keep the normal equations
     well conditioned.
     """
-    pt = vehicle.powertrain
+    pt, _ = vehicle.electric("path following")
     m = pt.motor
     omega_max = float(pt.omega_radps(np.array([max_speed_mps]))[0])
     omega = np.linspace(0.0, omega_max, 61)

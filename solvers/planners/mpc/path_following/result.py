@@ -66,7 +66,7 @@ def energy_extras(run: PathFollowingRun, params: BicycleParams, vehicle: Vehicle
                  **{name: float(_q(run, f"{name}_j")[-1]) for name in sources}}
     mechanical = float(_q(run, "mechanical_j")[-1])
     loss = float(_q(run, "electric_loss_j")[-1])
-    aux = vehicle.battery.auxiliary_power_w * float(_q(run, "time_s")[-1])
+    aux = vehicle.electric("path following")[1].auxiliary_power_w * float(_q(run, "time_s")[-1])
     return {
         "energy_by_source_j": by_source,
         "energy_by_source_cumulative_j": {name: _q(run, f"{name}_j").tolist() for name in sources},

@@ -63,10 +63,11 @@ def ocp_settings(problem: PlanningProblem, opts: PathFollowingOptions) -> OcpSet
     """The OCP's structure and weights: torque boxes at the route's top speed, where the power limit
     is tightest (conservative below), comfort limits less the planning margin."""
     veh, pref = problem.vehicle, problem.preferences
-    m = veh.powertrain.motor
+    pt, battery = veh.electric("path following")
+    m = pt.motor
     v_top = float(np.max(problem.route.effective_speed_limit_mps))
-    omega_top = float(veh.powertrain.omega_radps(np.array([v_top]))[0])
-    t_max, t_min = veh.powertrain.torque_limits_nm(np.array([omega_top]))
+    omega_top = float(pt.omega_radps(np.array([v_top]))[0])
+    t_max, t_min = pt.torque_limits_nm(np.array([omega_top]))
     hw = problem.route.half_width_m
     finite = hw[~np.isnan(hw)]
     return OcpSettings(
@@ -82,7 +83,7 @@ def ocp_settings(problem: PlanningProblem, opts: PathFollowingOptions) -> OcpSet
         max_long_accel_mps2=min(opts.max_long_accel_mps2, pref.max_accel_mps2) - ACCEL_MARGIN_MPS2,
         max_long_decel_mps2=min(opts.max_long_accel_mps2, pref.max_decel_mps2) - ACCEL_MARGIN_MPS2,
         max_lateral_accel_mps2=opts.max_lateral_accel_mps2,
-        auxiliary_power_w=veh.battery.auxiliary_power_w,
+        auxiliary_power_w=battery.auxiliary_power_w,
         terminal_kinetic_credit=opts.terminal_kinetic_credit,
         slack_weight_quadratic=opts.slack_weight_quadratic, slack_weight_linear=opts.slack_weight_linear,
         solver=opts.solver, qp_solver=opts.qp_solver, sqp_iterations=opts.sqp_iterations, hessian=opts.hessian,

@@ -1,0 +1,163 @@
+"""An engine's fuel map: scattered points (speed, torque, fuel rate), linear on their Delaunay triangulation.
+
+This is what VECTO does with its ``.vmap`` files, and what scipy's ``LinearNDInterpolator`` computes
+(the reference: :meth:`FuelMap.reference`). The map is never extrapolated: a point outside the
+points' convex hull has no fuel rate (NaN), and the engine refuses a map that does not cover its
+operating range (:mod:`solvers.powertrain.engine`).
+
+The triangulation is built on axes rescaled to [0, 1] (``rescale=True``), so it does not depend on
+the unit of speed (rad/s or rpm). For speed, the compiled :func:`fuel_rate` locates the triangle
+through a bucket grid and evaluates the same barycentric weights (scipy's ``transform``) as the
+reference; a test proves the two equal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+import numpy.typing as npt
+from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import Delaunay, QhullError
+
+from solvers.errors import ProblemError
+
+__all__ = ["FuelMap", "fuel_rate"]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+# Cells per axis of the bucket grid that locates triangles (a few triangles per cell).
+_BUCKETS = 64
+# Barycentric tolerance of "inside a triangle" (scipy's find_simplex uses 100 DBL_EPSILON).
+_INSIDE_EPS = 100 * np.finfo(float).eps
+
+
+@dataclass(frozen=True, slots=True)
+class FuelMap:
+    """Fuel rate (kg/s) at scattered points of engine speed (rad/s) and torque (N m).
+
+    ``loc`` names the field in errors (the file's ``engine.fuel_map``).
+    """
+
+    speed_radps: tuple[float, ...]
+    torque_nm: tuple[float, ...]
+    fuel_kg_per_s: tuple[float, ...]
+    loc: tuple[str, ...] = ("engine", "fuel_map")
+    # Derived (not compared): the compiled lookup's arrays.
+    tables: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
+    buckets: tuple[IntArray, IntArray] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.speed_radps, dtype=float)
+        t = np.asarray(self.torque_nm, dtype=float)
+        f = np.asarray(self.fuel_kg_per_s, dtype=float)
+        if not (w.ndim == 1 and w.size >= 3 and t.shape == w.shape and f.shape == w.shape):
+            raise ProblemError(
+                f"needs at least 3 points and one speed, torque and fuel value per point; got "
+                f"{w.size}, {t.size} and {f.size} values", self.loc)
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(t)) and np.all(np.isfinite(f))):
+            raise ProblemError("must hold finite numbers only", self.loc)
+        if np.any(f < 0):
+            i = int(np.argmin(f))
+            raise ProblemError(f"fuel rates must be >= 0; point {i} has {f[i]:g}", self.loc)
+        pts = np.stack([w, t], axis=1)
+        if np.unique(pts, axis=0).shape[0] != pts.shape[0]:
+            raise ProblemError("has repeated (speed, torque) points", self.loc)
+        # scipy's rescaling (mean offset, range scale): the same input to Qhull, the same triangles.
+        offset, scale = pts.mean(axis=0), np.ptp(pts, axis=0)
+        if np.any(scale <= 0):
+            raise ProblemError("points must span a range of speeds and of torques", self.loc)
+        try:
+            tri = Delaunay((pts - offset) / scale)
+        except QhullError as exc:
+            raise ProblemError(f"cannot be triangulated (points collinear?): {exc}".splitlines()[0], self.loc) from None
+        simplices = np.ascontiguousarray(tri.simplices, dtype=np.int64)
+        transform = np.ascontiguousarray(tri.transform, dtype=float)  # (n_tri, 3, 2)
+        unit = (pts - pts.min(axis=0)) / scale  # [0, 1]^2, for the bucket grid
+        lo = unit[simplices].min(axis=1)
+        hi = unit[simplices].max(axis=1)
+        # Bucket grid: each cell lists the triangles whose bounding box meets it (CSR arrays).
+        c_lo = np.clip(np.floor(lo * _BUCKETS - 1e-9).astype(np.int64), 0, _BUCKETS - 1)
+        c_hi = np.clip(np.floor(hi * _BUCKETS + 1e-9).astype(np.int64), 0, _BUCKETS - 1)
+        cells: list[list[int]] = [[] for _ in range(_BUCKETS * _BUCKETS)]
+        for k in range(simplices.shape[0]):
+            for i in range(c_lo[k, 0], c_hi[k, 0] + 1):
+                for j in range(c_lo[k, 1], c_hi[k, 1] + 1):
+                    cells[i * _BUCKETS + j].append(k)
+        ptr = np.zeros(len(cells) + 1, dtype=np.int64)
+        ptr[1:] = np.cumsum([len(c) for c in cells])
+        idx = np.array([k for c in cells for k in c], dtype=np.int64)
+        # offset holds scipy's offset (x, y) and the bucket grid's origin in those coordinates (x0, y0).
+        origin = (pts.min(axis=0) - offset) / scale
+        offset4 = np.array([offset[0], offset[1], origin[0], origin[1]], dtype=float)
+        object.__setattr__(self, "tables", (offset4, scale.astype(float), transform,
+                                            simplices.astype(float), f.copy()))
+        object.__setattr__(self, "buckets", (ptr, idx))
+
+    @property
+    def speed_range_radps(self) -> tuple[float, float]:
+        """Lowest and highest speed of the points (rad/s)."""
+        return min(self.speed_radps), max(self.speed_radps)
+
+    def reference(self) -> LinearNDInterpolator:
+        """scipy's interpolant of the same points (NaN outside the hull): the definition the
+        compiled lookup is tested against."""
+        pts = np.stack([self.speed_radps, self.torque_nm], axis=1)
+        return LinearNDInterpolator(pts, np.asarray(self.fuel_kg_per_s), rescale=True)
+
+    def __call__(self, speed_radps: FloatArray | float, torque_nm: FloatArray | float) -> FloatArray:
+        """Fuel rate (kg/s) at the points given, NaN outside the map."""
+        w, t = np.broadcast_arrays(np.asarray(speed_radps, dtype=float), np.asarray(torque_nm, dtype=float))
+        out = np.empty(w.size)
+        _fuel_many(np.ascontiguousarray(w.ravel()), np.ascontiguousarray(t.ravel()), *self.kernel_args(), out)
+        return out.reshape(w.shape)
+
+    def kernel_args(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray]:
+        """The arrays :func:`fuel_rate` takes after the query point."""
+        offset, scale, transform, simplices, values = self.tables
+        return offset, scale, transform, simplices, values, self.buckets[0], self.buckets[1]
+
+    def covers(self, speed_radps: FloatArray, torque_nm: FloatArray) -> npt.NDArray[np.bool_]:
+        """Whether each point lies inside the map (on its triangulation)."""
+        return np.asarray(np.isfinite(self(speed_radps, torque_nm)))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def fuel_rate(
+    w: float, t: float, offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray,
+    values: FloatArray, ptr: IntArray, idx: IntArray,
+) -> float:  # pragma: no cover - compiled; equality with LinearNDInterpolator is tested
+    """Fuel rate (kg/s) at engine speed ``w`` (rad/s) and torque ``t`` (N m); NaN outside the map."""
+    x = (w - offset[0]) / scale[0]
+    y = (t - offset[1]) / scale[1]
+    u = x - offset[2]
+    z = y - offset[3]
+    if not (-1e-12 <= u <= 1 + 1e-12 and -1e-12 <= z <= 1 + 1e-12):
+        return math.nan
+    i = min(max(int(u * _BUCKETS), 0), _BUCKETS - 1)  # u >= -1e-12: truncation is floor here
+    j = min(max(int(z * _BUCKETS), 0), _BUCKETS - 1)
+    cell = i * _BUCKETS + j
+    for p in range(ptr[cell], ptr[cell + 1]):
+        k = idx[p]
+        dx = x - transform[k, 2, 0]
+        dy = y - transform[k, 2, 1]
+        c0 = transform[k, 0, 0] * dx + transform[k, 0, 1] * dy
+        c1 = transform[k, 1, 0] * dx + transform[k, 1, 1] * dy
+        c2 = 1.0 - c0 - c1
+        if c0 >= -_INSIDE_EPS and c1 >= -_INSIDE_EPS and c2 >= -_INSIDE_EPS:
+            value: float = (c0 * values[int(simplices[k, 0])] + c1 * values[int(simplices[k, 1])]
+                            + c2 * values[int(simplices[k, 2])])
+            return value
+    return math.nan
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fuel_many(
+    w: FloatArray, t: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray,
+    simplices: FloatArray, values: FloatArray, ptr: IntArray, idx: IntArray, out: FloatArray,
+) -> None:  # pragma: no cover - compiled
+    for q in range(w.size):
+        out[q] = fuel_rate(w[q], t[q], offset, scale, transform, simplices, values, ptr, idx)
