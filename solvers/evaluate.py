@@ -61,6 +61,9 @@ SPEED_TOL_MPS = LIMIT_ATOL
 # Below this mean speed an interval is standing still (a trace interpolated across a stop
 # creeps at ~1e-9 m/s; that is not driving and must not pay motor losses).
 STANDSTILL_MPS = 1e-6
+# Violations that are trace misses: more torque than the envelope gives, or an engine driven
+# beyond its maximum speed in every gear.
+MISS_CONSTRAINTS = ("torque_envelope", "engine_speed")
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -398,7 +401,8 @@ class Violation:
     """A run of consecutive intervals (or nodes) breaking one constraint, with its worst case.
 
     ``constraint``: ``speed_limit``, ``stop``, ``initial_speed``, ``final_speed``, ``max_accel``,
-    ``max_decel``, ``max_jerk``, ``torque_envelope``, ``soc``. ``value``/``limit`` in ``unit``, an
+    ``max_decel``, ``max_jerk``, ``torque_envelope``, ``engine_speed`` (an engine beyond its maximum
+    speed in every gear), ``soc``. ``value``/``limit`` in ``unit``, an
     SI unit (speeds in m/s).
     """
 
@@ -488,8 +492,8 @@ class Evaluation:
 
     @property
     def trace_misses(self) -> tuple[Violation, ...]:
-        """The runs where the demanded torque exceeded the envelope."""
-        return tuple(v for v in self.violations if v.constraint == "torque_envelope")
+        """The runs where the demand exceeded the envelope (torque, or an engine's speed range)."""
+        return tuple(v for v in self.violations if v.constraint in MISS_CONSTRAINTS)
 
     @property
     def feasible(self) -> bool:
@@ -668,7 +672,14 @@ def _assemble(
     if over.any():
         viol += _violations("speed_limit", over, v_nodes, limit_nodes, "m/s", s_nodes, s_nodes, t)
     if r.miss.any():
-        viol += _violations("torque_envelope", r.miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
+        # An engine beyond its maximum speed in every gear is its own kind of miss (its torque is moot).
+        w_max = float(getattr(vehicle.powertrain, "max_engine_speed_radps", math.inf))
+        overspeed = r.miss & (r.omega_radps > w_max * (1 + LIMIT_RTOL))
+        torque_miss = r.miss & ~overspeed
+        if torque_miss.any():
+            viol += _violations("torque_envelope", torque_miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
+        if overspeed.any():
+            viol += _violations("engine_speed", overspeed, r.omega_radps, w_max, "rad/s", s_a, s_b, t_a)
     if max_accel_mps2 is not None:
         m = _over(r.accel_mps2, max_accel_mps2)
         if m.any():
@@ -686,9 +697,10 @@ def _assemble(
         low = soc < 0
         viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
     if miss_policy == "raise" and r.miss.any():
-        first = next(v for v in viol if v.constraint == "torque_envelope")
+        first = next(v for v in viol if v.constraint in MISS_CONSTRAINTS)
         raise TraceMissError(
-            "the trace demands more torque than the powertrain can give: " + first.describe(),
+            ("the trace demands more torque than the powertrain can give: " if first.constraint == "torque_envelope"
+             else "the trace drives the engine beyond its maximum speed in every gear: ") + first.describe(),
             ("route",),
             s_m=first.start_s_m,
             needed=first.value,

@@ -70,3 +70,8 @@ def small_route() -> Route:
 @pytest.fixture()
 def small_problem(compact_ev: Vehicle, small_route: Route) -> PlanningProblem:
     return PlanningProblem(compact_ev, small_route)
+
+
+@pytest.fixture(scope="session")
+def diesel_truck() -> Vehicle:
+    return load_preset("diesel-truck-40t")

@@ -46,6 +46,7 @@ from app.schemas.plan import (
     ViolationResponse,
 )
 from solvers import Evaluation, Plan, PlanningProblem, Preferences, Route, Violation
+from solvers.evaluate import MISS_CONSTRAINTS
 
 __all__ = [
     "EXTRAS_TO_API",
@@ -381,7 +382,7 @@ def simulate_response(req: SimulateRequest, limits: Limits = DEFAULT_LIMITS) -> 
 def evaluation_response(ev: Evaluation, problem: PlanningProblem, step_m: float, prices: Prices) -> SimulateResponse:
     """The ``SimulateResponse``: summary, profile, trace misses and the other violations (API units)."""
     viol = [_violation(v) for v in ev.violations]
-    misses = [v for v in viol if v.constraint == "torque_envelope"]
+    misses = [v for v in viol if v.constraint in MISS_CONSTRAINTS]
     return SimulateResponse.model_construct(
         summary=evaluation_summary(ev, problem.preferences, prices),
         profile=evaluation_profile(ev, step_m, problem.route),

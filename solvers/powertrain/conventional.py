@@ -128,6 +128,10 @@ class ConventionalPowertrain:
         return self.engine.auxiliary_power_w
 
     @property
+    def max_engine_speed_radps(self) -> float:
+        return self.engine.max_speed_radps
+
+    @property
     def gear_count(self) -> int:
         return len(self.transmission.gear_ratios)
 
