@@ -50,7 +50,8 @@ def test_fuel_at_a_hand_computed_operating_point(diesel_truck: Vehicle) -> None:
     tr, en = pt.transmission, pt.engine
     w = 1203.6 * RPM
     v = w * tr.wheel_radius_m / (tr.gear_ratios[-1] * tr.final_drive_ratio)
-    f = (1067.0 - en.auxiliary_power_w / w) * tr.gear_ratios[-1] * tr.final_drive_ratio * tr.efficiency / tr.wheel_radius_m
+    ratio = tr.gear_ratios[-1] * tr.final_drive_ratio
+    f = (1067.0 - en.auxiliary_power_w / w) * ratio * tr.efficiency / tr.wheel_radius_m
     r = pt.respond_in_gears(np.array([v]), np.array([f]), np.array([12]))
     assert r.fuel_rate_kg_per_s is not None
     assert r.omega_radps[0] == pytest.approx(w, rel=1e-12)
@@ -177,7 +178,7 @@ def test_a_forced_gear_is_used_and_an_unusable_one_flagged(diesel_truck: Vehicle
     r = pt.respond_in_gears(np.array([v, v]), np.array([f, f]), np.array([11, 3]))
     assert r.gear is not None and r.gear.tolist() == [11, 3]
     assert r.miss.tolist() == [False, True]  # 3rd gear at 80 km/h overspeeds the engine
-    with pytest.raises(ProblemError, match="1..12"):
+    with pytest.raises(ProblemError, match=r"1\.\.12"):
         pt.respond_in_gears(np.array([v]), np.array([f]), np.array([13]))
 
 

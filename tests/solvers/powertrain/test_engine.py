@@ -27,7 +27,7 @@ def test_map_must_cover_full_load_torque() -> None:
 def test_full_load_must_span_idle_to_max_speed_and_aux_fit_at_idle() -> None:
     spec = preset_spec("diesel-truck-40t")
     spec["engine"]["idle_speed_rpm"] = 550
-    with pytest.raises(ProblemError, match="must cover idle to maximum speed, 550..1950 rpm"):
+    with pytest.raises(ProblemError, match=r"must cover idle to maximum speed, 550\.\.1950 rpm"):
         vehicle_from_spec(spec)
     spec = preset_spec("diesel-truck-40t")
     spec["engine"]["auxiliary_power_w"] = 90_000
