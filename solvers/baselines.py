@@ -4,6 +4,12 @@
 - A route given as segments: the heuristic driver of Hamednia et al., eq. (19)-(20): cruise at
   the limit (or ``(1 - tau)`` times it), accelerate as hard as comfort and the powertrain allow,
   brake at the comfortable deceleration, stand at every stop for its dwell.
+
+A conventional vehicle's driver shifts by the optimal-gear rule of the evaluation model (the least
+fuel among the usable gears, the higher one on a tie, the highest that engine-brakes enough while
+slowing down; :mod:`solvers.powertrain.conventional`), launches on a slipping clutch and idles at
+stops (or stops the engine with stop-start): the profile here is the driver's speed, the
+evaluation model supplies the gear.
 """
 
 from __future__ import annotations
