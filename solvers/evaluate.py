@@ -487,8 +487,9 @@ class Evaluation:
     summary: Summary
     violations: tuple[Violation, ...] = ()
     warnings: tuple[str, ...] = field(default=())
-    # Conventional powertrain only: cumulative fuel mass on nodes (kg).
+    # Conventional powertrain only: cumulative fuel on nodes, mass (kg) and volume (l).
     fuel_kg: FloatArray | None = None
+    fuel_l: FloatArray | None = None
 
     @property
     def trace_misses(self) -> tuple[Violation, ...]:
@@ -597,6 +598,11 @@ def _auxiliary_power_w(vehicle: Vehicle) -> float:
     if vehicle.battery is not None:
         return vehicle.battery.auxiliary_power_w
     return float(getattr(vehicle.powertrain, "auxiliary_power_w", 0.0))
+
+
+def _litres_per_kg(vehicle: Vehicle) -> float:
+    fuel = getattr(vehicle.powertrain, "fuel", None)
+    return 1.0 / fuel.density_kg_per_l if fuel is not None else math.nan
 
 
 def _fuel_totals(vehicle: Vehicle, r: IntervalResponse, t: FloatArray) -> tuple[FloatArray | None, dict[str, float]]:
@@ -720,6 +726,7 @@ def _assemble(
         violations=tuple(viol),
         warnings=tuple(warnings),
         fuel_kg=fuel_nodes,
+        fuel_l=None if fuel_nodes is None or summary.fuel_l is None else fuel_nodes * _litres_per_kg(vehicle),
     )
 
 

@@ -297,8 +297,8 @@ def resolve_preset(spec: Mapping[str, Any]) -> dict[str, Any]:
     """A preset with overrides, ``{"preset": "diesel-truck-40t", "mass_kg": 32000, ...}``: the preset's
     spec with each given field replacing the preset's (objects merged key by key, lists replaced)."""
     preset_id = spec.get("preset")
-    if not isinstance(preset_id, str):
-        raise ProblemError(f"must be a preset id (a string); got {preset_id!r}", ("vehicle", "preset"))
+    if not isinstance(preset_id, str) or preset_id not in _presets():
+        raise ProblemError(f"unknown vehicle preset {preset_id!r}; available: {sorted(_presets())}", ("preset",))
     base = preset_spec(preset_id)
     for key in ("id", "source", "assumed"):
         base.pop(key, None)

@@ -29,7 +29,7 @@ from solvers import (
 __all__ = ["Prices", "prices_from_request", "problem_from_request", "simulate_evaluation"]
 
 # Preferences of the API that are the report's, not the planners'.
-_REPORT_PREFERENCES = frozenset({"energy_price_per_kwh"})
+_REPORT_PREFERENCES = frozenset({"energy_price_per_kwh", "fuel_price_per_l"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,11 +37,12 @@ class Prices:
     """What the report prices energy at (the request's currency per kWh)."""
 
     energy_per_kwh: float = 0.18
+    fuel_per_l: float = 1.51
 
 
 def prices_from_request(req: PlanRequest | SimulateRequest) -> Prices:
     """The prices of the request's preferences."""
-    return Prices(energy_per_kwh=req.preferences.energy_price_per_kwh)
+    return Prices(energy_per_kwh=req.preferences.energy_price_per_kwh, fuel_per_l=req.preferences.fuel_price_per_l)
 
 
 def _preferences(p: PreferencesSpec) -> Preferences:

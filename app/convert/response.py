@@ -135,6 +135,13 @@ def evaluation_summary(ev: Evaluation, prefs: Preferences, prices: Prices, basel
     s = ev.summary
     price = prices.energy_per_kwh
     energy_kwh = s.energy_j / J_PER_KWH
+    fuel: dict[str, float | None] = {}
+    if s.fuel_l is not None:
+        fuel_cost = s.fuel_l * prices.fuel_per_l
+        # The fuel's energy priced per kWh, so time and jerk convert at the fuel's price too.
+        price = fuel_cost / energy_kwh if energy_kwh > 0 else 0.0
+        fuel = {"fuel_l": s.fuel_l, "fuel_l_per_100km": s.fuel_l_per_100km, "fuel_kg": s.fuel_kg,
+                "co2_kg": s.co2_kg, "fuel_cost": fuel_cost}
     drivability_j = (prefs.time_weight_w or 0.0) * s.trip_time_s + prefs.jerk_weight * _jerk_integral(ev)
     return SummaryResponse.model_construct(
         energy_kwh=energy_kwh,
@@ -149,9 +156,10 @@ def evaluation_summary(ev: Evaluation, prefs: Preferences, prices: Prices, basel
         rms_jerk_mps3=s.rms_jerk_mps3,
         energy_cost=energy_kwh * price,
         drivability_cost=drivability_j / J_PER_KWH * price,
-        final_soc=s.final_soc,
-        min_soc=s.min_soc,
+        final_soc=s.final_soc if math.isfinite(s.final_soc) else None,
+        min_soc=s.min_soc if math.isfinite(s.min_soc) else None,
         baseline=None if baseline is None else _baseline(ev, baseline),
+        **fuel,
         **{k: extras[k] for k in SUMMARY_FROM_EXTRAS if extras and k in extras},
     )
 
@@ -197,6 +205,7 @@ class _Core:
     t: FloatArray
     e: FloatArray
     soc: FloatArray
+    fuel_l: FloatArray | None = None
 
 
 def _profile_core(ev: Evaluation, step_m: float) -> _Core:
@@ -218,7 +227,11 @@ def _profile_core(ev: Evaluation, step_m: float) -> _Core:
     exact = node >= 0
     j = node[exact]
     v_x[exact], t_x[exact], e_x[exact], soc_x[exact] = v[j], t[j], ev.energy_j[j], ev.soc[j]
-    return _Core(pos, k, v_x, t_x, e_x, soc_x)
+    fuel_x = None
+    if ev.fuel_l is not None:
+        fuel_x = ev.fuel_l[k] + (ev.fuel_l[k + 1] - ev.fuel_l[k]) * tf
+        fuel_x[exact] = ev.fuel_l[j]
+    return _Core(pos, k, v_x, t_x, e_x, soc_x, fuel_x)
 
 
 def _finite_list(values: Any) -> list[float | None]:
@@ -258,7 +271,17 @@ def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, li
         "energy_kwh": core.e / J_PER_KWH,
         "soc": core.soc,
     }
-    return {key: _finite_list(val) for key, val in out.items()}
+    cols: dict[str, list[Any]] = {key: _finite_list(val) for key, val in out.items()}
+    if r.gear is not None and r.fuel_rate_kg_per_s is not None and core.fuel_l is not None:
+        # An engine: the electric-only columns are null, the engine's are added.
+        nulls: list[Any] = [None] * pos.size
+        cols.update({"motor_torque_nm": nulls, "motor_speed_rpm": nulls, "soc": nulls})
+        cols["gear"] = r.gear[k].tolist()
+        cols["engine_speed_rpm"] = _finite_list(r.omega_radps[k] * RPM_PER_RADPS)
+        cols["engine_torque_nm"] = _finite_list(r.torque_nm[k])
+        cols["fuel_rate_g_per_s"] = _finite_list(r.fuel_rate_kg_per_s[k] * 1e3)
+        cols["fuel_l"] = _finite_list(core.fuel_l)
+    return cols
 
 
 def evaluation_profile(ev: Evaluation, step_m: float, route: Route | None = None,

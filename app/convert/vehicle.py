@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 
-from app.schemas.vehicle import VehicleSpec
+from app.schemas.vehicle import ConventionalVehicleSpec, VehiclePresetSpec, VehicleSpec
 from solvers import ProblemError, Vehicle, load_preset, vehicle_from_spec
 
 __all__ = ["vehicle_from_ref"]
@@ -22,8 +22,9 @@ def _preset(preset_id: str) -> Vehicle:
     return load_preset(preset_id)
 
 
-def vehicle_from_ref(ref: str | VehicleSpec) -> Vehicle:
-    """A preset id or an inline vehicle to a :class:`Vehicle` (errors located under ``vehicle``)."""
+def vehicle_from_ref(ref: str | VehicleSpec | ConventionalVehicleSpec | VehiclePresetSpec) -> Vehicle:
+    """A preset id, an inline vehicle (either powertrain) or a preset with overrides to a
+    :class:`Vehicle` (errors located under ``vehicle``)."""
     if isinstance(ref, str):
         return _preset(ref)
     try:

@@ -33,6 +33,8 @@ class PreferencesSpec(StrictModel):
     max_jerk_mps3: float | None = Field(None, ge=0.01, le=100, description="Jerk limit (m/s^3).")
     jerk_weight: float = Field(0.0, ge=0, le=1e9, description="Weight of the squared jerk in the cost (J s^5/m^2).")
     energy_price_per_kwh: float = Field(0.18, ge=0, le=10_000, description="Price of 1 kWh in the report's currency.")
+    fuel_price_per_l: float = Field(1.51, ge=0, le=10_000, description="Price of 1 l of fuel in the report's currency "
+                                    "(a conventional vehicle; default Hamednia et al.'s 1.51 EUR/l).")
 
 
 _PLAN_EXAMPLE: dict[str, Any] = {
@@ -114,7 +116,8 @@ class SummaryResponse(BaseModel):
 
     model_config = ConfigDict(extra="allow")
 
-    energy_kwh: float = Field(description="Energy taken from the battery (kWh), net of regeneration.")
+    energy_kwh: float = Field(description="Energy taken from the battery (kWh), net of regeneration; for a "
+                              "conventional vehicle the fuel's energy (fuel mass x lower heating value).")
     energy_wh_per_km: float
     trip_time_s: float
     distance_m: float
@@ -124,13 +127,20 @@ class SummaryResponse(BaseModel):
     max_accel_mps2: float
     max_decel_mps2: float
     rms_jerk_mps3: float
-    energy_cost: float = Field(description="energy_kwh x energy_price_per_kwh.")
+    energy_cost: float = Field(description="energy_kwh x energy_price_per_kwh; for a conventional vehicle the "
+                               "fuel cost, fuel_l x fuel_price_per_l.")
     drivability_cost: float = Field(
         description="The time and jerk terms of the cost (time_weight_w x trip time + jerk_weight x integral of "
-        "jerk^2), converted from J at energy_price_per_kwh."
+        "jerk^2), converted from J at energy_price_per_kwh (a conventional vehicle: at the price of the fuel's "
+        "energy, fuel_price_per_l per l of fuel)."
     )
-    final_soc: float
-    min_soc: float
+    final_soc: float | None = Field(description="State of charge at the end; null without a battery.")
+    min_soc: float | None
+    fuel_l: float | None = Field(None, description="Conventional vehicle: fuel burnt (l).")
+    fuel_l_per_100km: float | None = Field(None, description="Conventional vehicle: fuel per 100 km (l).")
+    fuel_kg: float | None = Field(None, description="Conventional vehicle: fuel burnt (kg).")
+    co2_kg: float | None = Field(None, description="Conventional vehicle: CO2 from the fuel burnt (kg).")
+    fuel_cost: float | None = Field(None, description="Conventional vehicle: fuel_l x fuel_price_per_l.")
     baseline: BaselineResponse | None = None
     mad_lateral_offset_m: float | None = Field(
         None, description="Path following: mean absolute lateral offset from the centre line (m)."
@@ -156,11 +166,16 @@ class ProfileResponse(BaseModel):
     grade_pct: list[float]
     traction_force_n: list[float] = Field(description="Force the motors put on the wheels (N); < 0 regenerating.")
     brake_force_n: list[float] = Field(description="Friction-brake force (N), >= 0.")
-    motor_torque_nm: list[float] = Field(description="Total motor torque (N m).")
-    motor_speed_rpm: list[float]
-    battery_power_kw: list[float]
-    energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
-    soc: list[float]
+    motor_torque_nm: list[float | None] = Field(description="Total motor torque (N m); null for an engine.")
+    motor_speed_rpm: list[float | None]
+    battery_power_kw: list[float | None] = Field(description="Battery power (kW); for an engine the fuel power.")
+    energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh); for an engine the fuel energy.")
+    soc: list[float | None]
+    gear: list[int | None] | None = Field(None, description="Conventional vehicle: gear (1 = first, 0 = standing).")
+    engine_speed_rpm: list[float | None] | None = Field(None, description="Conventional vehicle: engine speed (rpm).")
+    engine_torque_nm: list[float | None] | None = Field(None, description="Conventional vehicle: engine torque (N m).")
+    fuel_rate_g_per_s: list[float | None] | None = Field(None, description="Conventional vehicle: fuel rate (g/s).")
+    fuel_l: list[float | None] | None = Field(None, description="Conventional vehicle: cumulative fuel (l).")
     lead_speed_kmh: list[float] | None = Field(None, description="Car following: the lead vehicle's speed (km/h).")
     gap_m: list[float] | None = Field(None, description="Car following: bumper-to-bumper gap to the lead (m).")
     tiv_s: list[float | None] | None = Field(None, description="Car following: time gap (TIV), gap / ego speed (s).")

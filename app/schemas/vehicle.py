@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator
 
@@ -141,18 +141,142 @@ class VehicleSpec(StrictModel):
         Annotated[PhysicalRoadLoadSpec, Tag("physical")] | Annotated[CoastDownRoadLoadSpec, Tag("coast_down")],
         Discriminator(key_tag("f0_n", "coast_down", "physical")),
     ]
+    powertrain: Literal["electric"] = Field("electric", description="`electric` (default) or `conventional`.")
     driveline: DrivelineSpec
     motor: MotorSpec
     battery: BatterySpec
     chassis: ChassisSpec | None = None
 
 
+# --- conventional powertrain (api.md, Additions: conventional vehicles) -----------------------
+
+MAX_MAP_POINTS = 5000  # fuel-map points: the triangulation of 5000 points takes ~50 ms
+MAX_CURVE_POINTS = 2000
+Rpm = Annotated[float, Field(ge=0, le=30_000)]
+Torque = Annotated[float, Field(ge=-MAX_TORQUE_NM, le=MAX_TORQUE_NM)]
+
+
+class TransmissionSpec(StrictModel):
+    """Multi-gear transmission: gears ``G_1 > ... > G_n`` and a final drive."""
+
+    wheel_radius_m: float = Field(ge=0.05, le=5, description="Dynamic wheel radius (m).")
+    final_drive_ratio: float = Field(1.0, ge=0.05, le=100, description="Final drive (axle) ratio (-).")
+    gear_ratios: list[Annotated[float, Field(ge=0.05, le=100)]] = Field(
+        min_length=1, max_length=32, description="Gear ratios, first gear first, strictly decreasing (-).")
+    efficiency: float = Field(ge=0.3, le=1, description="Driveline efficiency in [0.3, 1].")
+
+
+class FullLoadSpec(StrictModel):
+    """Full-load and motoring (drag) torque at increasing engine speeds, linear between them."""
+
+    speed_rpm: list[Rpm] = Field(min_length=2, max_length=MAX_CURVE_POINTS, description="Engine speed (rpm).")
+    max_torque_nm: list[Annotated[float, Field(ge=0, le=MAX_TORQUE_NM)]] = Field(
+        min_length=2, max_length=MAX_CURVE_POINTS, description="Full-load torque (N m), >= 0.")
+    motoring_torque_nm: list[Annotated[float, Field(ge=-MAX_TORQUE_NM, le=0)]] = Field(
+        min_length=2, max_length=MAX_CURVE_POINTS, description="Motoring torque (N m), <= 0.")
+
+
+class FuelMapSpec(StrictModel):
+    """Scattered points (speed, torque, fuel rate), interpolated linearly on their Delaunay
+    triangulation (as VECTO does), never extrapolated: they must cover zero to full load from idle
+    to maximum speed."""
+
+    speed_rpm: list[Rpm] = Field(min_length=3, max_length=MAX_MAP_POINTS, description="Engine speed (rpm).")
+    torque_nm: list[Torque] = Field(min_length=3, max_length=MAX_MAP_POINTS, description="Engine torque (N m).")
+    fuel_g_per_h: list[Annotated[float, Field(ge=0, le=1e8)]] = Field(
+        min_length=3, max_length=MAX_MAP_POINTS, description="Fuel rate (g/h), >= 0.")
+
+
+class FuelSpec(StrictModel):
+    """Fuel properties (defaults: EN 590 diesel)."""
+
+    name: str = Field("diesel", max_length=100)
+    lower_heating_value_mj_per_kg: float = Field(42.7, ge=1, le=200, description="Lower heating value (MJ/kg).")
+    density_kg_per_l: float = Field(0.836, ge=0.01, le=2, description="Density (kg/l).")
+    co2_kg_per_kg: float = Field(3.13, ge=0, le=10, description="CO2 per kg of fuel burnt (kg/kg).")
+
+
+class EngineSpec(StrictModel):
+    """A combustion engine."""
+
+    idle_speed_rpm: float = Field(gt=0, le=30_000, description="Idle speed (rpm).")
+    max_speed_rpm: float = Field(gt=0, le=30_000, description="Highest usable speed (rpm).")
+    full_load: FullLoadSpec
+    fuel_map: FuelMapSpec
+    fuel: FuelSpec = Field(default_factory=lambda: FuelSpec.model_validate({}))
+    auxiliary_power_w: float = Field(0.0, ge=0, le=1e6, description="Engine-driven auxiliaries (W).")
+    stop_start: bool = Field(False, description="The engine stops while the vehicle stands (no idling fuel).")
+
+
+class RetarderSpec(StrictModel):
+    """A driveline retarder after the gearbox (braking only, heat)."""
+
+    max_torque_nm: float = Field(ge=0, le=MAX_TORQUE_NM, description="Peak braking torque (N m).")
+    max_power_kw: float = Field(ge=0, le=MAX_POWER_KW, description="Peak braking power (kW).")
+
+
+class ConventionalVehicleSpec(StrictModel):
+    """A vehicle with a combustion engine and a multi-gear transmission (``powertrain: conventional``)."""
+
+    id: str | None = Field(None, max_length=200, description="Preset id (kept for reference).")
+    name: str | None = Field(None, max_length=200)
+    source: str | None = Field(None, max_length=10_000, description="Where the numbers come from.")
+    assumed: list[Annotated[str, Field(max_length=200)]] | None = Field(
+        None, max_length=100, description="Fields that are assumptions, not published data.")
+    notes: str | None = Field(None, max_length=10_000)
+    powertrain: Literal["conventional"]
+    mass_kg: float = Field(ge=50, le=100_000, description="Test mass (kg), 50 to 100000.")
+    rotating_mass_kg: float = Field(0.0, ge=0, le=50_000,
+                                    description="Rotating inertia as equivalent mass (kg), at most half the mass.")
+    road_load: Annotated[
+        Annotated[PhysicalRoadLoadSpec, Tag("physical")] | Annotated[CoastDownRoadLoadSpec, Tag("coast_down")],
+        Discriminator(key_tag("f0_n", "coast_down", "physical")),
+    ]
+    transmission: TransmissionSpec
+    engine: EngineSpec
+    retarder: RetarderSpec | None = None
+    chassis: ChassisSpec | None = None
+
+
+Override = dict[str, Any]
+
+
+class VehiclePresetSpec(StrictModel):
+    """A preset with overrides: ``{"preset": "diesel-truck-40t", "mass_kg": 32000}``. Each field given
+    replaces the preset's; objects merge key by key (``{"engine": {"stop_start": true}}``), lists are
+    replaced. The result is checked as an inline vehicle."""
+
+    preset: str = Field(max_length=200, description="Preset id (`GET /v1/vehicles`).")
+    name: str | None = Field(None, max_length=200)
+    mass_kg: float | None = Field(None, ge=50, le=100_000, description="Test mass (kg).")
+    rotating_mass_kg: float | None = Field(None, ge=0, le=50_000, description="Rotating mass (kg).")
+    road_load: Override | None = None
+    driveline: Override | None = None
+    motor: Override | None = None
+    battery: Override | None = None
+    transmission: Override | None = None
+    engine: Override | None = None
+    retarder: Override | None = None
+    chassis: Override | None = None
+
+
 def _vehicle_tag(value: object) -> str:
-    return "preset" if isinstance(value, str) else "inline"
+    if isinstance(value, str):
+        return "preset"
+    if isinstance(value, dict):
+        if "preset" in value:
+            return "override"
+        return "conventional" if value.get("powertrain") == "conventional" else "inline"
+    if isinstance(value, VehiclePresetSpec):
+        return "override"
+    return "conventional" if isinstance(value, ConventionalVehicleSpec) else "inline"
 
 
 VehicleRef = Annotated[
-    Annotated[str, Tag("preset")] | Annotated[VehicleSpec, Tag("inline")],
+    Annotated[str, Tag("preset")] | Annotated[VehicleSpec, Tag("inline")]
+    | Annotated[ConventionalVehicleSpec, Tag("conventional")] | Annotated[VehiclePresetSpec, Tag("override")],
     Discriminator(_vehicle_tag),
-    Field(description="A preset id (`GET /v1/vehicles`) or an inline Vehicle.", examples=["compact-ev"]),
+    Field(description="A preset id (`GET /v1/vehicles`), an inline Vehicle (electric, or `powertrain: "
+                      "conventional`), or a preset with overrides (`{\"preset\": ..., \"mass_kg\": ...}`).",
+          examples=["compact-ev"]),
 ]

@@ -82,14 +82,7 @@ class FuelMap:
         # Bucket grid: each cell lists the triangles whose bounding box meets it (CSR arrays).
         c_lo = np.clip(np.floor(lo * _BUCKETS - 1e-9).astype(np.int64), 0, _BUCKETS - 1)
         c_hi = np.clip(np.floor(hi * _BUCKETS + 1e-9).astype(np.int64), 0, _BUCKETS - 1)
-        cells: list[list[int]] = [[] for _ in range(_BUCKETS * _BUCKETS)]
-        for k in range(simplices.shape[0]):
-            for i in range(c_lo[k, 0], c_hi[k, 0] + 1):
-                for j in range(c_lo[k, 1], c_hi[k, 1] + 1):
-                    cells[i * _BUCKETS + j].append(k)
-        ptr = np.zeros(len(cells) + 1, dtype=np.int64)
-        ptr[1:] = np.cumsum([len(c) for c in cells])
-        idx = np.array([k for c in cells for k in c], dtype=np.int64)
+        ptr, idx = _build_buckets(c_lo, c_hi)
         # offset holds scipy's offset (x, y) and the bucket grid's origin in those coordinates (x0, y0).
         origin = (pts.min(axis=0) - offset) / scale
         offset4 = np.array([offset[0], offset[1], origin[0], origin[1]], dtype=float)
@@ -123,6 +116,27 @@ class FuelMap:
     def covers(self, speed_radps: FloatArray, torque_nm: FloatArray) -> npt.NDArray[np.bool_]:
         """Whether each point lies inside the map (on its triangulation)."""
         return np.asarray(np.isfinite(self(speed_radps, torque_nm)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _build_buckets(c_lo: IntArray, c_hi: IntArray) -> tuple[IntArray, IntArray]:  # pragma: no cover - compiled
+    """CSR lists of the triangles whose cell ranges ``c_lo..c_hi`` (inclusive, per axis) meet each cell."""
+    n_cells = _BUCKETS * _BUCKETS
+    count = np.zeros(n_cells + 1, dtype=np.int64)
+    for k in range(c_lo.shape[0]):
+        for i in range(c_lo[k, 0], c_hi[k, 0] + 1):
+            for j in range(c_lo[k, 1], c_hi[k, 1] + 1):
+                count[i * _BUCKETS + j + 1] += 1
+    ptr = np.cumsum(count)
+    idx = np.empty(ptr[-1], dtype=np.int64)
+    fill = ptr[:-1].copy()
+    for k in range(c_lo.shape[0]):
+        for i in range(c_lo[k, 0], c_hi[k, 0] + 1):
+            for j in range(c_lo[k, 1], c_hi[k, 1] + 1):
+                c = i * _BUCKETS + j
+                idx[fill[c]] = k
+                fill[c] += 1
+    return ptr, idx
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")

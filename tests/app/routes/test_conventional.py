@@ -1,0 +1,104 @@
+"""A diesel truck through HTTP: simulate with fuel, plan with dp, presets with overrides, clear 422s."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from solvers import load_cycle, load_preset, route_from_cycle
+from solvers.evaluate import evaluate_trace
+
+REL_TOL = 1e-9
+SHORT_TRACE = {"time_s": list(range(0, 121)), "speed_kmh": [min(t * 1.2, 60.0) for t in range(0, 121)]}
+
+
+def test_simulate_a_cycle_reports_fuel_and_flags_misses(client: TestClient) -> None:
+    r = client.post("/v1/simulate", json={"vehicle": "diesel-truck-40t", "route": {"cycle": "wltc_class3b"},
+                                          "preferences": {"fuel_price_per_l": 2.0}})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    cyc = load_cycle("wltc_class3b")
+    ev = evaluate_trace(load_preset("diesel-truck-40t"), cyc.time_s, cyc.speed_mps, route=route_from_cycle(cyc),
+                        max_accel_mps2=1.5, max_decel_mps2=2.5)
+    sm = body["summary"]
+    assert ev.summary.fuel_l is not None
+    assert sm["fuel_l"] == pytest.approx(ev.summary.fuel_l, rel=REL_TOL)
+    assert sm["fuel_kg"] == pytest.approx(ev.summary.fuel_kg, rel=REL_TOL)
+    assert sm["co2_kg"] == pytest.approx(ev.summary.co2_kg, rel=REL_TOL)
+    assert sm["fuel_l_per_100km"] == pytest.approx(ev.summary.fuel_l_per_100km, rel=REL_TOL)
+    assert sm["fuel_cost"] == pytest.approx(2.0 * ev.summary.fuel_l, rel=REL_TOL)
+    assert sm["energy_cost"] == pytest.approx(sm["fuel_cost"], rel=REL_TOL)
+    assert sm["final_soc"] is None and sm["min_soc"] is None
+    # A 40 t truck cannot follow the WLTC: flagged, never clipped.
+    assert body["trace_miss"] is True
+    assert {m["constraint"] for m in body["trace_misses"]} == {"torque_envelope", "engine_speed"}
+    prof = body["profile"]
+    n = len(prof["s_m"])
+    for col in ("gear", "engine_speed_rpm", "engine_torque_nm", "fuel_rate_g_per_s", "fuel_l"):
+        assert len(prof[col]) == n, col
+    assert prof["soc"] == [None] * n and prof["motor_torque_nm"] == [None] * n
+    assert prof["fuel_l"][0] == 0.0 and prof["fuel_l"][-1] == pytest.approx(sm["fuel_l"], rel=1e-9)
+    assert set(prof["gear"]) <= set(range(13)) and max(prof["gear"]) == 12
+    assert np.all(np.diff(prof["fuel_l"]) >= 0)
+
+
+def test_simulate_a_trace_with_a_preset_override(client: TestClient) -> None:
+    light = client.post("/v1/simulate", json={"vehicle": {"preset": "diesel-truck-40t", "mass_kg": 32000},
+                                              "route": {"trace": SHORT_TRACE}})
+    full = client.post("/v1/simulate", json={"vehicle": "diesel-truck-40t", "route": {"trace": SHORT_TRACE}})
+    assert light.status_code == 200 and full.status_code == 200, light.text
+    assert light.json()["summary"]["fuel_l"] < full.json()["summary"]["fuel_l"]
+    ev_light = evaluate_trace(
+        _override_truck(32000), SHORT_TRACE["time_s"], np.asarray(SHORT_TRACE["speed_kmh"]) / 3.6)
+    assert ev_light.summary.fuel_l is not None
+    assert light.json()["summary"]["fuel_l"] == pytest.approx(ev_light.summary.fuel_l, rel=1e-6)
+
+
+def _override_truck(mass_kg: float):  # type: ignore[no-untyped-def]
+    from solvers.vehicle_spec import preset_spec, vehicle_from_spec
+
+    spec = preset_spec("diesel-truck-40t")
+    spec["mass_kg"] = mass_kg
+    return vehicle_from_spec(spec)
+
+
+def test_electric_preset_override_and_nested_merge(client: TestClient) -> None:
+    r = client.post("/v1/simulate", json={"vehicle": {"preset": "compact-ev", "battery": {"auxiliary_power_w": 0}},
+                                          "route": {"cycle": "wltc_class3b"}})
+    base = client.post("/v1/simulate", json={"vehicle": "compact-ev", "route": {"cycle": "wltc_class3b"}})
+    assert r.status_code == 200, r.text
+    aux = load_preset("compact-ev").battery.auxiliary_power_w  # type: ignore[union-attr]
+    gap = base.json()["summary"]["energy_kwh"] - r.json()["summary"]["energy_kwh"]
+    assert gap == pytest.approx(aux * 1800.0 / 3.6e6, rel=1e-6)
+    assert "fuel_l" not in r.json()["summary"] or r.json()["summary"]["fuel_l"] is None
+
+
+def test_unknown_preset_and_bad_override_are_422(client: TestClient) -> None:
+    r = client.post("/v1/simulate", json={"vehicle": {"preset": "nope"}, "route": {"cycle": "wltc_class3b"}})
+    assert r.status_code == 422 and "diesel-truck-40t" in r.text
+    r = client.post("/v1/simulate", json={"vehicle": {"preset": "diesel-truck-40t",
+                                                      "engine": {"max_speed_rpm": 2150}},
+                                          "route": {"cycle": "wltc_class3b"}})
+    assert r.status_code == 422 and "fuel_map" in r.text and "1957 rpm" in r.text
+
+
+@pytest.mark.parametrize("planner", ["analytical", "mpc"])
+def test_planners_without_an_engine_model_refuse_with_422(client: TestClient, planner: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": planner,
+                                       "route": {"segments": [{"length_m": 2000, "speed_limit_kmh": 70}]}})
+    assert r.status_code == 422, r.text
+    assert "electric vehicles only" in r.text and "conventional" in r.text
+
+
+def test_inline_conventional_vehicle_is_accepted(client: TestClient) -> None:
+    from solvers.vehicle_spec import preset_spec
+
+    spec = preset_spec("diesel-truck-40t")
+    for key in ("id", "source", "assumed"):
+        spec.pop(key)
+    r = client.post("/v1/simulate", json={"vehicle": spec, "route": {"trace": SHORT_TRACE}})
+    assert r.status_code == 200, r.text
+    assert math.isfinite(r.json()["summary"]["fuel_l"])
