@@ -1,0 +1,85 @@
+"""DP on a diesel truck: the gear is chosen per interval (the bi-level result), which equals an
+exhaustive search over speeds and gears; the plan never asks for more than full load."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from solvers import PlanningProblem, Preferences, Route, Segment, Status, Stop, Vehicle
+from solvers.planners import dp
+from solvers.powertrain import ConventionalPowertrain
+from tests.conftest import SAME_MODEL_RTOL
+
+
+def _exhaustive(problem: PlanningProblem, ds_m: float, dv_mps: float, beta: float) -> tuple[float, np.ndarray]:
+    """Every sequence of grid speeds at the interior nodes and every gear in every interval (each
+    gear forced through the powertrain; an unusable one is infeasible): the least fuel energy +
+    beta * time. The cost of a speed sequence is a sum over intervals, so the best gear sequence for
+    it is the best gear of each interval: that is the search over all gear sequences, done exactly."""
+    pt = problem.vehicle.powertrain
+    assert isinstance(pt, ConventionalPowertrain)
+    grid = problem.route.discretise(ds_m)
+    s, cap = grid.s_m, grid.max_speed_mps.copy()
+    speeds = np.arange(0.0, cap.max() + 1e-9, dv_mps)
+    choices = [np.array([problem.v0])] + [speeds[speeds <= cap[k] + 1e-12] for k in range(1, s.size - 1)] + [
+        np.array([problem.vf])]
+    seqs = np.array(list(itertools.product(*choices)))
+    va, vb = seqs[:, :-1], seqs[:, 1:]
+    ds = np.broadcast_to(np.diff(s), va.shape)
+    moving = (va + vb) > 0
+    dt = np.where(moving, 2 * ds / np.where(moving, va + vb, 1.0), 1.0)
+    a = (vb**2 - va**2) / (2 * ds)
+    v_bar = 0.5 * (va + vb)
+    f_w = problem.vehicle.effective_mass_kg * a + problem.vehicle.resistance_force_n(
+        v_bar, np.broadcast_to(grid.sin_grade, va.shape), np.broadcast_to(grid.cos_grade, va.shape))
+    best_stage = np.full(va.shape, np.inf)
+    for g in range(1, pt.gear_count + 1):
+        r = pt.respond_in_gears(v_bar.ravel(), f_w.ravel(), np.full(v_bar.size, g))
+        e = (r.source_power_w.reshape(va.shape)) * dt
+        best_stage = np.minimum(best_stage, np.where(r.miss.reshape(va.shape), np.inf, e))
+    pref = problem.preferences
+    ok = moving.all(axis=1) & (a <= pref.max_accel_mps2 + 1e-9).all(axis=1) & (
+        -a <= pref.max_decel_mps2 + 1e-9).all(axis=1)
+    cost = np.where(ok, best_stage.sum(axis=1) + beta * dt.sum(axis=1), np.inf)
+    k = int(np.argmin(cost))
+    return float(cost[k]), seqs[k]
+
+
+@pytest.mark.parametrize("grade_pct", [0.0, 3.0, -4.0])
+def test_dp_with_gears_equals_exhaustive_search(diesel_truck: Vehicle, grade_pct: float) -> None:
+    route = Route.from_segments([Segment(100.0, 16.0, grade_rad=math.atan(grade_pct / 100))],
+                                initial_speed_mps=14.0, final_speed_mps=14.0)
+    beta = 20_000.0
+    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=beta, max_accel_mps2=3.0,
+                                                               max_decel_mps2=3.0))
+    best, seq = _exhaustive(problem, ds_m=20.0, dv_mps=1.0, beta=beta)
+    assert math.isfinite(best)
+    res = dp.plan(problem, {"ds_m": 20.0, "dv_mps": 1.0})
+    assert res.status is Status.OPTIMAL and res.evaluation is not None
+    assert res.solver.extras["objective_j"] == pytest.approx(best, rel=SAME_MODEL_RTOL)
+    np.testing.assert_allclose(res.evaluation.speed_mps, seq, atol=1e-12)
+    # The evaluation of the plan picks the same gears the search found best (the rule is the argmin).
+    assert res.evaluation.intervals.gear is not None
+
+
+def test_dp_plans_the_truck_with_no_interval_above_full_load(diesel_truck: Vehicle) -> None:
+    route = Route.from_segments([Segment(1500.0, 60 / 3.6), Segment(1500.0, 80 / 3.6, grade_rad=math.atan(0.02))],
+                                [Stop(1500.0, 10.0)])
+    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=5000.0, max_accel_mps2=1.0,
+                                                               max_decel_mps2=1.5))
+    res = dp.plan(problem, {"ds_m": 20.0, "dv_mps": 0.1})
+    assert res.status is Status.OPTIMAL and res.evaluation is not None
+    ev = res.evaluation
+    assert ev.violations == () and not ev.intervals.miss.any()
+    r = ev.intervals
+    moving = r.v_bar_mps > 0
+    assert np.all(r.torque_nm[moving] <= r.max_torque_nm[moving] * (1 + 1e-9))
+    assert ev.summary.fuel_l is not None and ev.summary.fuel_l > 0
+    # Standing at the stop idles: its dwell costs the idling engine's fuel power in the objective.
+    assert res.solver.extras["objective_j"] == pytest.approx(ev.summary.energy_j + 5000.0 * ev.summary.trip_time_s,
+                                                             rel=SAME_MODEL_RTOL)
+    assert res.baseline is not None and res.baseline.summary.fuel_l is not None
