@@ -24,13 +24,14 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import ProblemError, TraceMissError
+from solvers.powertrain.conventional import ConventionalPowertrain, respond_one
 from solvers.route import Route
 from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, PolynomialLoss, QuadraticLoss, Vehicle
 
@@ -301,6 +302,99 @@ def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None
     return par, kind, coef
 
 
+# --- fused kernel, conventional powertrain ---------------------------------------------------
+# The same interval expressions as ``interval_response`` with the engine's response from the one
+# compiled definition of the conventional powertrain (``respond_one``): bit-identical interval
+# arrays to the NumPy path, one pass instead of ~30 NumPy passes plus the powertrain's own.
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def cv_one_interval(
+    x0: float, x1: float, dt: float, ds: float, sg: float, cg: float, road: FloatArray, lhv: float,
+    par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
+    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
+    ptr: IntArray, idx: IntArray, res: FloatArray, out: FloatArray, fuel: FloatArray, gear: IntArray,
+    miss: BoolArray, o: int,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """Interval ``o`` of a conventional vehicle into ``out`` (rows ``_R_*``), ``fuel``, ``gear``,
+    ``miss``; ``road = (m_eff, m g, f0, f1, f2)``, ``res`` a scratch of 7."""
+    m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
+    v_bar = 0.5 * (x0 + x1)
+    moving = v_bar > STANDSTILL_MPS
+    accel = (x1 - x0) / dt if dt > 0 else 0.0
+    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
+    f_w = (m_eff * accel + f_res) if moving else 0.0
+    v = v_bar if moving else 0.0
+    g, m = respond_one(v, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values,
+                       ptr, idx, res)
+    p_src = res[4] * lhv
+    p_batt = p_src + 0.0
+    out[0, o] = dt
+    out[1, o] = ds
+    out[2, o] = v_bar
+    out[3, o] = accel
+    out[4, o] = f_res
+    out[5, o] = f_w
+    out[6, o] = res[2] if moving else 0.0
+    out[7, o] = res[0]
+    out[8, o] = res[1]
+    out[9, o] = res[3]
+    out[10, o] = 0.0
+    out[11, o] = p_batt
+    out[12, o] = p_batt * dt
+    fuel[o] = res[4]
+    gear[o] = g
+    miss[o] = m and moving
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cv_intervals(
+    v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray,
+    cos_in: FloatArray, from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, road: FloatArray,
+    lhv: float, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
+    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
+    ptr: IntArray, idx: IntArray, out: FloatArray, fuel: FloatArray, gear: IntArray, miss: BoolArray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`_fused_intervals` for a conventional vehicle (same walk over the intervals and stops)."""
+    n = v.size - 1
+    m = ins_pos.size
+    res = np.empty(7)
+    q = 0
+    i = 0
+    for o in range(n + m):
+        if q < m and ins_pos[q] == i:
+            x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
+            q += 1
+        else:
+            x0 = v[i]
+            x1 = v[i + 1]
+            if from_nodes:
+                ds = s_nodes[i + 1] - s_nodes[i]
+                dt = 2 * ds / (x0 + x1)
+            else:
+                ds = ds_in[i]
+                dt = dt_in[i]
+            if flat:
+                sg, cg = 0.0, 1.0
+            else:
+                sg, cg = sin_in[i], cos_in[i]
+            i += 1
+        cv_one_interval(x0, x1, dt, ds, sg, cg, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
+                        transform, simplices, values, ptr, idx, res, out, fuel, gear, miss, o)
+
+
+def cv_params(vehicle: Vehicle) -> tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]] | None:
+    """Road parameters, lower heating value and the powertrain's kernel arrays of a conventional
+    vehicle, or None for any other vehicle."""
+    pt = vehicle.powertrain
+    if type(vehicle) is not Vehicle or type(pt) is not ConventionalPowertrain:
+        return None
+    r = vehicle.road_load
+    road = np.array([vehicle.effective_mass_kg, vehicle.mass_kg * GRAVITY_MPS2, r.f0_n, r.f1_n_per_mps,
+                     r.f2_n_per_mps2])
+    return road, pt.engine.fuel.lower_heating_value_j_per_kg, pt.kernel_args()
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class _NodeArrays:
     """Output arrays on nodes (``n + 1``) and the jerk (``n - 1``), filled by the callers."""
@@ -359,6 +453,10 @@ def _responses(
     rows = [buf[k + r * (n + 1) : k + (r + 1) * (n + 1)] for r in range(5)]
     nodes = _NodeArrays(rows[0], rows[1], rows[2], rows[3], rows[4], buf[k + 5 * (n + 1) :])
     fused = _fused_params(vehicle)
+    cv = cv_params(vehicle) if fused is None else None
+    if cv is not None:
+        return _cv_responses(cv, buf[:k].reshape(_N_ROWS, n), v, s_nodes, dt, ds, sin_g, cos_g, ins_pos,
+                             ins_dwell), nodes
     if fused is None:
         if ds is None or dt is None:
             assert s_nodes is not None
@@ -394,6 +492,34 @@ def _responses(
         par, kind, coef, out, miss,
     )
     return _response_rows(out, miss), nodes
+
+
+def _cv_responses(
+    cv: tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]], out: FloatArray, v: FloatArray,
+    s_nodes: FloatArray | None, dt: FloatArray | None, ds: FloatArray | None, sin_g: FloatArray | None,
+    cos_g: FloatArray | None, ins_pos: IntArray, ins_dwell: FloatArray,
+) -> IntervalResponse:
+    """The conventional vehicle's intervals through :func:`_cv_intervals` (arguments as :func:`_responses`)."""
+    road, lhv, (par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx) = cv
+    n = out.shape[1]
+    miss = np.empty(n, dtype=np.bool_)
+    fuel = np.empty(n)
+    gear = np.empty(n, dtype=np.int64)
+    f64 = np.float64
+    c = np.ascontiguousarray
+    empty = np.zeros(0)
+    from_nodes = dt is None or ds is None
+    flat = sin_g is None or cos_g is None
+    _cv_intervals(
+        c(v, dtype=f64), c(s_nodes, dtype=f64) if s_nodes is not None else empty,
+        empty if from_nodes else c(dt, dtype=f64), empty if from_nodes else c(ds, dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(sin_g, (v.size - 1,)), dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(cos_g, (v.size - 1,)), dtype=f64),
+        from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64), road, lhv, par, ratios, fl_w,
+        fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx, out, fuel, gear, miss,
+    )
+    r = _response_rows(out, miss)
+    return dataclasses.replace(r, gear=gear, fuel_rate_kg_per_s=fuel)
 
 
 @dataclass(frozen=True, slots=True)

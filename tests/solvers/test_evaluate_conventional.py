@@ -79,3 +79,30 @@ def test_electric_vehicles_report_no_fuel(compact_ev: Vehicle) -> None:
     ev = evaluate_trace(compact_ev, cyc.time_s, cyc.speed_mps)
     assert ev.summary.fuel_kg is None and ev.fuel_kg is None and ev.intervals.gear is None
     assert ev.summary.fuel_l_per_100km is None
+
+
+def test_fused_conventional_path_equals_interval_response(diesel_truck: Vehicle) -> None:
+    """The compiled pass of ``evaluate`` and ``evaluate_trace`` for an engine gives the very arrays
+    of the NumPy definition (``interval_response`` through ``ConventionalPowertrain.respond``)."""
+    from solvers.evaluate import interval_response
+
+    rng = np.random.default_rng(5)
+    route = Route.from_segments([Segment(500.0, 25.0, grade_rad=math.atan(0.03)), Segment(500.0, 25.0,
+                                 grade_rad=math.atan(-0.05))], [Stop(500.0, 12.0)], initial_speed_mps=5.0)
+    s = np.linspace(0, 1000, 501)
+    v = np.clip(10 + np.cumsum(rng.normal(0, 0.3, s.size)), 0.5, 24.0)
+    v[0] = 5.0
+    v[250] = v[-1] = 0.0
+    ev = evaluate(diesel_truck, route, s, v)
+    r = ev.intervals
+    ds = np.diff(s)
+    dt = 2 * ds / (v[:-1] + v[1:])
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
+    ins = 250
+    va, vb = np.insert(v[:-1], ins, 0.0), np.insert(v[1:], ins, 0.0)
+    ref = interval_response(diesel_truck, va, vb, np.insert(dt, ins, 12.0), np.insert(ds, ins, 0.0),
+                            np.insert(sin_g, ins, 0.0), np.insert(cos_g, ins, 1.0))
+    for name in ("dt_s", "v_bar_mps", "accel_mps2", "wheel_force_n", "brake_force_n", "torque_nm", "omega_radps",
+                 "max_torque_nm", "battery_power_w", "energy_j", "fuel_rate_kg_per_s", "gear", "miss"):
+        np.testing.assert_array_equal(getattr(r, name), getattr(ref, name), err_msg=name)
+    assert (r.gear == 0).sum() == 1 and r.miss.any() and (~r.miss).any()

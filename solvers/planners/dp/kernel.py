@@ -29,7 +29,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from solvers.evaluate import STANDSTILL_MPS, interval_response
+from solvers.evaluate import STANDSTILL_MPS, cv_one_interval, cv_params, interval_response
 from solvers.evaluate import _fused_params as fused_params  # the evaluation model's compiled path
 from solvers.evaluate import _one_interval as one_interval
 from solvers.vehicle import Vehicle
@@ -151,6 +151,18 @@ def build_tables(
                     t.row_base, t.key_rows, t.entry_ptr, t.band_lo, t.band_w, par, kind, coef, float(accel_weight),
                     t.energy_j)
         return t
+    cv = cv_params(vehicle)
+    if cv is not None:
+        # A conventional vehicle: the gear chosen per transition by the evaluation model's rule (the
+        # bi-level result: the bottom level is the argmin over gears inside each stage cost).
+        road, lhv, (par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr,
+                    idx) = cv
+        _fill_conventional(t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
+                           np.ascontiguousarray(key_sin, dtype=np.float64),
+                           np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows, t.entry_ptr,
+                           t.band_lo, t.band_w, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
+                           transform, simplices, values, ptr, idx, float(accel_weight), t.energy_j)
+        return t
     for q in range(key_ds_m.size):
         g0, g1 = int(t.row_base[q]), int(t.row_base[q] + t.key_rows[q])
         # Rows in chunks of at most PAIRS_PER_CALL transitions.
@@ -240,6 +252,45 @@ def _fill_fused(
                     out[e + t] = res[12, 0] + accel_weight * res[3, 0] ** 2 * dt
                 else:
                     out[e + t] = res[12, 0]
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fill_conventional(
+    speeds: FloatArray, key_ds: FloatArray, key_sin: FloatArray, key_cos: FloatArray, row_base: IntArray,
+    key_rows: IntArray, entry_ptr: IntArray, band_lo: IntArray, band_w: IntArray, road: FloatArray, lhv: float,
+    par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
+    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
+    ptr: IntArray, idx: IntArray, accel_weight: float, out: FloatArray,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """:func:`_fill_fused` for a conventional vehicle: each transition through the evaluation
+    model's compiled conventional interval (``solvers.evaluate.cv_one_interval``)."""
+    res = np.empty(7)
+    row = np.empty((13, 1))
+    fuel = np.empty(1)
+    gear = np.empty(1, dtype=np.int64)
+    miss = np.empty(1, dtype=np.bool_)
+    for q in range(row_base.size):
+        ds, sg, cg = key_ds[q], key_sin[q], key_cos[q]
+        for i in range(key_rows[q]):
+            g = row_base[q] + i
+            e = entry_ptr[g]
+            j0 = band_lo[g]
+            va = speeds[i]
+            for t in range(band_w[g]):
+                vb = speeds[j0 + t]
+                v_sum = va + vb
+                if 0.5 * v_sum <= STANDSTILL_MPS:
+                    out[e + t] = np.inf
+                    continue
+                dt = 2.0 * ds / v_sum
+                cv_one_interval(va, vb, dt, ds, sg, cg, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset,
+                                scale, transform, simplices, values, ptr, idx, res, row, fuel, gear, miss, 0)
+                if miss[0]:
+                    out[e + t] = np.inf
+                elif accel_weight > 0:
+                    out[e + t] = row[12, 0] + accel_weight * row[3, 0] ** 2 * dt
+                else:
+                    out[e + t] = row[12, 0]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -450,7 +501,7 @@ baseline's evaluations are held beside the tables."""
 def chunked(vehicle: Vehicle) -> bool:
     """Whether :func:`build_tables` evaluates ``vehicle``'s tables in NumPy chunks (with
     :func:`transient_bytes` of temporaries) rather than in one compiled pass (none)."""
-    return fused_params(vehicle) is None
+    return fused_params(vehicle) is None and cv_params(vehicle) is None
 
 
 def transient_bytes(entries: int) -> int:

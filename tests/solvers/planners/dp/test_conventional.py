@@ -83,3 +83,27 @@ def test_dp_plans_the_truck_with_no_interval_above_full_load(diesel_truck: Vehic
     assert res.solver.extras["objective_j"] == pytest.approx(ev.summary.energy_j + 5000.0 * ev.summary.trip_time_s,
                                                              rel=SAME_MODEL_RTOL)
     assert res.baseline is not None and res.baseline.summary.fuel_l is not None
+
+
+@pytest.mark.parametrize("accel_weight", [0.0, 40.0])
+def test_compiled_conventional_tables_are_the_evaluation_models(diesel_truck: Vehicle, accel_weight: float) -> None:
+    """The compiled table fill of an engine gives exactly the energies of interval_response in chunks."""
+    from unittest import mock
+
+    from solvers.planners.dp import kernel
+    from solvers.planners.dp.grid import key_bands, lay_out
+
+    route = Route.from_segments([Segment(300.0, 50 / 3.6), Segment(300.0, 70 / 3.6, grade_rad=0.05),
+                                 Segment(300.0, 70 / 3.6, grade_rad=-0.04)], [Stop(300.0, 5.0)])
+    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=2000.0))
+    pref = problem.preferences
+    layout = lay_out(problem, 4.0, 0.1)
+    bands = key_bands(layout, pref.max_accel_mps2, pref.max_decel_mps2)
+    k = layout.keys
+    args = (layout.speeds, k[:, 0].copy(), k[:, 1].copy(), k[:, 2].copy(), bands, accel_weight)
+    assert not kernel.chunked(diesel_truck)
+    compiled = kernel.build_tables(diesel_truck, *args)
+    with mock.patch.object(kernel, "cv_params", lambda _vehicle: None):
+        chunks = kernel.build_tables(diesel_truck, *args)
+    np.testing.assert_array_equal(compiled.energy_j, chunks.energy_j)
+    assert np.isinf(compiled.energy_j).any() and np.isfinite(compiled.energy_j).any()
