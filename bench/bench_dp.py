@@ -35,6 +35,9 @@ from solvers.planners.dp import kernel
 from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.solve import Stages, backward, build_stages
 
+TRUCK_GRID = {"ds_m": 50.0, "dv_mps": 0.05, "grid_error": False}
+TRUCK_TIME_WEIGHT_W = 20_000.0
+GOAL_TRUCK_OVER_EV = 1.5
 GOAL_PAPER_S = 4.0
 GOAL_DEFAULT_S = 1.0
 GOAL_MEMORY_MB = 512.0
@@ -94,6 +97,34 @@ def _timed(problem: PlanningProblem, options: dict[str, Any]) -> dict[str, Any]:
         ),
         "trip_time_s": round(res.evaluation.summary.trip_time_s, 2),
     }
+
+
+def truck_vs_ev() -> dict[str, Any]:
+    """Issue 15's row: one DP plan on the 118 km hilly route at ds 50 m, dv 0.05 m/s and a fixed time
+    weight, the diesel truck (gear chosen per transition by the evaluation model's rule) against
+    the electric truck on the same grid; CPU seconds of one plan each (after a warm-up plan)."""
+    from solvers.tracks import load_hilly_route
+
+    route = load_hilly_route()
+    row: dict[str, Any] = {"grid": TRUCK_GRID, "time_weight_w": TRUCK_TIME_WEIGHT_W}
+    for key, vid in (("ev", "ev-truck-40t"), ("diesel", "diesel-truck-40t")):
+        problem = PlanningProblem(load_preset(vid), route, Preferences(time_weight_w=TRUCK_TIME_WEIGHT_W))
+        dp.plan(problem, {"ds_m": 2000.0, "dv_mps": 1.0})  # kernels loaded (or compiled)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = dp.plan(problem, TRUCK_GRID)
+        assert res.evaluation is not None
+        ex = res.solver.extras
+        sm = res.evaluation.summary
+        row[key] = {
+            "vehicle": vid, "cpu_s": round(time.process_time() - c0, 2), "wall_s": round(time.perf_counter() - t0, 2),
+            "tables_ms": ex["tables_ms"], "backward_ms": ex["backward_ms"], "transitions": ex["transitions"],
+            "energy_kwh": round(sm.energy_j / 3.6e6, 3), "trip_time_s": round(sm.trip_time_s, 1),
+            "fuel_l": None if sm.fuel_l is None else round(sm.fuel_l, 3), "violations": len(res.evaluation.violations),
+        }
+    row["diesel_over_ev_cpu"] = round(row["diesel"]["cpu_s"] / row["ev"]["cpu_s"], 2)
+    row["goal_diesel_over_ev"] = GOAL_TRUCK_OVER_EV
+    row["meets_goal"] = row["diesel_over_ev_cpu"] <= GOAL_TRUCK_OVER_EV
+    return row
 
 
 def _request(options: dict[str, Any]) -> dict[str, Any]:
@@ -257,4 +288,5 @@ def run() -> dict[str, Any]:
         "numba_backward_s": round(secs_nb, 3),
         "same_value": bool(abs(value_np - sol.objective_j) <= 1e-9 * abs(sol.objective_j)),
     }
+    out["truck_118km_diesel_vs_ev"] = truck_vs_ev()
     return out
