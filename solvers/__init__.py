@@ -16,6 +16,7 @@ from solvers.errors import (
 from solvers.evaluate import Evaluation, Summary, Violation, evaluate, evaluate_trace, interval_response
 from solvers.plan import Plan, SolverStats
 from solvers.planners import available_planners, get_planner, plan
+from solvers.powertrain import ConventionalPowertrain, Engine, Fuel, FuelMap, FullLoadCurve, Retarder, Transmission
 from solvers.problem import PlanningProblem, Preferences
 from solvers.route import Route, RouteGrid, Segment, Stop, SubTrip
 from solvers.status import Status
@@ -37,11 +38,16 @@ __all__ = [
     "DEFAULT_SPEED_LIMIT_STEPS_MPS",
     "Battery",
     "Chassis",
+    "ConventionalPowertrain",
     "DriveCycle",
     "Driveline",
     "EcoplanError",
     "ElectricPowertrain",
+    "Engine",
     "Evaluation",
+    "Fuel",
+    "FuelMap",
+    "FullLoadCurve",
     "InfeasibleRouteError",
     "MapLoss",
     "Motor",
@@ -52,6 +58,7 @@ __all__ = [
     "Preferences",
     "ProblemError",
     "QuadraticLoss",
+    "Retarder",
     "RoadLoad",
     "Route",
     "RouteGrid",
@@ -62,6 +69,7 @@ __all__ = [
     "SubTrip",
     "Summary",
     "TraceMissError",
+    "Transmission",
     "UnknownPlannerError",
     "Vehicle",
     "Violation",
