@@ -86,6 +86,9 @@ _SETUP_S = 2e-3
 _NODE_S = 2.5e-6
 _ENTRY_S = 1.5e-8
 _ENTRY_CHUNKED_S = 8e-8
+# A conventional vehicle's table entry: the gear search of the evaluation model per transition
+# (measured 4.9e-7 s on the shared machine under load, against 1.6e-8 s for the electric truck).
+_ENTRY_CONVENTIONAL_S = 5e-7
 _BASELINE_NODE_S = 4e-7
 _TRANSITION_S = 1.2e-9
 _CELL_S = 6.5e-9
@@ -288,6 +291,8 @@ class _Request:
     def seconds(self, problem: PlanningProblem) -> float:
         fine = self.fine
         entry_s = _ENTRY_CHUNKED_S if self.chunked else _ENTRY_S
+        if not problem.vehicle.is_electric:
+            entry_s = _ENTRY_CONVENTIONAL_S
         t = _SETUP_S + _NODE_S * (fine.stages + 1) + entry_s * fine.entries
         t += _BASELINE_NODE_S * _baseline_nodes(problem)
         t += self.fine_passes * _pass_s(fine)
