@@ -12,10 +12,11 @@ from solvers.planners import BUILTIN_PLANNERS
 
 def test_vehicles(client: TestClient) -> None:
     rows = client.get("/v1/vehicles").json()
-    assert {r["id"] for r in rows} == {"compact-ev", "sports-ev-4wd", "ev-truck-40t"}
-    spec = client.get("/v1/vehicles/ev-truck-40t").json()
-    # The full parameters rebuild the same vehicle.
-    assert vehicle_from_spec(spec) == load_preset("ev-truck-40t")
+    assert {r["id"] for r in rows} == {"compact-ev", "sports-ev-4wd", "ev-truck-40t", "diesel-truck-40t"}
+    for vid in ("ev-truck-40t", "diesel-truck-40t"):
+        spec = client.get(f"/v1/vehicles/{vid}").json()
+        # The full parameters rebuild the same vehicle.
+        assert vehicle_from_spec(spec) == load_preset(vid)
     assert client.get("/v1/vehicles/nope").status_code == 404
 
 
