@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import functools
 
+from pydantic import ValidationError
+
 from app.schemas.vehicle import ConventionalVehicleSpec, VehiclePresetSpec, VehicleSpec
 from solvers import ProblemError, Vehicle, load_preset, vehicle_from_spec
+from solvers.vehicle_spec import resolve_preset
 
 __all__ = ["vehicle_from_ref"]
 
@@ -28,6 +31,17 @@ def vehicle_from_ref(ref: str | VehicleSpec | ConventionalVehicleSpec | VehicleP
     if isinstance(ref, str):
         return _preset(ref)
     try:
-        return vehicle_from_spec(ref.model_dump(exclude_none=True))
+        spec = ref.model_dump(exclude_none=True)
+        if isinstance(ref, VehiclePresetSpec):
+            # The merged vehicle meets the inline schema's bounds (sizes of maps and curves included).
+            merged = resolve_preset(spec)
+            model = ConventionalVehicleSpec if merged.get("powertrain") == "conventional" else VehicleSpec
+            try:
+                spec = model.model_validate(merged).model_dump(exclude_none=True)
+            except ValidationError as exc:
+                first = exc.errors()[0]
+                raise ProblemError(f"with the overrides applied: {first['msg']}",
+                                   tuple(str(x) for x in first["loc"])) from None
+        return vehicle_from_spec(spec)
     except ProblemError as err:
         raise err.prefixed("vehicle") from None

@@ -102,3 +102,14 @@ def test_inline_conventional_vehicle_is_accepted(client: TestClient) -> None:
     r = client.post("/v1/simulate", json={"vehicle": spec, "route": {"trace": SHORT_TRACE}})
     assert r.status_code == 200, r.text
     assert math.isfinite(r.json()["summary"]["fuel_l"])
+
+
+def test_overrides_meet_the_inline_schema_bounds(client: TestClient) -> None:
+    r = client.post("/v1/simulate", json={"vehicle": {"preset": "diesel-truck-40t",
+                                                      "engine": {"fuel_map": {"speed_rpm": [1000.0] * 6000}}},
+                                          "route": {"trace": SHORT_TRACE}})
+    assert r.status_code == 422, r.text
+    assert "engine" in r.text and "fuel_map" in r.text
+    r = client.post("/v1/simulate", json={"vehicle": {"preset": "compact-ev", "motor": {"loss": 5}},
+                                          "route": {"trace": SHORT_TRACE}})
+    assert r.status_code == 422, r.text
