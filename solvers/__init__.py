@@ -16,6 +16,7 @@ from solvers.errors import (
 from solvers.evaluate import Evaluation, Summary, Violation, evaluate, evaluate_trace, interval_response
 from solvers.plan import Plan, SolverStats
 from solvers.planners import available_planners, get_planner, plan
+from solvers.powertrain import ConventionalPowertrain, Engine, Fuel, FuelMap, FullLoadCurve, Retarder, Transmission
 from solvers.problem import PlanningProblem, Preferences
 from solvers.route import Route, RouteGrid, Segment, Stop, SubTrip
 from solvers.signals import Signal
@@ -38,11 +39,16 @@ __all__ = [
     "DEFAULT_SPEED_LIMIT_STEPS_MPS",
     "Battery",
     "Chassis",
+    "ConventionalPowertrain",
     "DriveCycle",
     "Driveline",
     "EcoplanError",
     "ElectricPowertrain",
+    "Engine",
     "Evaluation",
+    "Fuel",
+    "FuelMap",
+    "FullLoadCurve",
     "InfeasibleRouteError",
     "MapLoss",
     "Motor",
@@ -53,6 +59,7 @@ __all__ = [
     "Preferences",
     "ProblemError",
     "QuadraticLoss",
+    "Retarder",
     "RoadLoad",
     "Route",
     "RouteGrid",
@@ -64,6 +71,7 @@ __all__ = [
     "SubTrip",
     "Summary",
     "TraceMissError",
+    "Transmission",
     "UnknownPlannerError",
     "Vehicle",
     "Violation",

@@ -6,6 +6,12 @@
   brake at the comfortable deceleration, stand at every stop for its dwell. At a traffic signal it
   drives through when it would cross on green (the window shrunk by ``signal_margin_s``), else it
   brakes comfortably to the stop line, waits, and starts at green.
+
+A conventional vehicle's driver shifts by the optimal-gear rule of the evaluation model (the least
+fuel among the usable gears, the higher one on a tie, the highest that engine-brakes enough while
+slowing down; :mod:`solvers.powertrain.conventional`), launches on a slipping clutch and idles at
+stops (or stops the engine with stop-start): the profile here is the driver's speed, the
+evaluation model supplies the gear.
 """
 
 from __future__ import annotations

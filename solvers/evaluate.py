@@ -24,13 +24,14 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import ProblemError, TraceMissError
+from solvers.powertrain.conventional import ConventionalPowertrain, respond_one
 from solvers.route import Route
 from solvers.signals import SignalPassage, signal_passages
 from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, PolynomialLoss, QuadraticLoss, Vehicle
@@ -62,6 +63,9 @@ SPEED_TOL_MPS = LIMIT_ATOL
 # Below this mean speed an interval is standing still (a trace interpolated across a stop
 # creeps at ~1e-9 m/s; that is not driving and must not pay motor losses).
 STANDSTILL_MPS = 1e-6
+# Violations that are trace misses: more torque than the envelope gives, or an engine driven
+# beyond its maximum speed in every gear.
+MISS_CONSTRAINTS = ("torque_envelope", "engine_speed")
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -82,6 +86,9 @@ class IntervalResponse:
     battery_power_w: FloatArray
     energy_j: FloatArray
     miss: BoolArray
+    # Conventional powertrain only (None otherwise): gear (1-based, 0 standing still) and fuel rate.
+    gear: IntArray | None = None
+    fuel_rate_kg_per_s: FloatArray | None = None
 
 
 def interval_response(
@@ -110,7 +117,9 @@ def interval_response(
     f_res = np.where(moving, vehicle.resistance_force_n(v_bar, sin_grade, cos_grade), 0.0)
     f_w = np.where(moving, vehicle.effective_mass_kg * accel + f_res, 0.0)
     pt = vehicle.powertrain.respond(np.where(moving, v_bar, 0.0), f_w)
-    p_batt = pt.electric_power_w + vehicle.battery.auxiliary_power_w
+    # The energy source's power: the battery's (motors + its auxiliaries), or the engine's fuel power.
+    p_batt = pt.source_power_w + vehicle.source_auxiliary_power_w
+    engine = pt.gear is not None  # an idling engine has a torque (its auxiliaries) standing still
     return IntervalResponse(
         dt_s=dt,
         ds_m=ds,
@@ -119,13 +128,15 @@ def interval_response(
         resistance_force_n=f_res,
         wheel_force_n=f_w,
         brake_force_n=np.where(moving, pt.brake_force_n, 0.0),
-        torque_nm=np.where(moving, pt.torque_nm, 0.0),
+        torque_nm=pt.torque_nm if engine else np.where(moving, pt.torque_nm, 0.0),
         omega_radps=pt.omega_radps,
         max_torque_nm=pt.max_torque_nm,
         electric_power_w=pt.electric_power_w,
         battery_power_w=p_batt,
         energy_j=p_batt * dt,
         miss=pt.miss & moving,
+        gear=pt.gear,
+        fuel_rate_kg_per_s=pt.fuel_rate_kg_per_s,
     )
 
 
@@ -260,7 +271,7 @@ def _one_interval(
 def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None:
     """Kernel parameters of ``vehicle``, or None when its model is not one the kernel mirrors."""
     pt = vehicle.powertrain
-    if type(vehicle) is not Vehicle or type(pt) is not ElectricPowertrain:
+    if type(vehicle) is not Vehicle or type(pt) is not ElectricPowertrain or vehicle.battery is None:
         return None
     loss = pt.motor.loss
     if type(loss) is QuadraticLoss:
@@ -290,6 +301,99 @@ def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None
         ]
     )
     return par, kind, coef
+
+
+# --- fused kernel, conventional powertrain ---------------------------------------------------
+# The same interval expressions as ``interval_response`` with the engine's response from the one
+# compiled definition of the conventional powertrain (``respond_one``): bit-identical interval
+# arrays to the NumPy path, one pass instead of ~30 NumPy passes plus the powertrain's own.
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def cv_one_interval(
+    x0: float, x1: float, dt: float, ds: float, sg: float, cg: float, road: FloatArray, lhv: float,
+    par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
+    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
+    ptr: IntArray, idx: IntArray, res: FloatArray, out: FloatArray, fuel: FloatArray, gear: IntArray,
+    miss: BoolArray, o: int,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """Interval ``o`` of a conventional vehicle into ``out`` (rows ``_R_*``), ``fuel``, ``gear``,
+    ``miss``; ``road = (m_eff, m g, f0, f1, f2)``, ``res`` a scratch of 7."""
+    m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
+    v_bar = 0.5 * (x0 + x1)
+    moving = v_bar > STANDSTILL_MPS
+    accel = (x1 - x0) / dt if dt > 0 else 0.0
+    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
+    f_w = (m_eff * accel + f_res) if moving else 0.0
+    v = v_bar if moving else 0.0
+    g, m = respond_one(v, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values,
+                       ptr, idx, res)
+    p_src = res[4] * lhv
+    p_batt = p_src + 0.0
+    out[0, o] = dt
+    out[1, o] = ds
+    out[2, o] = v_bar
+    out[3, o] = accel
+    out[4, o] = f_res
+    out[5, o] = f_w
+    out[6, o] = res[2] if moving else 0.0
+    out[7, o] = res[0]
+    out[8, o] = res[1]
+    out[9, o] = res[3]
+    out[10, o] = 0.0
+    out[11, o] = p_batt
+    out[12, o] = p_batt * dt
+    fuel[o] = res[4]
+    gear[o] = g
+    miss[o] = m and moving
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cv_intervals(
+    v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray,
+    cos_in: FloatArray, from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, road: FloatArray,
+    lhv: float, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
+    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
+    ptr: IntArray, idx: IntArray, out: FloatArray, fuel: FloatArray, gear: IntArray, miss: BoolArray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`_fused_intervals` for a conventional vehicle (same walk over the intervals and stops)."""
+    n = v.size - 1
+    m = ins_pos.size
+    res = np.empty(7)
+    q = 0
+    i = 0
+    for o in range(n + m):
+        if q < m and ins_pos[q] == i:
+            x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
+            q += 1
+        else:
+            x0 = v[i]
+            x1 = v[i + 1]
+            if from_nodes:
+                ds = s_nodes[i + 1] - s_nodes[i]
+                dt = 2 * ds / (x0 + x1)
+            else:
+                ds = ds_in[i]
+                dt = dt_in[i]
+            if flat:
+                sg, cg = 0.0, 1.0
+            else:
+                sg, cg = sin_in[i], cos_in[i]
+            i += 1
+        cv_one_interval(x0, x1, dt, ds, sg, cg, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
+                        transform, simplices, values, ptr, idx, res, out, fuel, gear, miss, o)
+
+
+def cv_params(vehicle: Vehicle) -> tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]] | None:
+    """Road parameters, lower heating value and the powertrain's kernel arrays of a conventional
+    vehicle, or None for any other vehicle."""
+    pt = vehicle.powertrain
+    if type(vehicle) is not Vehicle or type(pt) is not ConventionalPowertrain:
+        return None
+    r = vehicle.road_load
+    road = np.array([vehicle.effective_mass_kg, vehicle.mass_kg * GRAVITY_MPS2, r.f0_n, r.f1_n_per_mps,
+                     r.f2_n_per_mps2])
+    return road, pt.engine.fuel.lower_heating_value_j_per_kg, pt.kernel_args()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -350,6 +454,10 @@ def _responses(
     rows = [buf[k + r * (n + 1) : k + (r + 1) * (n + 1)] for r in range(5)]
     nodes = _NodeArrays(rows[0], rows[1], rows[2], rows[3], rows[4], buf[k + 5 * (n + 1) :])
     fused = _fused_params(vehicle)
+    cv = cv_params(vehicle) if fused is None else None
+    if cv is not None:
+        return _cv_responses(cv, buf[:k].reshape(_N_ROWS, n), v, s_nodes, dt, ds, sin_g, cos_g, ins_pos,
+                             ins_dwell), nodes
     if fused is None:
         if ds is None or dt is None:
             assert s_nodes is not None
@@ -387,12 +495,41 @@ def _responses(
     return _response_rows(out, miss), nodes
 
 
+def _cv_responses(
+    cv: tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]], out: FloatArray, v: FloatArray,
+    s_nodes: FloatArray | None, dt: FloatArray | None, ds: FloatArray | None, sin_g: FloatArray | None,
+    cos_g: FloatArray | None, ins_pos: IntArray, ins_dwell: FloatArray,
+) -> IntervalResponse:
+    """The conventional vehicle's intervals through :func:`_cv_intervals` (arguments as :func:`_responses`)."""
+    road, lhv, (par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx) = cv
+    n = out.shape[1]
+    miss = np.empty(n, dtype=np.bool_)
+    fuel = np.empty(n)
+    gear = np.empty(n, dtype=np.int64)
+    f64 = np.float64
+    c = np.ascontiguousarray
+    empty = np.zeros(0)
+    from_nodes = dt is None or ds is None
+    flat = sin_g is None or cos_g is None
+    _cv_intervals(
+        c(v, dtype=f64), c(s_nodes, dtype=f64) if s_nodes is not None else empty,
+        empty if from_nodes else c(dt, dtype=f64), empty if from_nodes else c(ds, dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(sin_g, (v.size - 1,)), dtype=f64),
+        empty if sin_g is None or cos_g is None else c(np.broadcast_to(cos_g, (v.size - 1,)), dtype=f64),
+        from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64), road, lhv, par, ratios, fl_w,
+        fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx, out, fuel, gear, miss,
+    )
+    r = _response_rows(out, miss)
+    return dataclasses.replace(r, gear=gear, fuel_rate_kg_per_s=fuel)
+
+
 @dataclass(frozen=True, slots=True)
 class Violation:
     """A run of consecutive intervals (or nodes) breaking one constraint, with its worst case.
 
     ``constraint``: ``speed_limit``, ``stop``, ``initial_speed``, ``final_speed``, ``max_accel``,
-    ``max_decel``, ``max_jerk``, ``torque_envelope``, ``soc``. ``value``/``limit`` in ``unit``, an
+    ``max_decel``, ``max_jerk``, ``torque_envelope``, ``engine_speed`` (an engine beyond its maximum
+    speed in every gear), ``soc``. ``value``/``limit`` in ``unit``, an
     SI unit (speeds in m/s).
     """
 
@@ -437,6 +574,17 @@ class Summary:
     rms_jerk_mps3: float
     final_soc: float
     min_soc: float
+    # Conventional powertrain only (None otherwise): fuel burnt (kg, l) and the CO2 it makes (kg).
+    fuel_kg: float | None = None
+    fuel_l: float | None = None
+    co2_kg: float | None = None
+
+    @property
+    def fuel_l_per_100km(self) -> float | None:
+        """Fuel volume per 100 km (l), None without an engine or a distance."""
+        if self.fuel_l is None or self.distance_m <= 0:
+            return None
+        return self.fuel_l / self.distance_m * 1e5
 
     @property
     def mean_speed_mps(self) -> float:
@@ -469,11 +617,14 @@ class Evaluation:
     violations: tuple[Violation, ...] = ()
     warnings: tuple[str, ...] = field(default=())
     signals: tuple[SignalPassage, ...] = ()
+    # Conventional powertrain only: cumulative fuel on nodes, mass (kg) and volume (l).
+    fuel_kg: FloatArray | None = None
+    fuel_l: FloatArray | None = None
 
     @property
     def trace_misses(self) -> tuple[Violation, ...]:
-        """The runs where the demanded torque exceeded the envelope."""
-        return tuple(v for v in self.violations if v.constraint == "torque_envelope")
+        """The runs where the demand exceeded the envelope (torque, or an engine's speed range)."""
+        return tuple(v for v in self.violations if v.constraint in MISS_CONSTRAINTS)
 
     @property
     def feasible(self) -> bool:
@@ -572,6 +723,33 @@ def _totals(
     sums[5], sums[6], sums[7], sums[8] = trac, a_max, d_max, min_soc
 
 
+def _auxiliary_power_w(vehicle: Vehicle) -> float:
+    """The vehicle's auxiliary load (W): the battery's, or the engine-driven one of an engine."""
+    if vehicle.battery is not None:
+        return vehicle.battery.auxiliary_power_w
+    return float(getattr(vehicle.powertrain, "auxiliary_power_w", 0.0))
+
+
+def _litres_per_kg(vehicle: Vehicle) -> float:
+    fuel = getattr(vehicle.powertrain, "fuel", None)
+    return 1.0 / fuel.density_kg_per_l if fuel is not None else math.nan
+
+
+def _fuel_totals(vehicle: Vehicle, r: IntervalResponse, t: FloatArray) -> tuple[FloatArray | None, dict[str, float]]:
+    """Cumulative fuel on nodes (kg) and the summary's fuel fields, for an engine; (None, {}) otherwise."""
+    if r.fuel_rate_kg_per_s is None:
+        return None, {}
+    fuel = getattr(vehicle.powertrain, "fuel", None)
+    cum = np.empty(t.size)
+    cum[0] = 0.0
+    np.cumsum(r.fuel_rate_kg_per_s * r.dt_s, out=cum[1:])
+    kg = float(cum[-1])
+    density = fuel.density_kg_per_l if fuel is not None else math.nan
+    co2 = fuel.co2_kg_per_kg if fuel is not None else math.nan
+    return cum, {"fuel_kg": kg, "fuel_l": kg / density, "co2_kg": kg * co2, "final_soc": math.nan,
+                 "min_soc": math.nan}
+
+
 def _over(value: FloatArray, limit: FloatArray | float) -> BoolArray:
     """Where ``value`` exceeds ``limit`` beyond the checks' one tolerance (LIMIT_RTOL, LIMIT_ATOL)."""
     lim = np.asarray(limit, dtype=float)
@@ -596,13 +774,17 @@ def _assemble(
     t, e, soc, jerk = nodes.t_s, nodes.energy_j, nodes.soc, nodes.jerk_mps3
     sums = np.empty(9)
     c = np.ascontiguousarray
+    bat = vehicle.battery
+    # No battery (an engine): the state of charge is undefined (NaN, reported as null).
+    soc0, capacity = (bat.initial_soc, bat.capacity_j) if bat is not None else (math.nan, 1.0)
     _totals(
         c(r.dt_s), c(r.energy_j), c(r.accel_mps2), c(r.v_bar_mps), c(r.electric_power_w), c(r.brake_force_n),
-        c(r.ds_m), float(vehicle.battery.initial_soc), float(vehicle.battery.capacity_j), t, e, soc, jerk, sums,
+        c(r.ds_m), float(soc0), float(capacity), t, e, soc, jerk, sums,
     )
     total_mid, jerk_sq, dist, regen, fric, trac, a_max, d_max, min_soc = sums.tolist()
     # Jerk between consecutive intervals, over the time between their midpoints.
     rms_jerk = math.sqrt(jerk_sq / total_mid) if total_mid > 0 else 0.0
+    fuel_nodes, fuel_fields = _fuel_totals(vehicle, r, t)
     summary = Summary(
         energy_j=float(e[-1]),
         distance_m=dist,
@@ -610,13 +792,15 @@ def _assemble(
         regen_j=regen,
         friction_brake_j=fric,
         traction_j=trac,
-        auxiliary_j=float(vehicle.battery.auxiliary_power_w * t[-1]),
+        auxiliary_j=float(_auxiliary_power_w(vehicle) * t[-1]),
         max_accel_mps2=a_max,
         max_decel_mps2=d_max,
         rms_jerk_mps3=rms_jerk,
         final_soc=float(soc[-1]),
         min_soc=min_soc,
     )
+    if fuel_fields:
+        summary = dataclasses.replace(summary, **fuel_fields)
     s_a, s_b, t_a = s_nodes[:-1], s_nodes[1:], t[:-1]
     viol = list(extra_violations)
     # Each check builds its value arrays only when its mask has a hit (most profiles have none).
@@ -624,7 +808,14 @@ def _assemble(
     if over.any():
         viol += _violations("speed_limit", over, v_nodes, limit_nodes, "m/s", s_nodes, s_nodes, t)
     if r.miss.any():
-        viol += _violations("torque_envelope", r.miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
+        # An engine beyond its maximum speed in every gear is its own kind of miss (its torque is moot).
+        w_max = float(getattr(vehicle.powertrain, "max_engine_speed_radps", math.inf))
+        overspeed = r.miss & (r.omega_radps > w_max * (1 + LIMIT_RTOL))
+        torque_miss = r.miss & ~overspeed
+        if torque_miss.any():
+            viol += _violations("torque_envelope", torque_miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
+        if overspeed.any():
+            viol += _violations("engine_speed", overspeed, r.omega_radps, w_max, "rad/s", s_a, s_b, t_a)
     if max_accel_mps2 is not None:
         m = _over(r.accel_mps2, max_accel_mps2)
         if m.any():
@@ -642,9 +833,10 @@ def _assemble(
         low = soc < 0
         viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
     if miss_policy == "raise" and r.miss.any():
-        first = next(v for v in viol if v.constraint == "torque_envelope")
+        first = next(v for v in viol if v.constraint in MISS_CONSTRAINTS)
         raise TraceMissError(
-            "the trace demands more torque than the powertrain can give: " + first.describe(),
+            ("the trace demands more torque than the powertrain can give: " if first.constraint == "torque_envelope"
+             else "the trace drives the engine beyond its maximum speed in every gear: ") + first.describe(),
             ("route",),
             s_m=first.start_s_m,
             needed=first.value,
@@ -663,6 +855,8 @@ def _assemble(
         summary=summary,
         violations=tuple(viol),
         warnings=tuple(warnings),
+        fuel_kg=fuel_nodes,
+        fuel_l=None if fuel_nodes is None or summary.fuel_l is None else fuel_nodes * _litres_per_kg(vehicle),
     )
 
 

@@ -40,6 +40,8 @@ class PreferencesSpec(StrictModel):
     energy_price_per_kwh: float = Field(0.18, ge=0, le=10_000, description="Price of 1 kWh in the report's currency.")
     signal_margin_s: float = Field(1.0, ge=0, le=60, description="A plan crosses a traffic signal only inside a "
                                    "green window shrunk by this at both ends (s).")
+    fuel_price_per_l: float = Field(1.51, ge=0, le=10_000, description="Price of 1 l of fuel in the report's currency "
+                                    "(a conventional vehicle; default Hamednia et al.'s 1.51 EUR/l).")
 
 
 _PLAN_EXAMPLE: dict[str, Any] = {
@@ -131,7 +133,8 @@ class SummaryResponse(BaseModel):
 
     model_config = ConfigDict(extra="allow")
 
-    energy_kwh: float = Field(description="Energy taken from the battery (kWh), net of regeneration.")
+    energy_kwh: float = Field(description="Energy taken from the battery (kWh), net of regeneration; for a "
+                              "conventional vehicle the fuel's energy (fuel mass x lower heating value).")
     energy_wh_per_km: float
     trip_time_s: float
     distance_m: float
@@ -141,13 +144,20 @@ class SummaryResponse(BaseModel):
     max_accel_mps2: float
     max_decel_mps2: float
     rms_jerk_mps3: float
-    energy_cost: float = Field(description="energy_kwh x energy_price_per_kwh.")
+    energy_cost: float = Field(description="energy_kwh x energy_price_per_kwh; for a conventional vehicle the "
+                               "fuel cost, fuel_l x fuel_price_per_l.")
     drivability_cost: float = Field(
         description="The time and jerk terms of the cost (time_weight_w x trip time + jerk_weight x integral of "
-        "jerk^2), converted from J at energy_price_per_kwh."
+        "jerk^2), converted from J at energy_price_per_kwh (a conventional vehicle: at the price of the fuel's "
+        "energy, fuel_price_per_l per l of fuel)."
     )
-    final_soc: float
-    min_soc: float
+    final_soc: float | None = Field(description="State of charge at the end; null without a battery.")
+    min_soc: float | None
+    fuel_l: float | None = Field(None, description="Conventional vehicle: fuel burnt (l).")
+    fuel_l_per_100km: float | None = Field(None, description="Conventional vehicle: fuel per 100 km (l).")
+    fuel_kg: float | None = Field(None, description="Conventional vehicle: fuel burnt (kg).")
+    co2_kg: float | None = Field(None, description="Conventional vehicle: CO2 from the fuel burnt (kg).")
+    fuel_cost: float | None = Field(None, description="Conventional vehicle: fuel_l x fuel_price_per_l.")
     baseline: BaselineResponse | None = None
     signals: list[SignalPassageResponse] | None = Field(
         None, description="Routes with traffic signals: each signal's arrival, departure, stop and wait, in route "
@@ -177,11 +187,16 @@ class ProfileResponse(BaseModel):
     grade_pct: list[float]
     traction_force_n: list[float] = Field(description="Force the motors put on the wheels (N); < 0 regenerating.")
     brake_force_n: list[float] = Field(description="Friction-brake force (N), >= 0.")
-    motor_torque_nm: list[float] = Field(description="Total motor torque (N m).")
-    motor_speed_rpm: list[float]
-    battery_power_kw: list[float]
-    energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh).")
-    soc: list[float]
+    motor_torque_nm: list[float | None] = Field(description="Total motor torque (N m); null for an engine.")
+    motor_speed_rpm: list[float | None]
+    battery_power_kw: list[float | None] = Field(description="Battery power (kW); for an engine the fuel power.")
+    energy_kwh: list[float] = Field(description="Cumulative battery energy (kWh); for an engine the fuel energy.")
+    soc: list[float | None]
+    gear: list[int | None] | None = Field(None, description="Conventional vehicle: gear (1 = first, 0 = standing).")
+    engine_speed_rpm: list[float | None] | None = Field(None, description="Conventional vehicle: engine speed (rpm).")
+    engine_torque_nm: list[float | None] | None = Field(None, description="Conventional vehicle: engine torque (N m).")
+    fuel_rate_g_per_s: list[float | None] | None = Field(None, description="Conventional vehicle: fuel rate (g/s).")
+    fuel_l: list[float | None] | None = Field(None, description="Conventional vehicle: cumulative fuel (l).")
     signal_state: list[Literal["green", "red"] | None] | None = Field(
         None, description="Routes with traffic signals: at a signal's stop line the light's state at that row's time "
         "(red at the arrival of a vehicle that waits, green when it leaves or drives through); null elsewhere.")

@@ -56,6 +56,7 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
+    problem.vehicle.electric("planner 'analytical'")  # its fitted model has regeneration: a 422 for an engine
     if problem.route.signals:
         return _plan_signals(problem, opts)
     t_start = time.perf_counter()

@@ -104,7 +104,7 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: Flo
     t_min[-1] += halt[-1] if problem.vf < v_cap[-1] else 0.0
     if min_leg_s is not None:
         t_min = np.fmax(t_min, min_leg_s)
-    aux = veh.battery.auxiliary_power_w
+    aux = veh.source_auxiliary_power_w
     v_tab = np.linspace(0.5, float(v_cap.max()) + 0.5, 400)
     p_tab = cruise_power_w(veh, v_tab) + aux
 

@@ -280,7 +280,7 @@ def _solve_horizon(
     back = np.zeros(int(off[-1]), dtype=np.int32)
     beta = goal.time_weight_w if goal.time_weight_w is not None else 0.0
     t = st.tables
-    aux = float(problem.vehicle.battery.auxiliary_power_w)
+    aux = float(problem.vehicle.standstill_power_w)  # waiting at a red: auxiliaries (and idling)
     dead, transitions, labels = _forward(
         n, lay.stage_key, lay.node_lo, lay.node_hi, nb, off, t_lo, float(time_step_s), t.row_base, t.entry_ptr,
         t.band_lo, t.band_w, t.energy_j, t.speeds_mps, t.key_ds_m, lay.grid.dwell_s, aux, sig_of, ptr, win,
