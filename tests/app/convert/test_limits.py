@@ -66,7 +66,9 @@ def test_a_fine_dp_grid_on_100_km_is_refused_before_any_work(spied: tuple[TestCl
         assert "ECOPLAN_MAX_MEMORY_MB" in p["detail"] and "ECOPLAN_MAX_WORK_SECONDS" in p["detail"]
         assert [*prefix, "ds_m"] in _locs(p) and [*prefix, "dv_mps"] in _locs(p), p["errors"]
         assert p["estimate"]["cells"] > 1e11  # the grid's counts behind the figures
-        assert elapsed < 1.0, (path, elapsed)
+        # Refused from the estimate (milliseconds), not after the planner's 24 s: a wide bound, as the
+        # suite may share the machine.
+        assert elapsed < 5.0, (path, elapsed)
     assert seen == []  # no task reached a worker: no planner was called
 
 
