@@ -245,6 +245,8 @@ def _braking_entry(
     """Where leg ``k``'s braking manoeuvre starts (m) and its entry speed (m/s): the end of its
     last CS arc, or the leg start for a leg that slows down all the way; None for neither."""
     leg, sol, cap = cycle.legs[k], cycle.solutions[k], cycle.cap_mps[k]
+    if leg.climb is not None:
+        return None  # a full-power arc, not a deceleration
     v_start, vf = cycle.boundary_speed_mps[k], cycle.boundary_speed_mps[k + 1]
     last_cs = max((i for i, arc in enumerate(sol.arcs) if arc[0] == "CS"), default=-1)
     if last_cs >= 0:

@@ -6,10 +6,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from solvers.errors import InfeasibleRouteError
+from solvers.planners.analytical.climbs import ClimbArc, climb_arc
 from solvers.planners.analytical.fit import SimplifiedModel
 from solvers.planners.analytical.legs import Leg, boundary_speeds
 from solvers.planners.analytical.modes import (
+    FP_MODE,
     MODES,
     SubTripInfeasibleError,
     SubTripSolution,
@@ -34,6 +38,8 @@ class EcoCycle:
     time_weight_w: tuple[float, ...]
     cruise_speed_mps: float | None
     trip_time_s: float
+    # Full-power arcs of the climb legs (leg index -> arc); their table rows are one "FP" arc each.
+    climbs: dict[int, ClimbArc] = field(default_factory=dict)
     # The SubTripSolution objects, built on first use: a tuning solve needs only the trip time.
     _solutions: list[tuple[SubTripSolution, ...]] = field(default_factory=list, init=False, repr=False)
 
@@ -61,35 +67,82 @@ def solve_eco_cycle(
     time_weight_w: float | Sequence[float],
     caps: Sequence[float],
     cruise_speed_mps: float | None = None,
+    climb_step_m: float = 1.0,
 ) -> EcoCycle:
     """Closed-form solutions of every leg for beta (W; one value or one per leg) under the speed
-    caps ``caps`` (m/s per leg; the optimal cruise speed already applied)."""
+    caps ``caps`` (m/s per leg; the optimal cruise speed already applied); climb legs get their
+    full-power arc (nodes at most ``climb_step_m`` apart)."""
     n = len(legs)
     betas = [float(time_weight_w)] * n if isinstance(time_weight_w, int | float) else [float(b) for b in time_weight_w]
     caps = list(caps)
     caps[0] = max(caps[0], problem.v0)
     caps[-1] = max(caps[-1], problem.vf)
-    b = boundary_speeds(problem, legs, caps)
+    veh, decel = problem.vehicle, problem.preferences.max_decel_mps2
+    free_arcs: dict[tuple[int, float], ClimbArc] = {}
+
+    def climb_exit(i: int, v_in: float) -> float:
+        key = (i, v_in)
+        if key not in free_arcs:
+            track = legs[i].climb
+            assert track is not None
+            free_arcs[key] = climb_arc(veh, track, v_in, caps[i], climb_step_m)
+        return free_arcs[key].exit_mps
+
+    b = boundary_speeds(problem, legs, caps, climb_exit)
     b3 = model.b3
-    lengths = [leg.length_m for leg in legs]
     ks = [max(betas[i] / b3 + leg.c0_mps2 * leg.c0_mps2, 1e-9) for i, leg in enumerate(legs)]
+    climbs: dict[int, ClimbArc] = {}
+    for i, leg in enumerate(legs):
+        if leg.climb is not None:
+            arc = free_arcs.get((i, b[i]))
+            if arc is None or arc.exit_mps > b[i + 1] * (1.0 + 1e-12):
+                arc = climb_arc(veh, leg.climb, b[i], caps[i], climb_step_m, b[i + 1], decel)
+            climbs[i] = arc
+    normal = [i for i in range(n) if i not in climbs]
     try:
         # All legs in one compiled pass (solve_subtrip leg by leg gives the same, ~10x slower).
-        table = solve_subtrips_table(
-            lengths, b[:-1], b[1:], caps, [leg.accel_mps2 for leg in legs], [leg.decel_mps2 for leg in legs], ks
+        part = solve_subtrips_table(
+            [legs[i].length_m for i in normal], [b[i] for i in normal], [b[i + 1] for i in normal],
+            [caps[i] for i in normal], [legs[i].accel_mps2 for i in normal], [legs[i].decel_mps2 for i in normal],
+            [ks[i] for i in normal],
         )
     except SubTripInfeasibleError:  # the boundary pass should make this unreachable; name the leg
         _raise_for_the_leg(legs, b, caps, ks)
         raise
+    table = part if not climbs else _with_climbs(part, normal, climbs, legs, b, ks)
     total = problem.route.initial_dwell_s
     for t_leg, leg in zip(table.scalars[:, 0].tolist(), legs, strict=True):
         total += t_leg + leg.dwell_s
-    return EcoCycle(tuple(legs), table, tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total)
+    return EcoCycle(tuple(legs), table, tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total, climbs)
+
+
+def _with_climbs(
+    part: SubTripTable, normal: Sequence[int], climbs: dict[int, ClimbArc], legs: Sequence[Leg],
+    b: Sequence[float], ks: Sequence[float],
+) -> SubTripTable:
+    """The closed forms' table with one row per leg: a climb leg's row is one ``FP`` arc (its
+    duration, entry speed and mean acceleration; the nodes are the arc's, spliced in by the sampling)."""
+    n = len(legs)
+    modes = np.zeros((n, part.modes.shape[1]), dtype=np.int64)
+    arcs = np.zeros((n, part.arcs.shape[1], 4))
+    n_arcs = np.zeros(n, dtype=np.int64)
+    scalars = np.zeros((n, 4))
+    idx = np.asarray(normal, dtype=np.int64)
+    modes[idx], arcs[idx], n_arcs[idx], scalars[idx] = part.modes, part.arcs, part.n_arcs, part.scalars
+    for i, arc in climbs.items():
+        t = arc.time_s
+        modes[i, 0] = FP_MODE
+        arcs[i, 0] = (t, b[i], (b[i + 1] - b[i]) / t if t > 0 else 0.0, 0.0)
+        n_arcs[i] = 1
+        scalars[i] = (t, arc.accel_sq_integral, 0.0, ks[i])
+    return SubTripTable(np.array([leg.length_m for leg in legs]), modes, arcs, n_arcs, scalars)
 
 
 def _raise_for_the_leg(legs: Sequence[Leg], b: Sequence[float], caps: Sequence[float], ks: Sequence[float]) -> None:
     """Raise the :class:`InfeasibleRouteError` of the first leg :func:`solve_subtrip` rejects."""
     for i, leg in enumerate(legs):
+        if leg.climb is not None:
+            continue
         try:
             solve_subtrip(leg.length_m, b[i], b[i + 1], caps[i], leg.accel_mps2, leg.decel_mps2, ks[i])
         except SubTripInfeasibleError as err:

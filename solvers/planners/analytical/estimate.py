@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from solvers.plan import WorkEstimate
+from solvers.planners.analytical.climbs import split_at_climbs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.tuning import RETUNE_ROUNDS
 from solvers.planners.options import parse_options
@@ -24,6 +25,7 @@ _SOLVE_S = 30e-6  # one eco-cycle solve: eq. (22), boundary speeds, one compiled
 _SUBTRIP_SOLVE_S = 2e-6  # ... and per sub-trip
 _PROFILE_NODE_S = 10e-9  # sampling and the sampled trip time, per node and profile
 _EVAL_NODE_S = 85e-9  # the final evaluation, per node
+_CLIMB_M_S = 30e-9  # a full-power climb arc (compiled RK4), per metre of climb and ds_m of 1 m, per solve
 _DECEL_S = 3e-3  # one Dehkordi deceleration: ~1 ms regen only, 4 to 40 ms the blended grid search
 _DECEL_NODES = 800  # nodes of one Dehkordi deceleration (a 200-node entry line and 600 speed nodes)
 # Bytes: the evaluation's node and interval arrays of the plan and the baseline (tracemalloc peak
@@ -62,7 +64,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     """The cost of ``plan(problem, options)`` from its inputs (~0.1 ms); validates ``options`` as
     ``plan`` does.
 
-    Counts (``details``): the route's ``subtrips``; ``baseline_nodes`` (the reference cycle's
+    Counts (``details``): the route's ``subtrips`` (cut at the climbs the vehicle cannot hold at
+    the limit, as the planner cuts them; ``climb_m`` their length); ``baseline_nodes`` (the reference cycle's
     samples, or the heuristic driver's 1 m grid); ``tuning_rounds`` (0 for a given beta, a fixed
     epsilon or psi; 1 expected when beta is tuned, 2 with Dehkordi braking, whose sampled trip
     time needs more corrections) and ``expected_solves`` (1, or 6 eco-cycle solves per round:
@@ -87,7 +90,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     opts = parse_options(AnalyticalOptions, options)
     route, pref = problem.route, problem.preferences
     subs = route.subtrips()
-    n_sub = len(subs)
+    pieces = split_at_climbs(problem, subs, opts.traction_margin)  # the legs: sub-trips cut at climbs
+    n_sub = len(pieces)
+    climb_m = sum(p[1] - p[0] for p in pieces if p[3] is not None)
     per_profile = _decelerations(subs, pref.max_accel_mps2, pref.max_decel_mps2) if opts.braking == "dehkordi" else 0
     nodes = math.ceil(route.length_m / opts.ds_m) + 5 * n_sub + len(route.stops) + 1 + _DECEL_NODES * per_profile
     if problem.reference_time_s is not None:
@@ -99,7 +104,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     profiles = max(rounds, 1)  # one sampling per round; the final evaluation re-uses the last
     decels = per_profile * profiles
     seconds = (
-        _FIXED_S + base_node_s * base_nodes + _SUBTRIP_S * n_sub + solves * (_SOLVE_S + _SUBTRIP_SOLVE_S * n_sub)
+        _FIXED_S + base_node_s * base_nodes + _SUBTRIP_S * n_sub
+        + solves * (_SOLVE_S + _SUBTRIP_SOLVE_S * n_sub + _CLIMB_M_S * climb_m / opts.ds_m)
         + _PROFILE_NODE_S * profiles * nodes + _EVAL_NODE_S * nodes + _DECEL_S * decels
     )
     return WorkEstimate(
@@ -107,6 +113,6 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
         work=float(n_sub * solves + nodes * profiles),
         seconds=seconds,
         nodes=nodes,
-        details={"subtrips": n_sub, "expected_solves": solves, "tuning_rounds": rounds, "profiles": profiles,
-                 "baseline_nodes": base_nodes, "decelerations": decels},
+        details={"subtrips": n_sub, "climb_m": climb_m, "expected_solves": solves, "tuning_rounds": rounds,
+                 "profiles": profiles, "baseline_nodes": base_nodes, "decelerations": decels},
     )

@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "FP_MODE",
     "J_FLOOR",
     "MODES",
     "TINY_S",
@@ -35,7 +36,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-MODES = ("MA", "PA", "CS", "MD")
+MODES = ("MA", "PA", "CS", "MD", "FP")  # FP: a climb's full-power arc (climbs.py), never built here
+FP_MODE = 4
 _MA, _PA, _CS, _MD = 0, 1, 2, 3
 TINY_S = 1e-9  # arcs shorter than this (s) are dropped from the sequence
 J_FLOOR = 1e-12  # |j| below this (m/s^3) is nudged off 0 to keep the saturation points finite

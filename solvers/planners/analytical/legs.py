@@ -7,14 +7,16 @@ limits (what the motors give on its steepest grade, one acceleration limit per s
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import InfeasibleRouteError
+from solvers.planners.analytical.climbs import MIN_MOTOR_ACCEL_MPS2, ClimbTrack, split_at_climbs
 from solvers.planners.analytical.fit import SimplifiedModel
 from solvers.problem import PlanningProblem
 from solvers.route import SubTrip
@@ -26,8 +28,6 @@ FloatArray = npt.NDArray[np.float64]
 # Boundary speeds are made reachable over this share of a sub-trip, so that no sub-trip sits at
 # the minimum-time limit (where the family parameter runs to infinity).
 REACH_SHARE = 0.995
-# The least acceleration (m/s^2) the motors must have in hand at a speed the planner cruises at.
-MIN_MOTOR_ACCEL_MPS2 = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +43,8 @@ class Leg:
     c0_mps2: float
     ends_at_stop: bool
     dwell_s: float
+    # A climb the vehicle cannot hold at the limit: a full-power arc (climbs.py), not a closed form.
+    climb: ClimbTrack | None = None
 
     @property
     def length_m(self) -> float:
@@ -125,11 +127,15 @@ class _MotorReach:
 def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_margin: float = 0.98) -> tuple[Leg, ...]:
     """The sub-trips with their input limits: ``A`` is the smaller of the comfort limit and what
     the motors give at every speed up to the limit on the steepest grade of the sub-trip;
-    ``D`` is the comfort deceleration (the friction brake makes up what regeneration cannot)."""
+    ``D`` is the comfort deceleration (the friction brake makes up what regeneration cannot).
+
+    Climbs where the limit cannot be held with :data:`MIN_MOTOR_ACCEL_MPS2` in hand are cut out
+    of their sub-trips as legs of their own (``Leg.climb``: a full-power arc, :mod:`.climbs`)."""
     route, veh, pref = problem.route, problem.vehicle, problem.preferences
     subs = route.subtrips()
-    starts = np.array([sub.start_m for sub in subs])
-    ends = np.array([sub.end_m for sub in subs])
+    pieces = split_at_climbs(problem, subs, traction_margin)
+    starts = np.array([p[0] for p in pieces])
+    ends = np.array([p[1] for p in pieces])
     sin_mean, _ = route.mean_sin_cos(starts, ends)
     seg_a = route.segment_at(starts)
     seg_b = route.segment_at(np.maximum(ends - 1e-6, starts))
@@ -137,33 +143,46 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     seg_a_l, seg_b_l, sin_mean_l = seg_a.tolist(), seg_b.tolist(), sin_mean.tolist()
     # Per (limit, steepest grade): the envelope and what does not depend on the sub-trip's length
     # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
-    keys = [(sub.speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, sub in enumerate(subs)]
-    motor_acc = _MotorReach.build_all(veh, list(dict.fromkeys(keys)), traction_margin, pref.max_accel_mps2)
+    keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
+    normal_keys = [k for k, p in zip(keys, pieces, strict=True) if p[3] is None]
+    motor_acc = _MotorReach.build_all(veh, list(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
     m_eff = veh.effective_mass_kg
     legs: list[Leg] = []
-    n_subs = len(subs)
-    for i, sub in enumerate(subs):
-        # Speeds the sub-trip must reach (a fixed start or end speed) bound its cap from below.
-        need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == n_subs - 1 else 0.0)
-        v_cap, a_cap = motor_acc[keys[i]].cap_and_accel(sub, need)
+    n_pieces = len(pieces)
+    for i, (a, b, sub, track, last) in enumerate(pieces):
+        if track is None:
+            # Speeds the sub-trip must reach (a fixed start or end speed) bound its cap from below.
+            need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == n_pieces - 1 else 0.0)
+            piece = sub if (a, b) == (sub.start_m, sub.end_m) else dataclasses.replace(sub, start_m=a, end_m=b)
+            v_cap, a_cap = motor_acc[keys[i]].cap_and_accel(piece, need)
+        else:
+            v_cap, a_cap = sub.speed_limit_mps, pref.max_accel_mps2  # the arc's own envelope applies
         legs.append(
             Leg(
-                start_m=sub.start_m,
-                end_m=sub.end_m,
+                start_m=a,
+                end_m=b,
                 limit_mps=v_cap,
                 accel_mps2=a_cap,
                 decel_mps2=pref.max_decel_mps2,
                 c0_mps2=model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean_l[i] / m_eff,
-                ends_at_stop=sub.ends_at_stop,
-                dwell_s=sub.dwell_s,
+                ends_at_stop=sub.ends_at_stop and last,
+                dwell_s=sub.dwell_s if last else 0.0,
+                climb=track,
             )
         )
     return tuple(legs)
 
 
-def boundary_speeds(problem: PlanningProblem, legs: Sequence[Leg], caps: Sequence[float]) -> list[float]:
+def boundary_speeds(
+    problem: PlanningProblem,
+    legs: Sequence[Leg],
+    caps: Sequence[float],
+    climb_exit: Callable[[int, float], float] | None = None,
+) -> list[float]:
     """Eq. (20) on the capped limits (m/s per leg), then made reachable at the input limits: the
-    speeds (m/s) at the ``len(legs) + 1`` leg ends."""
+    speeds (m/s) at the ``len(legs) + 1`` leg ends. A climb leg ends at most at
+    ``climb_exit(leg index, entry speed)``, where its full-power arc arrives (needed when a leg
+    has a ``climb``)."""
     n = len(legs)
     b = [0.0] * (n + 1)
     fixed = [False] * (n + 1)
@@ -175,14 +194,33 @@ def boundary_speeds(problem: PlanningProblem, legs: Sequence[Leg], caps: Sequenc
             b[i + 1], fixed[i + 1] = 0.0, True
         else:
             b[i + 1] = min(caps[i], caps[i + 1])
-    _forward(legs, b, fixed)
+    _forward(legs, b, fixed, climb_exit)
     _backward(legs, b, fixed)
+    if climb_exit is not None and any(leg.climb is not None for leg in legs):
+        _forward(legs, b, fixed, climb_exit)  # a climb entered slower leaves slower
     return b
 
 
-def _forward(legs: Sequence[Leg], b: list[float], fixed: list[bool]) -> None:
-    """Can the vehicle get that fast? Lower each end speed to what the leg's acceleration reaches."""
+def _forward(
+    legs: Sequence[Leg], b: list[float], fixed: list[bool], climb_exit: Callable[[int, float], float] | None = None
+) -> None:
+    """Can the vehicle get that fast? Lower each end speed to what the leg's acceleration reaches
+    (a climb's: where its full-power arc arrives)."""
     for i, leg in enumerate(legs):
+        if leg.climb is not None:
+            if climb_exit is None:
+                raise ValueError("a climb leg needs climb_exit")
+            reach = climb_exit(i, b[i])
+            if b[i + 1] > reach * (1.0 + 1e-9):
+                if fixed[i + 1]:
+                    raise InfeasibleRouteError(
+                        f"the final speed {b[i + 1]:.2f} m/s ({b[i + 1] * 3.6:.2f} km/h) at s_m={leg.end_m:.1f} cannot "
+                        f"be reached: at full traction up the climb from s_m={leg.start_m:.1f} the vehicle arrives at "
+                        f"{reach:.2f} m/s ({reach * 3.6:.2f} km/h)",
+                        s_m=leg.end_m, constraint="final_speed", needed=b[i + 1], limit=reach,
+                    )
+                b[i + 1] = reach
+            continue
         reach = math.sqrt(b[i] * b[i] + 2.0 * leg.accel_mps2 * leg.length_m * REACH_SHARE)
         if b[i + 1] > reach:
             if fixed[i + 1]:

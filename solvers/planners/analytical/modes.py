@@ -40,6 +40,7 @@ import numpy.typing as npt
 
 from solvers.planners.analytical.brent import brentq
 from solvers.planners.analytical.geometry import (
+    FP_MODE,
     MODES,
     build_arcs,
     distance,
@@ -49,6 +50,7 @@ from solvers.planners.analytical.geometry import (
 )
 
 __all__ = [
+    "FP_MODE",
     "MODES",
     "SubTripInfeasibleError",
     "SubTripSolution",

@@ -81,7 +81,7 @@ class CycleRunner:
         v_cruise = (optimal_cruise_speed_mps(self.table, time_weight_w, opts.cruise_weight_scale)
                     if opts.cruise_speed else None)
         caps = caps_for(self.legs, self.problem.preferences.speed_reduction, v_cruise)
-        return solve_eco_cycle(self.problem, self.legs, self.model, time_weight_w, caps, v_cruise)
+        return solve_eco_cycle(self.problem, self.legs, self.model, time_weight_w, caps, v_cruise, self.opts.ds_m)
 
     def solve_preferred_speeds(self) -> EcoCycle:
         """Dehkordi et al. eq. (17): per leg the psi (W) that makes ``v_c = (1 - tau) V`` the
@@ -89,7 +89,7 @@ class CycleRunner:
         self._count()
         caps = caps_for(self.legs, self.problem.preferences.speed_reduction, None)
         psis = [cruise_time_weight_w(self.table, c) for c in caps]
-        return solve_eco_cycle(self.problem, self.legs, self.model, psis, caps, None)
+        return solve_eco_cycle(self.problem, self.legs, self.model, psis, caps, None, self.opts.ds_m)
 
     def profile(self, cycle: EcoCycle) -> Profile:
         """``cycle`` sampled at ``ds_m`` (with Dehkordi braking when asked); the last one is kept."""

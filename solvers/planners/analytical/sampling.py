@@ -139,7 +139,27 @@ def sample_profile(cycle: EcoCycle, ds_m: float) -> tuple[FloatArray, FloatArray
         np.array([leg.end_m for leg in cycle.legs]), np.array(cycle.boundary_speed_mps[1:], dtype=float),
         float(cycle.boundary_speed_mps[0]), s_out, v_out,
     )
+    if cycle.climbs:
+        return _splice_climbs(cycle, s_out[:n], v_out[:n])
     return s_out[:n], v_out[:n]
+
+
+def _splice_climbs(cycle: EcoCycle, s: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Replace the nodes inside each climb leg (its table row is a placeholder ``FP`` arc) by the
+    full-power arc's nodes; the leg ends stay the exact boundary nodes."""
+    pieces_s: list[FloatArray] = []
+    pieces_v: list[FloatArray] = []
+    cursor = 0
+    for k in sorted(cycle.climbs):
+        leg, arc = cycle.legs[k], cycle.climbs[k]
+        i0 = int(np.searchsorted(s, leg.start_m + 1e-9, side="left"))  # first node after the start
+        i1 = int(np.searchsorted(s, leg.end_m - 1e-9, side="left"))  # the leg's end node
+        pieces_s += [s[cursor:i0], arc.s_m[1:-1]]
+        pieces_v += [v[cursor:i0], arc.speed_mps[1:-1]]
+        cursor = i1
+    pieces_s.append(s[cursor:])
+    pieces_v.append(v[cursor:])
+    return np.concatenate(pieces_s), np.concatenate(pieces_v)
 
 
 def _arcs_from_solutions(
