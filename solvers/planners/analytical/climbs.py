@@ -37,7 +37,11 @@ __all__ = [
     "Envelope",
     "climb_arc",
     "climb_stretches",
+    "climb_track",
+    "full_power_profile",
+    "grade_pieces",
     "holdable",
+    "integrate",
     "split_at_climbs",
 ]
 
@@ -139,15 +143,20 @@ def climb_stretches(route: Route, sub: SubTrip, ok: npt.NDArray[np.bool_]) -> li
     return [(p[0], p[1], bool(p[2])) for p in merged]
 
 
-def climb_track(route: Route, start_m: float, end_m: float, envelope: Envelope) -> ClimbTrack:
-    """The grade pieces of ``[start_m, end_m]`` (route segments clipped to it)."""
+def grade_pieces(route: Route, start_m: float, end_m: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The route's segments clipped to ``[start_m, end_m]``: breaks (m), mean ``sin`` and ``cos``."""
     br = route.breaks_m
     i0 = int(route.segment_at(start_m))
     i1 = int(route.segment_at(max(end_m - 1e-6, start_m)))
     inner = [float(x) for x in br[i0 + 1 : i1 + 1]]
     breaks = np.array([start_m, *[x for x in inner if start_m < x < end_m], end_m])
     sin_m, cos_m = route.mean_sin_cos(breaks[:-1], breaks[1:])
-    return ClimbTrack(breaks, np.ascontiguousarray(sin_m), np.ascontiguousarray(cos_m), envelope)
+    return breaks, np.ascontiguousarray(sin_m), np.ascontiguousarray(cos_m)
+
+
+def climb_track(route: Route, start_m: float, end_m: float, envelope: Envelope) -> ClimbTrack:
+    """The grade pieces of ``[start_m, end_m]`` with the envelope."""
+    return ClimbTrack(*grade_pieces(route, start_m, end_m), envelope)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -162,12 +171,13 @@ def _accel(e: float, sn: float, cs: float, step: float, env: FloatArray, f0: flo
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _integrate(
+def integrate(
     breaks: FloatArray, sinv: FloatArray, cosv: FloatArray, v_in: float, cap: float, step_v: float,
     env: FloatArray, f0: float, f1: float, f2: float, mg: float, m_eff: float, ds: float,
     s_out: FloatArray, v_out: FloatArray,
 ) -> tuple[int, float]:  # pragma: no cover - compiled; the climb tests compare it with scipy
-    """RK4 in distance on ``E = v^2/2``, ``E <= cap^2/2``; nodes at every piece break and at most
+    """RK4 in distance on ``E = v^2/2`` with ``dE/ds = (env(v) - F_res(v)) / m_eff`` (``env`` tabulated
+    every ``step_v`` from 0), ``E <= cap^2/2``; nodes at every piece break and at most
     ``ds`` apart. Returns (node count, where the vehicle stalls or -1)."""
     e = 0.5 * v_in * v_in
     e_cap = 0.5 * cap * cap
@@ -202,7 +212,7 @@ def full_power_profile(vehicle: Vehicle, track: ClimbTrack, v_in_mps: float, cap
     s_out = np.empty(n_max)
     v_out = np.empty(n_max)
     r = vehicle.road_load
-    n, stall = _integrate(
+    n, stall = integrate(
         br, track.sin, track.cos, float(min(v_in_mps, cap_mps)), float(cap_mps), track.envelope.step_mps,
         track.envelope.force_n, r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, vehicle.mass_kg * GRAVITY_MPS2,
         vehicle.effective_mass_kg, float(ds_m), s_out, v_out,

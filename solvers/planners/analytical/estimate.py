@@ -86,7 +86,6 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     alone: 42 ms, estimated 4). ``memory_bytes``: the evaluation arrays of the plan and the
     baseline (``tracemalloc`` peak of ``plan``: ~0.5 MB + 190 B per node of both).
     """
-    problem.vehicle.electric("planner 'analytical'")
     opts = parse_options(AnalyticalOptions, options)
     route, pref = problem.route, problem.preferences
     subs = route.subtrips()

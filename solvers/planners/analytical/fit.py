@@ -73,9 +73,11 @@ def fit_simplified_model(
     """Least-squares fit of ``c0, b1, b2, b3`` over the operating region (module docstring).
 
     ``c0`` is the constant that best matches the flat-road resistance ``F_res(v) / m_eff`` over
-    the speed range; ``b1, b2, b3`` fit the evaluation model's electric power (motor + inverter
-    + driveline, no auxiliaries) at ``F_w = m_eff u``. The fit is a pure function of its
-    arguments and is memoised for hashable vehicles (a map loss model's arrays are not).
+    the speed range; ``b1, b2, b3`` fit the evaluation model's source power at ``F_w = m_eff u``:
+    electric power (motor + inverter + driveline, no auxiliaries), or an engine's fuel power at
+    the optimal gear (``F_w >= 0`` only: an engine takes nothing back, docs/analytical.md Sec. 12).
+    The fit is a pure function of its arguments and is memoised for hashable vehicles (a map loss
+    model's arrays are not).
     """
     args = (vehicle, float(v_top_mps), float(accel_mps2), float(decel_mps2), int(n_speed), int(n_accel))
     try:
@@ -102,7 +104,7 @@ def _fit(
     u = u_lo[:, None] + frac[None, :] * (u_hi - u_lo)[:, None]
     vv = np.broadcast_to(v[:, None], u.shape).ravel()
     uu = u.ravel()
-    p = pt.respond(vv, m_eff * uu).electric_power_w
+    p = pt.respond(vv, m_eff * uu).source_power_w  # electric power, or fuel power for an engine
     design = np.column_stack([vv, uu * vv, uu * uu])
     coef, *_ = np.linalg.lstsq(design, p, rcond=None)
     resid = design @ coef - p
@@ -129,9 +131,10 @@ _fit_memo = functools.lru_cache(maxsize=64)(_fit)
 
 
 def cruise_power_w(vehicle: Vehicle, speed_mps: FloatArray) -> FloatArray:
-    """Electric power (W, no auxiliaries) to hold ``speed_mps`` on a flat road (evaluation model)."""
+    """Source power (W) to hold ``speed_mps`` on a flat road (evaluation model): electric power
+    without the battery's auxiliaries, or an engine's fuel power (its auxiliaries included)."""
     v = np.asarray(speed_mps, dtype=float)
-    return np.asarray(vehicle.powertrain.respond(v, vehicle.resistance_force_n(v)).electric_power_w, dtype=float)
+    return np.asarray(vehicle.powertrain.respond(v, vehicle.resistance_force_n(v)).source_power_w, dtype=float)
 
 
 @dataclass(frozen=True, slots=True)

@@ -47,7 +47,6 @@ def plan(
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
     opts = parse_options(AnalyticalOptions, options)
-    problem.vehicle.electric("planner 'analytical'")  # its fitted model has regeneration: a 422 for an engine
     t_start = time.perf_counter()
     base = baseline(problem)
     if progress:
@@ -99,7 +98,7 @@ def _extras(run: CycleRunner, choice: TimeWeightChoice, prof: Profile) -> dict[s
         "mode_sequences": mode_report(cycle),
         "braking": run.opts.braking,
     }
-    if run.opts.braking == "dehkordi":
+    if run.opts.braking == "dehkordi" or not run.problem.vehicle.is_electric:  # engine: coast-brake (fuel_model)
         extras["decelerations"] = prof.decelerations
     if choice.source == "reference_cycle" and "fastest_fallback" not in extras:
         v_ref = extras["reference_mean_speed_mps"]

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from solvers.errors import ProblemError
 from solvers.plan import CancelCheck
 from solvers.planners.analytical.braking import apply_dehkordi_braking
 from solvers.planners.analytical.cycle import EcoCycle, caps_for, solve_eco_cycle
@@ -19,6 +20,7 @@ from solvers.planners.analytical.fit import (
     fit_simplified_model,
     optimal_cruise_speed_mps,
 )
+from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps
 from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
@@ -59,6 +61,11 @@ class CycleRunner:
     def build(cls, problem: PlanningProblem, opts: AnalyticalOptions, cancel: CancelCheck | None = None) -> CycleRunner:
         """Fit the simplified model over the route's speeds, cut the legs, tabulate cruise power."""
         veh, pref = problem.vehicle, problem.preferences
+        if opts.braking == "dehkordi" and not veh.is_electric:
+            raise ProblemError(
+                "'dehkordi' braking recovers energy by regeneration; a conventional vehicle recovers none (its "
+                "decelerations coast at fuel cut-off, then brake): use 'closed_form'", ("options", "braking"),
+            )
         v_top = float(np.max(problem.route.effective_speed_limit_mps))
         model = fit_simplified_model(
             veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2,
@@ -81,6 +88,8 @@ class CycleRunner:
         v_cruise = (optimal_cruise_speed_mps(self.table, time_weight_w, opts.cruise_weight_scale)
                     if opts.cruise_speed else None)
         caps = caps_for(self.legs, self.problem.preferences.speed_reduction, v_cruise)
+        if not self.problem.vehicle.is_electric:
+            caps = coast_caps(self.problem, self.legs, caps)
         return solve_eco_cycle(self.problem, self.legs, self.model, time_weight_w, caps, v_cruise, self.opts.ds_m)
 
     def solve_preferred_speeds(self) -> EcoCycle:
@@ -97,7 +106,10 @@ class CycleRunner:
             return self._last[1]
         s, v = sample_profile(cycle, self.opts.ds_m)
         report: list[dict[str, Any]] = []
-        if self.opts.braking == "dehkordi":
+        if not self.problem.vehicle.is_electric:
+            # No recuperation: decelerations coast at fuel cut-off, then brake (fuel_model.py).
+            s, v, report = apply_fuel_cut_decelerations(self.problem, cycle, self.table, s, v, self.opts.ds_m)
+        elif self.opts.braking == "dehkordi":
             s, v, report = apply_dehkordi_braking(self.problem, cycle, self.model, s, v)
         out = Profile(s, v, report)
         self._last = (cycle, out)

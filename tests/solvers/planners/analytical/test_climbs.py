@@ -157,7 +157,9 @@ def test_truck_plans_a_hilly_route_inside_its_envelope(preset: str) -> None:
         assert ev.speed_mps[on].max() <= m["max_speed_mps"] + 1e-9
         if m["final_speed_mps"] < m["initial_speed_mps"] - 1 * KMH:
             sagging += 1
-            assert report[n + 1]["final_speed_mps"] > m["final_speed_mps"] + 1 * KMH
+            nxt = report[n + 1]
+            after = (ev.s_m >= nxt["start_m"]) & (ev.s_m <= nxt["end_m"])
+            assert ev.speed_mps[after].max() > m["final_speed_mps"] + 1 * KMH
     assert sagging >= 5
 
 

@@ -1,0 +1,247 @@
+"""The analytical planner on an engine (docs/analytical.md Sec. 12): Wulf Ribelles et al.'s model
+fitted to fuel power, which is never negative, and the decelerations that follow from it.
+
+The fit (``fit.py``) is the same least squares on the powertrain's source power, which for an
+engine is the fuel power ``mdot * LHV`` at the optimal gear; the region is the traction side
+``F_w >= 0`` (an engine regenerates nothing, so ``u_lo = 0``). Below it the fuel is cut off:
+
+    L(u, v) = b1 v + b2 u v + b3 u^2   (u > u_cut, the engine pulls; u_cut ~ 0)
+    L(u, v) = 0                        (u <= u_cut: cut-off, engine brake, retarder, service brake)
+
+Accelerations and cruising are the closed forms (their arcs have ``u > 0``). A deceleration is
+different: in the cut-off region ``H = beta + lambda_s v + lambda_v (u - c0)`` is linear in ``u``,
+so ``u`` is at a bound — coasting at cut-off (``u = u_cut``, the engine dragged, no fuel) while
+``lambda_v < 0``, braking at ``-D`` once ``lambda_v > 0`` — and ``lambda_v' = -lambda_s > 0``: at most
+one switch, coast before brake. Leaving a CS arc at ``V`` (where ``lambda_s = -(P_c + beta)/V``,
+``P_c`` the cruise fuel power), ``H = 0`` on the coast gives ``lambda_v = -P_c / c0`` at its start,
+so ``lambda_v`` reaches 0 after ``t_c = P_c V / (c0 (P_c + beta))``: the coast ends at
+
+    v_x = V - c0 t_c = V beta / (P_c + beta),
+
+then the vehicle brakes at ``D`` to the sub-trip's end speed (or coasts all the way when that is
+above ``v_x``). :func:`coast_then_brake` builds it on the true road (the coasting speed by the
+motion equation with the grade, compiled as in :mod:`.climbs`) and
+:func:`apply_fuel_cut_decelerations` puts it in place of every closed-form deceleration that
+follows a CS arc, or that is a whole sub-trip.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from solvers.planners.analytical.climbs import ENVELOPE_STEP_MPS, grade_pieces, integrate
+from solvers.planners.analytical.cycle import EcoCycle
+from solvers.planners.analytical.fit import CruiseTable
+from solvers.planners.analytical.legs import Leg
+from solvers.planners.analytical.sampling import arc_lengths_m
+from solvers.problem import PlanningProblem
+from solvers.route import Route
+from solvers.vehicle import GRAVITY_MPS2, Vehicle
+
+__all__ = [
+    "Coast", "apply_fuel_cut_decelerations", "coast_caps", "coast_end_speed_mps", "coast_force_n", "coast_then_brake",
+]
+
+FloatArray = npt.NDArray[np.float64]
+_CUT_MARGIN = 1.05  # coast a little below the force at which the engine would need fuel (N, relative)
+
+
+def coast_force_n(vehicle: Vehicle, v_mps: FloatArray) -> FloatArray:
+    """Wheel force (N, <= 0) of coasting in gear at fuel cut-off: the wheels drive the engine's
+    auxiliaries (``T_g < 0`` needs ``F_w < -P_aux / (eta v)``); 0 for a powertrain without them."""
+    pt = vehicle.powertrain
+    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
+    tr = getattr(pt, "transmission", None)
+    eta = float(tr.efficiency) if tr is not None else 1.0
+    v = np.maximum(np.asarray(v_mps, dtype=float), 0.5)
+    return np.asarray(-_CUT_MARGIN * aux / (eta * v) - 1.0, dtype=float)
+
+
+def coast_end_speed_mps(v_mps: float, cruise_power_w: float, time_weight_w: float) -> float:
+    """``v_x = V beta / (P_c + beta)`` (m/s): where the coast ends and braking begins (module docstring)."""
+    p = max(cruise_power_w, 0.0)
+    return v_mps * time_weight_w / (p + time_weight_w) if p + time_weight_w > 0 else 0.0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Coast:
+    """A deceleration as nodes (m from its start, m/s): cruise, coast, brake; where the coast
+    starts and ends (m from the start) and the speed where braking begins (m/s)."""
+
+    s_m: FloatArray
+    speed_mps: FloatArray
+    coast_start_m: float
+    coast_end_m: float
+    brake_speed_mps: float
+
+
+def _coast_nodes(vehicle: Vehicle, route: Route, s_a: float, s_b: float, v_a: float, forward: bool,
+                 v_stop: float, ds_m: float) -> tuple[FloatArray, FloatArray]:
+    """Coasting speed from ``(s_a, v_a)`` towards ``s_b`` (forward) or backwards in distance from
+    ``(s_b, v_a)`` towards ``s_a``, on the true grade; stops where the speed passes ``v_stop``
+    (above it going backwards). Nodes in increasing ``s``."""
+    v_hi = max(v_a, v_stop) + 2.0
+    n = math.ceil(v_hi / ENVELOPE_STEP_MPS) + 2
+    f = coast_force_n(vehicle, np.arange(n, dtype=float) * ENVELOPE_STEP_MPS)
+    br, sn, cs = grade_pieces(route, s_a, s_b)
+    r = vehicle.road_load
+    mg = vehicle.mass_kg * GRAVITY_MPS2
+    sign = 1.0
+    if not forward:  # s' = -s: the same equation with every force negated
+        br, sn, cs = -br[::-1].copy(), sn[::-1].copy(), cs[::-1].copy()
+        sign = -1.0
+    n_max = int(np.sum(np.maximum(1, np.ceil(np.abs(np.diff(br)) / ds_m - 1e-9)))) + 1
+    s_out, v_out = np.empty(n_max), np.empty(n_max)
+    cap = v_stop if not forward else v_a
+    cnt, _ = integrate(np.ascontiguousarray(br), np.ascontiguousarray(sn), np.ascontiguousarray(cs), v_a,
+                        max(cap, v_a), ENVELOPE_STEP_MPS, sign * f, sign * r.f0_n, sign * r.f1_n_per_mps,
+                        sign * r.f2_n_per_mps2, sign * mg, vehicle.effective_mass_kg, ds_m, s_out, v_out)
+    s, v = s_out[:cnt], v_out[:cnt]
+    if not forward:
+        s, v = -s[::-1], v[::-1]
+    return s, v
+
+
+def coast_then_brake(
+    vehicle: Vehicle, route: Route, s_entry: float, s_end: float, v_entry: float, v_final: float,
+    brake_speed_mps: float, decel_mps2: float, ds_m: float,
+) -> Coast | None:
+    """Cruise at ``v_entry`` from ``s_entry``, coast at cut-off, brake at ``decel_mps2`` from
+    ``brake_speed_mps`` to ``v_final`` at ``s_end`` (m, m/s). Nodes from ``s_entry``; None when
+    coasting does not slow the vehicle there (a descent) or the pieces do not fit."""
+    length = s_end - s_entry
+    if length <= 0 or v_entry <= v_final or (v_entry**2 - v_final**2) / (2.0 * decel_mps2) >= length:
+        return None  # no room to coast: braking at D all the way is what the closed form does
+    v_x = min(max(brake_speed_mps, v_final), v_entry)
+    s_x = s_end - (v_x * v_x - v_final * v_final) / (2.0 * decel_mps2)  # braking starts here
+    if s_x <= s_entry:
+        return None
+    # Coast backwards from (s_x, v_x) until the speed is back at v_entry: the coast start.
+    s_c, v_c = _coast_nodes(vehicle, route, s_entry, s_x, v_x, False, v_entry, ds_m)
+    if v_c[0] < v_entry - 1e-6:
+        # Not back at the entry speed before s_entry: coast from the entry forwards and brake
+        # where it meets the braking curve (a shorter coast than the optimum asks).
+        s_f, v_f = _coast_nodes(vehicle, route, s_entry, s_end, v_entry, True, 0.0, ds_m)
+        v_brk = np.sqrt(v_final * v_final + 2.0 * decel_mps2 * np.maximum(s_end - s_f, 0.0))
+        below = np.nonzero(v_brk <= v_f)[0]
+        if below.size == 0 or np.any(np.diff(v_f) > 1e-9):
+            return None
+        k = int(below[0])
+        if k == 0:
+            return None
+        # Where the coast meets the braking curve, between nodes k - 1 and k (linear in the gap).
+        g0, g1 = v_f[k - 1] - v_brk[k - 1], v_f[k] - v_brk[k]
+        w = float(g0 / (g0 - g1)) if g0 != g1 else 1.0
+        s_m = float(s_f[k - 1] + w * (s_f[k] - s_f[k - 1]))
+        s_b, v_b = _brake_nodes(s_m, s_end, v_final, decel_mps2, ds_m)
+        s = np.concatenate([s_f[:k], s_b])
+        v = np.minimum(np.concatenate([v_f[:k], v_b]), v_entry)
+        return Coast(s - s_entry, v, 0.0, s_m - s_entry, float(v_b[0]))
+    if np.any(np.diff(v_c) > 1e-9):
+        return None  # the coast would speed up somewhere (a descent): keep the closed form
+    start = int(np.nonzero(v_c >= v_entry - 1e-6)[-1][-1])  # the last node still at the entry speed
+    s_cs = float(s_c[start])
+    s_b, v_b = _brake_nodes(s_x, s_end, v_final, decel_mps2, ds_m)
+    n_cs = max(1, math.ceil((s_cs - s_entry) / ds_m))
+    s_cruise = np.linspace(s_entry, s_cs, n_cs + 1)
+    s = np.concatenate([s_cruise, s_c[start + 1 :], s_b[1:]])
+    v = np.concatenate([np.full(s_cruise.size, v_entry), v_c[start + 1 :], v_b[1:]])
+    return Coast(s - s_entry, np.minimum(v, v_entry), s_cs - s_entry, s_x - s_entry, v_x)
+
+
+def _brake_nodes(s_a: float, s_b: float, v_final: float, decel: float, ds_m: float) -> tuple[FloatArray, FloatArray]:
+    """Uniform braking at ``decel`` from ``s_a`` to ``v_final`` at ``s_b``: nodes (m, m/s)."""
+    n = max(1, math.ceil((s_b - s_a) / ds_m))
+    s = np.linspace(s_a, s_b, n + 1)
+    return s, np.sqrt(v_final * v_final + 2.0 * decel * (s_b - s))
+
+
+def _deceleration_entry(cycle: EcoCycle, k: int) -> tuple[float, float] | None:
+    """Where leg ``k``'s deceleration may start (m) and at what speed (m/s): the *start* of its
+    last CS arc (the coast begins on it, where the optimum asks, not where the closed form's
+    short PA-MD would), or the leg start for a leg that slows down all the way; None otherwise."""
+    leg, sol, cap = cycle.legs[k], cycle.solutions[k], cycle.cap_mps[k]
+    if leg.climb is not None:
+        return None
+    v_start, vf = cycle.boundary_speed_mps[k], cycle.boundary_speed_mps[k + 1]
+    last_cs = max((i for i, arc in enumerate(sol.arcs) if arc[0] == "CS"), default=-1)
+    if last_cs >= 0:
+        if last_cs == len(sol.arcs) - 1 or vf >= cap - 1e-9:
+            return None
+        lengths = arc_lengths_m(sol.arcs)
+        f = leg.length_m / sum(lengths)
+        return leg.start_m + f * sum(lengths[:last_cs]), cap
+    # a(t) is linear on every arc: the leg only slows down when a <= 0 at both ends of each
+    if vf < v_start - 1e-9 and all(arc[3] <= 1e-12 and arc[3] + arc[4] * arc[1] <= 1e-12 for arc in sol.arcs):
+        return leg.start_m, v_start
+    return None
+
+
+def apply_fuel_cut_decelerations(
+    problem: PlanningProblem, cycle: EcoCycle, table: CruiseTable, s: FloatArray, v: FloatArray, ds_m: float
+) -> tuple[FloatArray, FloatArray, list[dict[str, Any]]]:
+    """Replace each closed-form deceleration after a CS arc (and each leg that only slows down)
+    by cruise, coast at cut-off and brake (:func:`coast_then_brake`, the coast's end speed by
+    :func:`coast_end_speed_mps` with the leg's beta and the cruise fuel power); returns the new
+    nodes and a report."""
+    route, veh, decel = problem.route, problem.vehicle, problem.preferences.max_decel_mps2
+    pieces_s: list[FloatArray] = []
+    pieces_v: list[FloatArray] = []
+    report: list[dict[str, Any]] = []
+    cursor = 0
+    for k, leg in enumerate(cycle.legs):
+        entry = _deceleration_entry(cycle, k)
+        if entry is None or leg.end_m - entry[0] <= 1e-6:
+            continue
+        s_e, v_e = entry
+        vf = cycle.boundary_speed_mps[k + 1]
+        p_c = float(np.interp(v_e, table.speed_mps, table.power_w))
+        v_x = coast_end_speed_mps(v_e, p_c, cycle.time_weight_w[k])
+        dec = coast_then_brake(veh, route, s_e, leg.end_m, v_e, vf, v_x, decel, ds_m)
+        if dec is None:
+            continue
+        i0 = int(np.searchsorted(s, s_e, side="right"))  # first node after the entry
+        i1 = int(np.searchsorted(s, leg.end_m - 1e-9, side="left"))  # the leg's end node
+        pieces_s += [s[cursor:i0], s_e + dec.s_m[1:-1]]
+        pieces_v += [v[cursor:i0], dec.speed_mps[1:-1]]
+        cursor = i1
+        report.append({"start_m": s_e, "end_m": leg.end_m, "coast_start_m": s_e + dec.coast_start_m,
+                       "brake_start_m": s_e + dec.coast_end_m, "brake_speed_mps": dec.brake_speed_mps})
+    pieces_s.append(s[cursor:])
+    pieces_v.append(v[cursor:])
+    s_new, v_new = np.concatenate(pieces_s), np.concatenate(pieces_v)
+    keep = np.concatenate([np.diff(s_new) > 1e-7, [True]])
+    keep[0] = True
+    return s_new[keep], v_new[keep], report
+
+
+def coast_caps(problem: PlanningProblem, legs: Sequence[Leg], caps: Sequence[float]) -> list[float]:
+    """Caps (m/s) no higher than what coasting alone brings down to the next leg's speed: a leg
+    that does not end at a stop gets at most ``sqrt(b^2 + 2 c L)``, ``b = min(cap, next cap)``
+    (eq. 20), ``c`` the coasting deceleration on its mean grade at ``b``, ``L`` its length. Without
+    recuperation a speed peak that must be braked away costs its kinetic energy; the optimum
+    (DP) rides over short higher-limit sub-trips at nearly the speed of their neighbours.
+    A backward pass, so a lowered cap lowers the leg before it; legs on a descent (``c <= 0``)
+    and climbs keep theirs."""
+    veh, route = problem.vehicle, problem.route
+    out = list(caps)
+    starts = np.array([leg.start_m for leg in legs])
+    ends = np.array([leg.end_m for leg in legs])
+    sin_m, cos_m = route.mean_sin_cos(starts, ends)
+    m_eff = veh.effective_mass_kg
+    for i in range(len(legs) - 2, -1, -1):
+        leg = legs[i]
+        if leg.ends_at_stop or leg.climb is not None:
+            continue
+        b = min(out[i], out[i + 1])
+        vb = np.array([max(b, 0.5)])
+        c = float((veh.resistance_force_n(vb, sin_m[i], cos_m[i])[0] - coast_force_n(veh, vb)[0]) / m_eff)
+        if c > 0:
+            out[i] = min(out[i], math.sqrt(b * b + 2.0 * c * leg.length_m))
+    return out

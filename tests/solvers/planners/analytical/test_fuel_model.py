@@ -1,0 +1,105 @@
+"""The analytical planner on an engine (solvers/planners/analytical/fuel_model.py): the coast's
+end speed against a numerical optimum, coast-then-brake on the road, and whole plans of the
+diesel truck (no fuel while decelerating, inside full load, within 5 % of DP on WLTC)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from solvers import PlanningProblem, Preferences, Route, Segment, plan
+from solvers.errors import ProblemError
+from solvers.planners.analytical.fit import fit_simplified_model
+from solvers.planners.analytical.fuel_model import coast_end_speed_mps, coast_force_n, coast_then_brake
+from solvers.vehicle_spec import load_preset
+from tests.conftest import KMH
+from tests.solvers.planners.analytical import cycle_problem
+
+
+@pytest.mark.parametrize(("v", "p_c", "beta", "c", "d"), [(22.0, 150e3, 50e3, 0.1, 2.0), (12.0, 40e3, 120e3, 0.2, 1.0),
+                                                          (30.0, 300e3, 5e3, 0.15, 2.5)])
+def test_coast_end_speed_is_the_numerical_optimum(v: float, p_c: float, beta: float, c: float, d: float) -> None:
+    """Cruise at V, coast at c, brake at D to a stop over a fixed distance: the fuel (P_c while
+    cruising, none after) plus beta times the time, minimised numerically over where braking
+    starts, is minimal at v_x = V beta / (P_c + beta)."""
+    length = v * v / (2 * c) + 200.0  # room to coast all the way and to cruise first
+
+    def cost(v_x: float) -> float:
+        coast_m = (v * v - v_x * v_x) / (2 * c)
+        brake_m = v_x * v_x / (2 * d)
+        cruise_m = length - coast_m - brake_m
+        t = cruise_m / v + (v - v_x) / c + v_x / d
+        return p_c * cruise_m / v + beta * t
+
+    best = minimize_scalar(cost, bounds=(0.0, v), method="bounded", options={"xatol": 1e-9})
+    assert coast_end_speed_mps(v, p_c, beta) == pytest.approx(best.x, abs=1e-5)
+
+
+def test_coast_then_brake_on_the_road() -> None:
+    veh = load_preset("diesel-truck-40t")
+    route = Route.from_segments([Segment(3000.0, 80 * KMH, grade_rad=math.atan(0.01))])
+    dec = coast_then_brake(veh, route, 0.0, 3000.0, 80 * KMH, 0.0, 8.0, 1.5, 1.0)
+    assert dec is not None
+    assert dec.speed_mps[0] == pytest.approx(80 * KMH) and dec.speed_mps[-1] == pytest.approx(0.0, abs=1e-9)
+    assert dec.s_m[-1] == pytest.approx(3000.0)
+    assert np.all(np.diff(dec.speed_mps) <= 1e-9)
+    assert dec.brake_speed_mps == pytest.approx(8.0)
+    # The coast follows the motion equation at cut-off: m_eff v dv/ds = F_coast(v) - F_res(v).
+    on = (dec.s_m > dec.coast_start_m + 1) & (dec.s_m < dec.coast_end_m - 1)
+    s, v = dec.s_m[on], dec.speed_mps[on]
+    a = np.diff(v * v) / (2 * np.diff(s))
+    vm = 0.5 * (v[1:] + v[:-1])
+    sin = math.sin(math.atan(0.01))
+    want = (coast_force_n(veh, vm) - veh.resistance_force_n(vm, sin, math.cos(math.atan(0.01)))) / veh.effective_mass_kg
+    assert np.allclose(a, want, rtol=2e-3)
+
+
+def test_the_fit_is_to_fuel_power_on_the_traction_side() -> None:
+    veh = load_preset("diesel-truck-40t")
+    model = fit_simplified_model(veh, 80 * KMH, 1.5, 2.5)
+    assert model.accel_range_mps2[0] == pytest.approx(0.0)  # an engine takes nothing back
+    v, u = np.array([15.0]), np.array([0.3])
+    fuel_w = float(veh.powertrain.respond(v, veh.effective_mass_kg * u).source_power_w[0])
+    assert float(model.power_w(u, v)[0]) == pytest.approx(fuel_w, rel=0.1)
+
+
+def test_dehkordi_braking_is_refused_for_an_engine() -> None:
+    problem = PlanningProblem(load_preset("diesel-truck-40t"), Route.from_segments([Segment(2000.0, 60 * KMH)]))
+    with pytest.raises(ProblemError, match="recovers none") as err:
+        plan(problem, "analytical", {"braking": "dehkordi"})
+    assert err.value.loc == ("options", "braking")
+
+
+@pytest.fixture(scope="module")
+def wltc_truck() -> PlanningProblem:
+    veh = load_preset("diesel-truck-40t")
+    # The 40 t truck cannot drive WLTC in its 1800 s; 2400 s is a time both planners reach.
+    return PlanningProblem(veh, cycle_problem(veh, "wltc_class3b").route, Preferences(target_trip_time_s=2400.0))
+
+
+def test_diesel_plan_coasts_at_cut_off_and_stays_inside_full_load(wltc_truck: PlanningProblem) -> None:
+    result = plan(wltc_truck, "analytical")
+    ev = result.evaluation
+    assert ev is not None and result.status.value == "feasible", ev.violations
+    assert ev.summary.trip_time_s == pytest.approx(2400.0, rel=2e-3)
+    it = ev.intervals
+    assert not it.miss.any()
+    assert it.fuel_rate_kg_per_s is not None
+    decel = it.accel_mps2 < -0.05
+    assert float(np.sum(it.fuel_rate_kg_per_s[decel] * it.dt_s[decel])) < 1e-3 * float(ev.summary.fuel_kg or 0.0)
+    assert result.solver.extras["decelerations"]
+    assert result.baseline is not None and ev.summary.fuel_kg < result.baseline.summary.fuel_kg
+
+
+@pytest.mark.slow
+def test_diesel_plan_within_five_percent_of_dp_on_wltc(wltc_truck: PlanningProblem) -> None:
+    a = plan(wltc_truck, "analytical")
+    d = plan(wltc_truck, "dp")
+    assert a.evaluation is not None and d.evaluation is not None
+    fa, fd = a.evaluation.summary.fuel_kg, d.evaluation.summary.fuel_kg
+    assert fa is not None and fd is not None
+    assert d.evaluation.summary.trip_time_s == pytest.approx(a.evaluation.summary.trip_time_s, rel=0.01)
+    assert fa <= 1.05 * fd, (fa, fd)
