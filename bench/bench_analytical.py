@@ -1,4 +1,5 @@
-"""Analytical planner speed (issues 3 and 14): the WLTC request, a full eco-cycle, one sub-trip, DP.
+"""Analytical planner speed (issues 3 and 14): the WLTC request, a full eco-cycle, one sub-trip, DP;
+the 40 t trucks against DP (issue 15: ``trucks``).
 
 Goals: the request as a user sends it, ``solvers.plan(problem, "analytical")`` on the WLTC route
 from its cycle with the default preferences (trip time matched to the cycle: the fit, the baseline,
@@ -21,12 +22,15 @@ recorded too.
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Callable
 from typing import Any
 
-from solvers import PlanningProblem, Preferences, load_cycle, load_preset, plan, route_from_cycle
+import numpy as np
+
+from solvers import PlanningProblem, Preferences, Route, Segment, load_cycle, load_preset, plan, route_from_cycle
 from solvers.evaluate import evaluate
 from solvers.planners import available_planners
 from solvers.planners.analytical import (
@@ -184,4 +188,60 @@ def run() -> dict[str, Any]:
         }
         out["goal_dp_ratio"] = GOAL_DP_RATIO
         out["meets_dp_ratio_goal_cpu"] = ratio_cpu >= GOAL_DP_RATIO
+    out["trucks"] = truck_rows()
     return out
+
+
+def climb_route(n: int = 10, seed: int = 1) -> Route:
+    """~50 km at 80 km/h: 2 km flat, 1.5 km at +4..6 %, 1.5 km at -2..5 %, ``n`` times (the route
+    of tests/solvers/planners/analytical/test_climbs.py, issue 15)."""
+    rng = np.random.default_rng(seed)
+    segs: list[Segment] = []
+    for _ in range(n):
+        segs += [Segment(2000.0, 80 * KMH), Segment(1500.0, 80 * KMH, grade_rad=math.atan(rng.uniform(0.04, 0.06))),
+                 Segment(1500.0, 80 * KMH, grade_rad=-math.atan(rng.uniform(0.02, 0.05)))]
+    return Route.from_segments(segs)
+
+
+# The truck rows (issue 15): route, vehicle, trip time (s) both planners are held to.
+TRUCK_CASES = (
+    ("wltc_3b", "diesel-truck-40t", 2400.0),
+    ("climbs_50km", "diesel-truck-40t", 2800.0),
+    ("climbs_50km", "ev-truck-40t", 2400.0),
+)
+GOAL_TRUCK_DP_GAP = 0.05  # issue 15: the analytical plan within 5 % of DP's fuel (energy)
+
+
+def truck_rows() -> list[dict[str, Any]]:
+    """The 40 t trucks: the analytical plan (CPU ms, median of 3) and DP (defaults, once) at the same
+    target trip time; fuel (kg) for the diesel, energy (kWh) for the EV; the gap to DP."""
+    rows = []
+    for route_name, preset, target in TRUCK_CASES:
+        veh = load_preset(preset)
+        route = route_from_cycle(load_cycle("wltc_class3b")) if route_name == "wltc_3b" else climb_route()
+        problem = PlanningProblem(veh, route, Preferences(target_trip_time_s=target))
+        result = plan(problem, "analytical")
+        ms = _median_ms(lambda problem=problem: plan(problem, "analytical"), 3)
+
+        def cost(ev: Any) -> float:
+            s = ev.summary
+            return float(s.fuel_kg) if s.fuel_kg is not None else float(s.energy_j / 3.6e6)
+
+        row: dict[str, Any] = {
+            "route": route_name, "vehicle": preset, "target_trip_time_s": target,
+            "unit": "kg" if not veh.is_electric else "kWh", "analytical_plan_ms": _pair(ms, 2),
+            "analytical_status": result.status.value,
+            "analytical_trip_time_s": round(result.evaluation.summary.trip_time_s, 1) if result.evaluation else None,
+            "analytical": round(cost(result.evaluation), 4) if result.evaluation else None,
+        }
+        if "dp" in available_planners() and result.evaluation is not None:
+            dp, _, dp_cpu = _once_ms(lambda problem=problem: plan(problem, "dp"))
+            if dp.evaluation is not None:
+                row["dp"] = round(cost(dp.evaluation), 4)
+                row["dp_trip_time_s"] = round(dp.evaluation.summary.trip_time_s, 1)
+                row["dp_cpu_ms"] = round(dp_cpu, 1)
+                gap = cost(result.evaluation) / cost(dp.evaluation) - 1.0
+                row["analytical_over_dp"] = round(gap, 4)
+                row["meets_dp_gap_goal"] = gap <= GOAL_TRUCK_DP_GAP
+        rows.append(row)
+    return rows
