@@ -27,6 +27,9 @@ _PROFILE_NODE_S = 10e-9  # sampling and the sampled trip time, per node and prof
 _EVAL_NODE_S = 85e-9  # the final evaluation, per node
 _CLIMB_M_S = 30e-9  # a full-power climb arc (compiled RK4), per metre of climb and ds_m of 1 m, per solve
 _DECEL_S = 3e-3  # one Dehkordi deceleration: ~1 ms regen only, 4 to 40 ms the blended grid search
+_COAST_S = 0.6e-3  # one coast-then-brake deceleration of an engine (fuel_model.py), per profile
+_ENGINE_NODE_FACTOR = 5.0  # an engine's evaluation (gear rule, fuel map) per node against the compiled EV pass
+_ENGINE_ROUNDS = 4  # tuning rounds with an engine's coasting (measured 1 to 5)
 _DECEL_NODES = 800  # nodes of one Dehkordi deceleration (a 200-node entry line and 600 speed nodes)
 # Bytes: the evaluation's node and interval arrays of the plan and the baseline (tracemalloc peak
 # of plan() ~ 0.5 MB + 190 B per node of both; compiled temporaries on top).
@@ -92,20 +95,25 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     pieces = split_at_climbs(problem, subs, opts.traction_margin)  # the legs: sub-trips cut at climbs
     n_sub = len(pieces)
     climb_m = sum(p[1] - p[0] for p in pieces if p[3] is not None)
+    engine = not problem.vehicle.is_electric
     per_profile = _decelerations(subs, pref.max_accel_mps2, pref.max_decel_mps2) if opts.braking == "dehkordi" else 0
+    coasts = _decelerations(subs, pref.max_accel_mps2, pref.max_decel_mps2) if engine else 0
     nodes = math.ceil(route.length_m / opts.ds_m) + 5 * n_sub + len(route.stops) + 1 + _DECEL_NODES * per_profile
     if problem.reference_time_s is not None:
         base_nodes, base_node_s = len(problem.reference_time_s), _TRACE_SAMPLE_S
     else:  # the heuristic driver's grid: 1 m, at most 200 000 steps
         base_nodes, base_node_s = math.ceil(route.length_m / max(1.0, route.length_m / 200_000)) + 1, _HEURISTIC_NODE_S
-    rounds = min(_ROUNDS[opts.braking], RETUNE_ROUNDS) if _tuned(problem, opts) else 0
+    # An engine's coasting moves the sampled trip time off the closed form's, as Dehkordi braking does.
+    rounds = min(_ENGINE_ROUNDS if engine else _ROUNDS[opts.braking], RETUNE_ROUNDS) if _tuned(problem, opts) else 0
+    node_factor = _ENGINE_NODE_FACTOR if engine else 1.0
     solves = _TUNED_SOLVES * rounds if rounds else 1
     profiles = max(rounds, 1)  # one sampling per round; the final evaluation re-uses the last
     decels = per_profile * profiles
     seconds = (
-        _FIXED_S + base_node_s * base_nodes + _SUBTRIP_S * n_sub
+        _FIXED_S + node_factor * base_node_s * base_nodes + _SUBTRIP_S * n_sub
         + solves * (_SOLVE_S + _SUBTRIP_SOLVE_S * n_sub + _CLIMB_M_S * climb_m / opts.ds_m)
-        + _PROFILE_NODE_S * profiles * nodes + _EVAL_NODE_S * nodes + _DECEL_S * decels
+        + _PROFILE_NODE_S * profiles * nodes + node_factor * _EVAL_NODE_S * nodes + _DECEL_S * decels
+        + _COAST_S * coasts * profiles
     )
     return WorkEstimate(
         memory_bytes=int(_FIXED_BYTES + _NODE_BYTES * (nodes + base_nodes)),

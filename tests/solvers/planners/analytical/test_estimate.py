@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from solvers import PlanningProblem, Preferences, Route, Segment, Stop, Vehicle, plan
+from solvers import PlanningProblem, Preferences, Route, Segment, Stop, Vehicle, load_preset, plan
 from solvers.planners.analytical import estimate
 from tests.conftest import KMH
 from tests.solvers.planners.analytical import cycle_problem
@@ -56,10 +56,15 @@ def measured_problems(compact_ev: Vehicle, truck: Vehicle) -> dict[str, Planning
         "wltc": cycle_problem(compact_ev, "wltc_class3b"),
         "segments_6km": PlanningProblem(compact_ev, _segment_route()),
         "hilly_50km_truck": PlanningProblem(truck, _hilly_route()),
+        # An engine: coasting decelerations, the engine's evaluation (issue 15).
+        "wltc_diesel_truck": PlanningProblem(
+            load_preset("diesel-truck-40t"), cycle_problem(compact_ev, "wltc_class3b").route,
+            Preferences(target_trip_time_s=2400.0),
+        ),
     }
 
 
-@pytest.mark.parametrize("name", ["wltc", "segments_6km", "hilly_50km_truck"])
+@pytest.mark.parametrize("name", ["wltc", "segments_6km", "hilly_50km_truck", "wltc_diesel_truck"])
 def test_the_estimate_is_within_a_factor_of_the_measured_cost(measured_problems: dict[str, PlanningProblem],
                                                               name: str) -> None:
     problem = measured_problems[name]
