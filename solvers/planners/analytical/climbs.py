@@ -161,24 +161,24 @@ def climb_track(route: Route, start_m: float, end_m: float, envelope: Envelope) 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _accel(e: float, sn: float, cs: float, step: float, env: FloatArray, f0: float, f1: float, f2: float,
-           mg: float, m_eff: float) -> float:  # pragma: no cover - compiled
-    """dE/ds = (F_env(v) - F_res(v)) / m_eff at ``E = v^2 / 2`` (m/s^2)."""
+           mg: float, m_eff: float, amax: float) -> float:  # pragma: no cover - compiled
+    """dE/ds = (F_env(v) - F_res(v)) / m_eff at ``E = v^2 / 2``, at most ``amax`` (m/s^2)."""
     v = math.sqrt(2.0 * max(e, 0.0))
     x = v / step
     i = int(x)
     f = env[env.size - 1] if i >= env.size - 1 else env[i] + (x - i) * (env[i + 1] - env[i])
-    return float((f - (f0 * cs + v * (f1 + f2 * v) + mg * sn)) / m_eff)
+    return float(min((f - (f0 * cs + v * (f1 + f2 * v) + mg * sn)) / m_eff, amax))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def integrate(
     breaks: FloatArray, sinv: FloatArray, cosv: FloatArray, v_in: float, cap: float, step_v: float,
-    env: FloatArray, f0: float, f1: float, f2: float, mg: float, m_eff: float, ds: float,
+    env: FloatArray, f0: float, f1: float, f2: float, mg: float, m_eff: float, ds: float, amax: float,
     s_out: FloatArray, v_out: FloatArray,
 ) -> tuple[int, float]:  # pragma: no cover - compiled; the climb tests compare it with scipy
     """RK4 in distance on ``E = v^2/2`` with ``dE/ds = (env(v) - F_res(v)) / m_eff`` (``env`` tabulated
-    every ``step_v`` from 0), ``E <= cap^2/2``; nodes at every piece break and at most
-    ``ds`` apart. Returns (node count, where the vehicle stalls or -1)."""
+    every ``step_v`` from 0) and at most ``amax`` (the comfort limit), ``E <= cap^2/2``; nodes at
+    every piece break and at most ``ds`` apart. Returns (node count, where the vehicle stalls or -1)."""
     e = 0.5 * v_in * v_in
     e_cap = 0.5 * cap * cap
     s_out[0] = breaks[0]
@@ -190,10 +190,10 @@ def integrate(
         h = length / n
         sn, cs = sinv[k], cosv[k]
         for i in range(n):
-            k1 = _accel(e, sn, cs, step_v, env, f0, f1, f2, mg, m_eff)
-            k2 = _accel(e + 0.5 * h * k1, sn, cs, step_v, env, f0, f1, f2, mg, m_eff)
-            k3 = _accel(e + 0.5 * h * k2, sn, cs, step_v, env, f0, f1, f2, mg, m_eff)
-            k4 = _accel(e + h * k3, sn, cs, step_v, env, f0, f1, f2, mg, m_eff)
+            k1 = _accel(e, sn, cs, step_v, env, f0, f1, f2, mg, m_eff, amax)
+            k2 = _accel(e + 0.5 * h * k1, sn, cs, step_v, env, f0, f1, f2, mg, m_eff, amax)
+            k3 = _accel(e + 0.5 * h * k2, sn, cs, step_v, env, f0, f1, f2, mg, m_eff, amax)
+            k4 = _accel(e + h * k3, sn, cs, step_v, env, f0, f1, f2, mg, m_eff, amax)
             e = min(e + h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0, e_cap)
             if e <= 0.0 or (k1 < 0.0 and e < 1e-6):
                 return o, breaks[k] + i * h
@@ -204,9 +204,10 @@ def integrate(
 
 
 def full_power_profile(vehicle: Vehicle, track: ClimbTrack, v_in_mps: float, cap_mps: float,
-                       ds_m: float) -> tuple[FloatArray, FloatArray, float]:
-    """Nodes ``(s_m, speed_mps)`` of the full-power arc from ``v_in_mps`` under ``cap_mps``, and
-    where it stalls (m; -1 when it climbs the whole track)."""
+                       ds_m: float, accel_max_mps2: float = math.inf) -> tuple[FloatArray, FloatArray, float]:
+    """Nodes ``(s_m, speed_mps)`` of the full-power arc from ``v_in_mps`` under ``cap_mps`` and the
+    comfort acceleration ``accel_max_mps2`` (a launch from a stop), and where it stalls (m; -1
+    when it climbs the whole track)."""
     br = track.breaks_m
     n_max = int(np.sum(np.maximum(1, np.ceil(np.diff(br) / ds_m - 1e-9)))) + 1
     s_out = np.empty(n_max)
@@ -215,17 +216,19 @@ def full_power_profile(vehicle: Vehicle, track: ClimbTrack, v_in_mps: float, cap
     n, stall = integrate(
         br, track.sin, track.cos, float(min(v_in_mps, cap_mps)), float(cap_mps), track.envelope.step_mps,
         track.envelope.force_n, r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, vehicle.mass_kg * GRAVITY_MPS2,
-        vehicle.effective_mass_kg, float(ds_m), s_out, v_out,
+        vehicle.effective_mass_kg, float(ds_m), float(min(accel_max_mps2, 1e9)), s_out, v_out,
     )
     return s_out[:n], v_out[:n], stall
 
 
 def climb_arc(vehicle: Vehicle, track: ClimbTrack, v_in_mps: float, cap_mps: float, ds_m: float,
-              exit_max_mps: float | None = None, decel_mps2: float = 1.0) -> ClimbArc:
-    """The full-power arc over ``track`` from ``v_in_mps`` (m/s) under ``cap_mps``, no faster than
-    the braking curve at ``decel_mps2`` to ``exit_max_mps`` (m/s) at its end when one is given.
+              exit_max_mps: float | None = None, decel_mps2: float = 1.0,
+              accel_max_mps2: float = math.inf) -> ClimbArc:
+    """The full-power arc over ``track`` from ``v_in_mps`` (m/s) under ``cap_mps`` and at most
+    ``accel_max_mps2`` (m/s^2; 0.1 % inside it, for the evaluation's check), no faster than the
+    braking curve at ``decel_mps2`` to ``exit_max_mps`` (m/s) at its end when one is given.
     Raises :class:`InfeasibleRouteError` where even full power stalls on the grade."""
-    s, v, stall = full_power_profile(vehicle, track, v_in_mps, cap_mps, ds_m)
+    s, v, stall = full_power_profile(vehicle, track, v_in_mps, cap_mps, ds_m, accel_max_mps2 * (1.0 - 1e-3))
     if stall >= 0:
         raise InfeasibleRouteError(
             f"the vehicle cannot climb the grade at s_m={stall:.1f}: entering the climb at s_m={track.breaks_m[0]:.1f} "

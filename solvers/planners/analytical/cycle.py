@@ -77,7 +77,7 @@ def solve_eco_cycle(
     caps = list(caps)
     caps[0] = max(caps[0], problem.v0)
     caps[-1] = max(caps[-1], problem.vf)
-    veh, decel = problem.vehicle, problem.preferences.max_decel_mps2
+    veh, decel, accel = problem.vehicle, problem.preferences.max_decel_mps2, problem.preferences.max_accel_mps2
     free_arcs: dict[tuple[int, float], ClimbArc] = {}
 
     def climb_exit(i: int, v_in: float) -> float:
@@ -85,7 +85,7 @@ def solve_eco_cycle(
         if key not in free_arcs:
             track = legs[i].climb
             assert track is not None
-            free_arcs[key] = climb_arc(veh, track, v_in, caps[i], climb_step_m)
+            free_arcs[key] = climb_arc(veh, track, v_in, caps[i], climb_step_m, accel_max_mps2=accel)
         return free_arcs[key].exit_mps
 
     b = boundary_speeds(problem, legs, caps, climb_exit)
@@ -96,7 +96,7 @@ def solve_eco_cycle(
         if leg.climb is not None:
             arc = free_arcs.get((i, b[i]))
             if arc is None or arc.exit_mps > b[i + 1] * (1.0 + 1e-12):
-                arc = climb_arc(veh, leg.climb, b[i], caps[i], climb_step_m, b[i + 1], decel)
+                arc = climb_arc(veh, leg.climb, b[i], caps[i], climb_step_m, b[i + 1], decel, accel)
             climbs[i] = arc
     normal = [i for i in range(n) if i not in climbs]
     try:

@@ -101,7 +101,7 @@ def _coast_nodes(vehicle: Vehicle, route: Route, s_a: float, s_b: float, v_a: fl
     cap = v_stop if not forward else v_a
     cnt, _ = integrate(np.ascontiguousarray(br), np.ascontiguousarray(sn), np.ascontiguousarray(cs), v_a,
                         max(cap, v_a), ENVELOPE_STEP_MPS, sign * f, sign * r.f0_n, sign * r.f1_n_per_mps,
-                        sign * r.f2_n_per_mps2, sign * mg, vehicle.effective_mass_kg, ds_m, s_out, v_out)
+                        sign * r.f2_n_per_mps2, sign * mg, vehicle.effective_mass_kg, ds_m, 1e9, s_out, v_out)
     s, v = s_out[:cnt], v_out[:cnt]
     if not forward:
         s, v = -s[::-1], v[::-1]

@@ -163,6 +163,20 @@ def test_truck_plans_a_hilly_route_inside_its_envelope(preset: str) -> None:
     assert sagging >= 5
 
 
+@pytest.mark.parametrize("preset", ["ev-truck-40t", "diesel-truck-40t"])
+def test_a_launch_on_a_climb_keeps_the_comfort_limit(preset: str) -> None:
+    """A stop inside a climb: the arc launches from rest at full traction, but no harder than
+    max_accel_mps2 (the diesel's first gear gives it ~3 m/s^2 at walking pace)."""
+    route = Route.from_segments(
+        [Segment(1500.0, 50 * KMH), Segment(2000.0, 70 * KMH, grade_rad=math.atan(0.04)),
+         Segment(1500.0, 90 * KMH, grade_rad=math.atan(-0.03)), Segment(1000.0, 50 * KMH)], [Stop(2500.0, 20.0)],
+    )
+    result = plan(PlanningProblem(load_preset(preset), route), "analytical")
+    ev = result.evaluation
+    assert ev is not None and result.status.value == "feasible", ev.violations
+    assert float(np.max(ev.intervals.accel_mps2)) <= 1.5
+
+
 def test_a_stop_at_the_top_of_a_climb() -> None:
     veh = load_preset("ev-truck-40t")
     route = Route.from_segments(
