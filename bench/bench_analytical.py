@@ -206,6 +206,7 @@ def climb_route(n: int = 10, seed: int = 1) -> Route:
 # The truck rows (issue 15): route, vehicle, trip time (s) both planners are held to.
 TRUCK_CASES = (
     ("wltc_3b", "diesel-truck-40t", 2400.0),
+    ("climbs_50km", "diesel-truck-40t", 2700.0),
     ("climbs_50km", "diesel-truck-40t", 2800.0),
     ("climbs_50km", "ev-truck-40t", 2400.0),
 )

@@ -37,7 +37,7 @@ import numpy.typing as npt
 
 from solvers.planners.analytical.climbs import ENVELOPE_STEP_MPS, grade_pieces, integrate
 from solvers.planners.analytical.cycle import EcoCycle
-from solvers.planners.analytical.fit import CruiseTable
+from solvers.planners.analytical.fit import CruiseTable, SimplifiedModel
 from solvers.planners.analytical.legs import Leg
 from solvers.planners.analytical.sampling import arc_lengths_m
 from solvers.problem import PlanningProblem
@@ -45,7 +45,13 @@ from solvers.route import Route
 from solvers.vehicle import GRAVITY_MPS2, Vehicle
 
 __all__ = [
-    "Coast", "apply_fuel_cut_decelerations", "coast_caps", "coast_end_speed_mps", "coast_force_n", "coast_then_brake",
+    "Coast",
+    "apply_fuel_cut_decelerations",
+    "coast_caps",
+    "coast_end_speed_mps",
+    "coast_force_n",
+    "coast_then_brake",
+    "smooth_cruise_table",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -245,3 +251,14 @@ def coast_caps(problem: PlanningProblem, legs: Sequence[Leg], caps: Sequence[flo
         if c > 0:
             out[i] = min(out[i], math.sqrt(b * b + 2.0 * c * leg.length_m))
     return out
+
+
+def smooth_cruise_table(vehicle: Vehicle, model: SimplifiedModel, table: CruiseTable) -> CruiseTable:
+    """Cruise fuel power (W) of the fitted model, ``P(v) = b1 v + b2 c(v) v + b3 c(v)^2`` with
+    ``c(v) = F_res(v) / m_eff``, on the table's speeds: for eq. (22) and the coast's ``P_c``. The
+    evaluation model's cruise fuel power jumps at every gear change, so ``argmin (P + beta)/v``
+    jumps between gears' local minima as beta moves (on a 6 km route from 43 to 51 km/h at one
+    beta) and the trip time cannot be tuned across the jump; the fitted power is smooth."""
+    v = table.speed_mps
+    c = np.asarray(vehicle.resistance_force_n(v), dtype=float) / vehicle.effective_mass_kg
+    return CruiseTable(v, np.asarray(model.power_w(c, v), dtype=float))

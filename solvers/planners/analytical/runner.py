@@ -20,7 +20,7 @@ from solvers.planners.analytical.fit import (
     fit_simplified_model,
     optimal_cruise_speed_mps,
 )
-from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps
+from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps, smooth_cruise_table
 from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
@@ -73,6 +73,8 @@ class CycleRunner:
         )
         legs = prepare_legs(problem, model, opts.traction_margin)
         table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
+        if not veh.is_electric:
+            table = smooth_cruise_table(veh, model, table)
         return cls(problem, opts, model, legs, table, cancel)
 
     def _count(self) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from solvers import PlanningProblem, Preferences, Route, Segment, plan
+from solvers import PlanningProblem, Preferences, Route, Segment, Stop, plan
 from solvers.errors import ProblemError
 from solvers.planners.analytical.fit import fit_simplified_model
 from solvers.planners.analytical.fuel_model import coast_end_speed_mps, coast_force_n, coast_then_brake
@@ -103,3 +103,22 @@ def test_diesel_plan_within_five_percent_of_dp_on_wltc(wltc_truck: PlanningProbl
     assert fa is not None and fd is not None
     assert d.evaluation.summary.trip_time_s == pytest.approx(a.evaluation.summary.trip_time_s, rel=0.01)
     assert fa <= 1.05 * fd, (fa, fd)
+
+
+def test_diesel_trip_time_targets_are_met_across_gear_changes() -> None:
+    """The cruise speed of eq. (22) on the fitted (smooth) fuel power: on the evaluation model's
+    cruise power it jumped between gears' local minima (43 -> 51 km/h at one beta) and 550 and
+    600 s could not be tuned on this route (502 s and 603 s came out)."""
+    veh = load_preset("diesel-truck-40t")
+    route = Route.from_segments(
+        [Segment(1500.0, 50 * KMH), Segment(2000.0, 70 * KMH, grade_rad=math.atan(0.04)),
+         Segment(1500.0, 90 * KMH, grade_rad=math.atan(-0.03)), Segment(1000.0, 50 * KMH)], [Stop(2500.0, 20.0)],
+    )
+    fuel = []
+    for target in (500.0, 550.0, 600.0, 650.0):
+        result = plan(PlanningProblem(veh, route, Preferences(target_trip_time_s=target)), "analytical")
+        ev = result.evaluation
+        assert ev is not None and result.status.value == "feasible", ev.violations
+        assert ev.summary.trip_time_s == pytest.approx(target, rel=2e-3)
+        fuel.append(ev.summary.fuel_kg)
+    assert fuel == sorted(fuel, reverse=True)  # slower, less fuel
