@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from solvers.errors import ProblemError
 from solvers.plan import CancelCheck
 from solvers.planners.analytical.braking import apply_dehkordi_braking
 from solvers.planners.analytical.cycle import EcoCycle, caps_for, solve_eco_cycle
@@ -19,6 +20,7 @@ from solvers.planners.analytical.fit import (
     fit_simplified_model,
     optimal_cruise_speed_mps,
 )
+from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps, smooth_cruise_table
 from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
@@ -64,6 +66,11 @@ class CycleRunner:
         ``fitted``: a model and table already fitted for these speeds (the legs between signals
         share the whole route's)."""
         veh, pref = problem.vehicle, problem.preferences
+        if opts.braking == "dehkordi" and not veh.is_electric:
+            raise ProblemError(
+                "'dehkordi' braking recovers energy by regeneration; a conventional vehicle recovers none (its "
+                "decelerations coast at fuel cut-off, then brake): use 'closed_form'", ("options", "braking"),
+            )
         v_top = float(np.max(problem.route.effective_speed_limit_mps))
         if fitted is not None:
             model, table = fitted
@@ -74,6 +81,8 @@ class CycleRunner:
             )
             table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
         legs = prepare_legs(problem, model, opts.traction_margin)
+        if not veh.is_electric:  # idempotent: the fitted model's smooth cruise fuel power
+            table = smooth_cruise_table(veh, model, table)
         return cls(problem, opts, model, legs, table, cancel)
 
     def _count(self) -> None:
@@ -89,7 +98,9 @@ class CycleRunner:
         v_cruise = (optimal_cruise_speed_mps(self.table, time_weight_w, opts.cruise_weight_scale)
                     if opts.cruise_speed else None)
         caps = caps_for(self.legs, self.problem.preferences.speed_reduction, v_cruise)
-        return solve_eco_cycle(self.problem, self.legs, self.model, time_weight_w, caps, v_cruise)
+        if not self.problem.vehicle.is_electric:
+            caps = coast_caps(self.problem, self.legs, caps)
+        return solve_eco_cycle(self.problem, self.legs, self.model, time_weight_w, caps, v_cruise, self.opts.ds_m)
 
     def solve_preferred_speeds(self) -> EcoCycle:
         """Dehkordi et al. eq. (17): per leg the psi (W) that makes ``v_c = (1 - tau) V`` the
@@ -97,7 +108,7 @@ class CycleRunner:
         self._count()
         caps = caps_for(self.legs, self.problem.preferences.speed_reduction, None)
         psis = [cruise_time_weight_w(self.table, c) for c in caps]
-        return solve_eco_cycle(self.problem, self.legs, self.model, psis, caps, None)
+        return solve_eco_cycle(self.problem, self.legs, self.model, psis, caps, None, self.opts.ds_m)
 
     def profile(self, cycle: EcoCycle) -> Profile:
         """``cycle`` sampled at ``ds_m`` (with Dehkordi braking when asked); the last one is kept."""
@@ -105,7 +116,10 @@ class CycleRunner:
             return self._last[1]
         s, v = sample_profile(cycle, self.opts.ds_m)
         report: list[dict[str, Any]] = []
-        if self.opts.braking == "dehkordi":
+        if not self.problem.vehicle.is_electric:
+            # No recuperation: decelerations coast at fuel cut-off, then brake (fuel_model.py).
+            s, v, report = apply_fuel_cut_decelerations(self.problem, cycle, self.table, s, v, self.opts.ds_m)
+        elif self.opts.braking == "dehkordi":
             s, v, report = apply_dehkordi_braking(self.problem, cycle, self.model, s, v)
         out = Profile(s, v, report)
         self._last = (cycle, out)
