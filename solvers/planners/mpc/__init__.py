@@ -4,7 +4,8 @@ Modes: ``long_horizon`` (Hamednia et al., the default), ``car_following`` (Dehko
 ``path_following`` (Rocha et al.). The option ``mode`` is described by :class:`MpcOptions`; the
 remaining options go to the mode's own options class (:data:`MODES`). Shared by the modes:
 :mod:`.closed_loop` (the loop they specialise: step, plant, step log, statistics, plan tail),
-:mod:`.fit` (the eq. (40) power fit and force limits), :mod:`.qp` (fixed-pattern sparse QPs) and
+:mod:`.fit` (the eq. (40) power fit and force limits), :mod:`.fuel_fit` (an engine's: eq. (37), (39)),
+:mod:`.qp` (fixed-pattern sparse QPs) and
 :mod:`.reach` (what the comfort limits let the vehicle reach). :func:`warm_up` runs each mode
 package's own ``warm_up()`` where it has one (``long_horizon.warm``, ``car_following.warm``).
 """
@@ -26,6 +27,7 @@ from solvers.problem import PlanningProblem
 
 __all__ = [
     "DEFAULT_MODE",
+    "ENGINE_MODES",
     "MODES",
     "NAME",
     "PLANNER",
@@ -71,6 +73,16 @@ def _split(options: Mapping[str, Any] | object | None) -> tuple[str, Mapping[str
     return chosen.mode, rest
 
 
+ENGINE_MODES = frozenset({"long_horizon"})
+"""Modes that plan a conventional (engine) vehicle, with the fuel model of :mod:`.fuel_fit`."""
+
+
+def _check_powertrain(problem: PlanningProblem, mode: str) -> None:
+    """A :class:`ProblemError` (422) at ``vehicle.powertrain`` for an engine in a mode fitted to a battery only."""
+    if mode not in ENGINE_MODES:
+        problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")
+
+
 def plan(
     problem: PlanningProblem,
     options: Mapping[str, Any] | None = None,
@@ -81,7 +93,7 @@ def plan(
     """Plan with the MPC mode named in ``options["mode"]`` (default ``long_horizon``); an unknown
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
-    problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")  # a 422 for an engine, before any work
+    _check_powertrain(problem, mode)  # a 422 for an engine in an electric-only mode, before any work
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -100,7 +112,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     """What the plan would cost (:class:`~solvers.plan.WorkEstimate`), by the mode's own estimate;
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
-    problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")
+    _check_powertrain(problem, mode)
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 

@@ -23,13 +23,14 @@ import numpy.typing as npt
 from solvers.plan import CancelCheck, ProgressCallback
 from solvers.planners.mpc import closed_loop
 from solvers.planners.mpc.closed_loop import LoopResult, LoopStop, Solve, StepOutcome
+from solvers.planners.mpc.fuel_fit import time_costate_max_w
 from solvers.planners.mpc.long_horizon import reference as ref_mod
 from solvers.planners.mpc.long_horizon.costate import TimeCostate
 from solvers.planners.mpc.long_horizon.model import Model, Trajectory, blend, build_model, interval_time_s, splice
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.planners.mpc.long_horizon.plant import drive_interval
 from solvers.planners.mpc.long_horizon.reference import Reference, initial_guess
-from solvers.planners.mpc.long_horizon.rti_qp import STARTUP_EPS, QPBuilder, WindowSolution
+from solvers.planners.mpc.long_horizon.rti_qp import QPBuilder, WindowSolution
 from solvers.planners.mpc.reach import check_grid_reach
 from solvers.planners.options import parse_options
 from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
@@ -90,8 +91,7 @@ class _Controller:
         self.t_h_int[-1] += g.dwell_s[-1]  # standing at a stop at the route's end counts too
         self.t_max = goal.trip_time_s if goal.trip_time_s is not None else ref.baseline.summary.trip_time_s
         self.fixed_lambda = goal.time_weight_w
-        motor = problem.vehicle.electric("planner 'mpc'")[0].motor
-        self.costate = TimeCostate(opts.time_costate_max_w or 2.0 * motor.count * motor.max_power_w)
+        self.costate = TimeCostate(opts.time_costate_max_w or time_costate_max_w(problem.vehicle, model))
         self.executed = self.lin  # nodes <= k are executed; the rest is the current plan
         self.planned: Trajectory | None = None  # the last converged plan
         self.plan_end = 0  # the node up to which it is a QP solution
@@ -152,7 +152,7 @@ class _Controller:
         t_allow = self._allowed(w0)
         if self.fixed_lambda is None and k == 0:
             self.startup = self.costate.start(
-                lambda lam: self._solve(w0, lam, STARTUP_EPS), lambda tr: self._arrival(tr, w0), t_allow,
+                lambda lam: self._solve(w0, lam, self.model.startup_eps), lambda tr: self._arrival(tr, w0), t_allow,
                 self.opts.initial_costate_iterations, self.goal, f"this {self.n_all}-interval grid",
             )
             self.notes += self.costate.notes

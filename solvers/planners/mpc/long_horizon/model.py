@@ -1,7 +1,10 @@
-"""The planning model of the long-horizon MPC (Hamednia et al., eq. 6-9, 40-43) and its trajectories.
+"""The planning model of the long-horizon MPC (Hamednia et al., eq. 6-9, 37-43) and its trajectories.
 
 States per node: kinetic energy ``E = m_eff v^2 / 2`` and acceleration ``a``; per interval the
-spatial jerk ``j = da/ds``, the friction-brake force and the motor force ``F`` at the wheel. An
+spatial jerk ``j = da/ds``, the brake force and the powertrain's force ``F`` at the wheel (an electric
+drive: eq. 40-43, ``F < 0`` regenerates, the brake is friction; an engine: eq. 37-39 fitted by
+:mod:`solvers.planners.mpc.fuel_fit`, ``F >= 0``, the brake is engine brake, retarder and service
+brake together). An
 interval's time is ``2 ds / (v_i + v_{i+1})`` (convex in the energies, exact for the evaluation
 model); its road load and power use the mean energy ``(E_i + E_{i+1}) / 2``.
 """
@@ -14,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.mpc.fit import BatteryPowerFit, ForceLimit, fit_vehicle
+from solvers.planners.mpc.fuel_fit import CV_STARTUP_EPS, fit_conventional
 from solvers.planners.mpc.long_horizon.grid import Grid, make_grid
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.problem import PlanningProblem
@@ -32,6 +36,12 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+
+STARTUP_EPS = 1e-5
+"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (to 1e-4 of
+the arrival time): a tenth of the updates' 1e-6, 40 % fewer iterations, the plans unchanged
+(measured: energies within 1e-5 on the WLTC, EUDC and the 118 km route). An engine's QPs take
+:data:`~solvers.planners.mpc.fuel_fit.CV_STARTUP_EPS` (:attr:`Model.startup_eps`)."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -53,6 +63,7 @@ class Model:
     max_jerk_mps3: float | None
     accel_weight: float
     jerk_weight: float
+    startup_eps: float = STARTUP_EPS
 
     @property
     def n(self) -> int:
@@ -79,7 +90,9 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
     veh, pref = problem.vehicle, problem.preferences
     grid = make_grid(problem, options.intervals, options.min_speed_mps)
     v_top = float(max(grid.v_max_mps.max(), options.fit_min_speed_mps * 2))
-    fit = fit_vehicle(veh, options.fit_min_speed_mps, v_top)
+    # An engine: eq. (37) over the optimal-gear rule and eq. (39), F >= 0 (Sec. V-A); else eq. (40)-(43).
+    fitter = fit_vehicle if veh.is_electric else fit_conventional
+    fit = fitter(veh, options.fit_min_speed_mps, v_top)
     jw = pref.jerk_weight if options.jerk_weight is None else options.jerk_weight
     return Model(
         grid=grid,
@@ -97,6 +110,7 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
         max_jerk_mps3=pref.max_jerk_mps3,
         accel_weight=options.accel_weight,
         jerk_weight=jw,
+        startup_eps=STARTUP_EPS if veh.is_electric else CV_STARTUP_EPS,
     )
 
 

@@ -9,6 +9,7 @@ from typing import Any
 from solvers.evaluate import Evaluation, evaluate
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats, WorkEstimate
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
+from solvers.planners.mpc.fuel_fit import conventional_extras
 from solvers.planners.mpc.long_horizon import reference as ref_mod
 from solvers.planners.mpc.long_horizon.controller import LongHorizonRun, run_closed_loop, window_intervals
 from solvers.planners.mpc.long_horizon.grid import grid_intervals
@@ -16,6 +17,7 @@ from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.planners.mpc.long_horizon.rti_qp import qp_size
 from solvers.planners.options import parse_options
 from solvers.planners.trip_time import TRIP_TIME_RTOL
+from solvers.powertrain import ConventionalPowertrain
 from solvers.problem import PlanningProblem
 
 __all__ = ["MODE", "OPTIMALITY", "estimate", "plan"]
@@ -95,11 +97,17 @@ def plan(
     ref = ref_mod.heuristic_reference(problem)
     run = run_closed_loop(problem, opts, progress=progress, cancel=cancel, reference=ref)
     ev = _evaluation(problem, run) if run.loop.completed else None
+    extras = _extras(opts, run)
+    pt = problem.vehicle.powertrain
+    if isinstance(pt, ConventionalPowertrain):
+        extras["fuel_model"] = "eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 (Sec. V-A)"
+        if ev is not None:
+            extras.update(conventional_extras(ev, pt.gear_count))
     stats = SolverStats(
         name=f"{NAME}/{MODE} (RTI-SQP, {opts.qp_solver})",
         solve_time_ms=1e3 * (time.perf_counter() - t0),
         iterations=solve_count(run.log, len(run.startup)),
-        extras=_extras(opts, run),
+        extras=extras,
     )
     changed = opts.new_max_trip_time_s is not None and run.max_trip_time_s and run.max_trip_time_s[-1] != (
         run.goal.trip_time_s)

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.mpc.closed_loop import Solve
-from solvers.planners.mpc.long_horizon.model import Model, Trajectory
+from solvers.planners.mpc.long_horizon.model import STARTUP_EPS, Model, Trajectory
 from solvers.planners.mpc.qp import SparsePattern, SparseQP
 from solvers.vehicle import GRAVITY_MPS2
 
@@ -25,10 +25,6 @@ FloatArray = npt.NDArray[np.float64]
 
 NV = 5  # variables per interval: E, a, j, brake, F
 V_CLAMP_MPS = 0.5  # speed below which derivatives of 1/v are taken at this value (stops, start)
-STARTUP_EPS = 1e-5
-"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (to 1e-4 of
-the arrival time): a tenth of the updates' 1e-6, 40 % fewer iterations, the plans unchanged
-(measured: energies within 1e-5 on the WLTC, EUDC and the 118 km route)."""
 
 
 def qp_size(n: int) -> tuple[int, int]:
