@@ -1,4 +1,4 @@
-"""Long-horizon MPC (Hamednia et al., EV case) on the 118 km hilly route.
+"""Long-horizon MPC (Hamednia et al., EV and CV cases) on the 118 km hilly route.
 
 Measures: the request as a user sends it (issue 14: EUDC and WLTC routes from their cycles,
 compact-ev, default preferences, i.e. the trip time matched to the cycle; goals <= 2 s a request
@@ -6,7 +6,9 @@ and within 2x the sum of its QP updates), the median/max time per MPC update at 
 median <= 3 ms), the QP solvers
 CasADi offers on that QP, the computation time vs N table (their Fig. 17), the Table II
 comparison (heuristic driver vs no jerk penalty vs jerk penalty), the SQP convergence (first
-RTI iterate vs converged cost, their Fig. 16) and the arrival-time change (their Fig. 15).
+RTI iterate vs converged cost, their Fig. 16) and the arrival-time change (their Fig. 15); for the
+diesel truck (Sec. V-A) the update times at N = 400 (``truck_update_times``), Table II's CV column
+with Fig. 14's gear distribution (``table_ii_cv``) and the fuel against the DP (``truck_vs_dp``).
 
 ``make_hilly_route_data()`` regenerates ``solvers/data/routes/hilly_118km.json`` exactly
 (``python -m bench.bench_mpc_long_horizon --write-route`` rewrites it).
@@ -105,7 +107,7 @@ def table_ii() -> dict[str, Any]:
     assert p1.evaluation is not None
     out["case1_no_jerk_penalty"] = _row(p1.evaluation, 0.0)
     # Case 2: the smallest jerk weight (decades) whose RMS jerk is at most 60 % of the heuristic's.
-    target = 0.6 * out["heuristic_on_mpc_grid"]["rms_jerk_mps3"]
+    target = PAPER_CV["rms_jerk_mps3"]["case2"]  # type: ignore[index]
     case2: dict[str, Any] = {}
     sweep = []
     for w in (1e5, 1e6, 1e7, 1e8, 1e9):
@@ -141,6 +143,167 @@ def table_ii() -> dict[str, Any]:
                      "case1_energy_cost_improvement_pct": 100 * (1 - 24.42 / 24.54),
                      "case2_energy_cost_improvement_pct": 100 * (1 - 24.55 / 24.54)},
     }
+    return out
+
+
+# --- the diesel truck (Hamednia et al., Sec. V-A; Table II's CV column, Fig. 14) -----------------
+
+FUEL_PRICE_PER_L = 1.51  # EUR/l, Hamednia Table I
+CV_PRESET = "diesel-truck-40t"
+PAPER_CV = {"heuristic_fuel_cost_eur": 65.23, "case1_fuel_cost_eur": 57.44, "case2_fuel_cost_eur": 58.97,
+            "heuristic_drivability_cost_eur": 2.92, "case2_drivability_cost_eur": 2.27,
+            "case1_improvement_pct": 15.71, "case2_improvement_pct": 10.14, "most_frequent_gear": 14,
+            "rms_jerk_mps3": {"heuristic": 0.0024, "case1": 0.0059, "case2": 0.0022},
+            "braking_norm_kn": {"heuristic": 45.30, "case1": 24.90, "case2": 25.10}}
+
+
+def _truck_problem(jerk_weight: float = 0.0) -> PlanningProblem:
+    """The diesel truck on the 118 km route, as :func:`_problem` for the EV (cruise 80 km/h)."""
+    pref = Preferences(speed_reduction=1 - 80 / 90, max_accel_mps2=0.5, max_decel_mps2=1.0, jerk_weight=jerk_weight)
+    return PlanningProblem(load_preset(CV_PRESET), load_hilly_route(), pref)
+
+
+def _fuel_eur_per_j(pb: PlanningProblem) -> float:
+    """Price of one joule of fuel (EUR/J): the paper's 1.51 EUR/l over the fuel's density and LHV."""
+    fuel = pb.vehicle.powertrain.fuel  # type: ignore[attr-defined]
+    return float(FUEL_PRICE_PER_L / (fuel.density_kg_per_l * fuel.lower_heating_value_j_per_kg))
+
+
+def _cv_row(ev: Any, jerk_weight: float, pb: PlanningProblem) -> dict[str, Any]:
+    """One CV column of Table II from an evaluation: fuel and drivability cost (EUR), RMS jerk,
+    ||F_brk|| (all braking at the wheel, kN) and its split, the share of distance per gear."""
+    from solvers.planners.mpc.fuel_fit import braking_split, gear_distribution
+
+    su, iv = ev.summary, ev.intervals
+    jerk_cost_j = jerk_weight * float(np.sum(ev.jerk_mps3**2 * 0.5 * (iv.dt_s[1:] + iv.dt_s[:-1])))
+    split = braking_split(iv.wheel_force_n, iv.brake_force_n, iv.ds_m)
+    gears = pb.vehicle.powertrain.gear_count  # type: ignore[attr-defined]
+    share = gear_distribution(iv.gear, iv.ds_m, gears)
+    return {
+        "fuel_l": su.fuel_l,
+        "fuel_cost_eur": su.fuel_l * FUEL_PRICE_PER_L,
+        "drivability_cost_eur": jerk_cost_j * _fuel_eur_per_j(pb),
+        "trip_time_s": su.trip_time_s,
+        "rms_jerk_mps3": su.rms_jerk_mps3,
+        "braking_norm_kn": split.total_norm_n / 1e3,
+        "service_brake_norm_kn": split.service_norm_n / 1e3,
+        "engine_brake_mj": split.driveline_j / 1e6,
+        "service_brake_mj": split.service_j / 1e6,
+        "gear_distance_share": [round(float(x), 4) for x in share],
+        "most_frequent_gear": int(np.argmax(share[1:]) + 1),
+        "misses": int(np.sum(iv.miss)),
+    }
+
+
+def table_ii_cv(intervals: int = 400, weights: tuple[float, ...] = (1e7, 1e8, 1e9)) -> dict[str, Any]:
+    """Table II, CV column, and Fig. 14: heuristic vs Case 1 (no jerk penalty) vs Case 2 (the
+    smallest jerk weight of ``weights`` whose RMS jerk is at most the paper's Case 2 value,
+    0.0022 m/s^3, else the largest), all at the heuristic's trip time; every number from the
+    evaluation model. The heuristic (Case hg) is the plan's baseline, driven at 1 m (no interval
+    above full load; sampled on the MPC's 300 m grid it would have some): its RMS jerk and its
+    drivability cost are taken on the MPC's grid (at 1 m the profile's corners dominate them)."""
+    pb = _truck_problem()
+    out: dict[str, Any] = {"vehicle": CV_PRESET, "intervals": intervals, "fuel_price_eur_per_l": FUEL_PRICE_PER_L}
+    c0 = time.process_time()
+    p1 = plan(pb, "mpc", {"intervals": intervals})
+    out["case1_cpu_s"] = time.process_time() - c0
+    assert p1.evaluation is not None, p1.message
+    m = lh.build_model(pb, lh.LongHorizonOptions(intervals=intervals))
+    s_h, v_h = heuristic_profile(pb)
+    v_grid = np.interp(m.grid.s_m, s_h, v_h)
+    ev_h = evaluate(pb.vehicle, pb.route, m.grid.s_m, v_grid, initial_speed_mps=pb.v0, final_speed_mps=pb.vf)
+    out["heuristic_on_mpc_grid"] = _cv_row(ev_h, 0.0, pb)
+    assert p1.baseline is not None
+    out["heuristic_1m"] = _cv_row(p1.baseline, 0.0, pb)
+    out["case1_no_jerk_penalty"] = _cv_row(p1.evaluation, 0.0, pb)
+    out["case1_extras"] = {k: p1.solver.extras[k] for k in ("power_fit", "force_limits", "time_costate",
+                                                            "update_cpu_time_ms_median", "unconverged_steps")}
+    target = PAPER_CV["rms_jerk_mps3"]["case2"]  # type: ignore[index]
+    case2: dict[str, Any] = {}
+    sweep = []
+    for w in weights:
+        p2 = plan(_truck_problem(w), "mpc", {"intervals": intervals})
+        if p2.evaluation is None:
+            sweep.append({"jerk_weight": w, "status": p2.status.value, "message": p2.message})
+            continue
+        row = _cv_row(p2.evaluation, w, pb)
+        row["jerk_weight"] = w
+        sweep.append(row)
+        if row["rms_jerk_mps3"] <= target:
+            case2 = row
+            break
+    out["jerk_weight_sweep"] = sweep
+    out["case2_jerk_penalty"] = case2 or next((r for r in reversed(sweep) if "fuel_l" in r), {})
+    h = out["heuristic_1m"]
+    h["rms_jerk_mps3_on_mpc_grid"] = out["heuristic_on_mpc_grid"]["rms_jerk_mps3"]
+    w2 = float(out["case2_jerk_penalty"].get("jerk_weight", 0.0))
+    h_w2 = _cv_row(ev_h, w2, pb)
+    h_total = h_w2["fuel_cost_eur"] + h_w2["drivability_cost_eur"]  # the paper's accounting (Table II)
+    out["heuristic_drivability_cost_eur_at_case2_weight"] = h_w2["drivability_cost_eur"]
+    for key in ("case1_no_jerk_penalty", "case2_jerk_penalty"):
+        c = out[key]
+        if "fuel_cost_eur" not in c:
+            continue
+        c["fuel_improvement_pct"] = 100 * (1 - c["fuel_cost_eur"] / h["fuel_cost_eur"])
+        c["total_improvement_pct"] = 100 * (1 - (c["fuel_cost_eur"] + c["drivability_cost_eur"]) / h_total)
+    out["paper_cv"] = PAPER_CV
+    return out
+
+
+def truck_update_times(intervals: int = 400) -> dict[str, Any]:
+    """The truck row of the benchmark: per-update QP time of the closed loop (CPU and wall ms),
+    the whole plan's CPU time, fuel and trip time (goal: median update <= 3 ms at N = 400)."""
+    pb = _truck_problem()
+    c0, t0 = time.process_time(), time.perf_counter()
+    p = plan(pb, "mpc", {"intervals": intervals})
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    per = p.solver.extras["per_update"]
+    ev = p.evaluation
+    return {
+        "vehicle": CV_PRESET,
+        "intervals": intervals,
+        "cpu_median_ms": float(np.median(per["qp_cpu_time_ms"])),
+        "cpu_p90_ms": float(np.percentile(per["qp_cpu_time_ms"], 90)),
+        "cpu_max_ms": float(np.max(per["qp_cpu_time_ms"])),
+        "median_ms": float(np.median(per["qp_time_ms"])),
+        "max_ms": float(np.max(per["qp_time_ms"])),
+        "median_iterations": float(np.median(per["qp_iterations"])),
+        "startup_qps": p.solver.extras["startup_qps"],
+        "startup_wall_s": p.solver.extras["startup_time_ms"] / 1e3,
+        "closed_loop_cpu_s": cpu,
+        "closed_loop_s": wall,
+        "fuel_l": ev.summary.fuel_l if ev else math.nan,
+        "baseline_fuel_l": p.baseline.summary.fuel_l if p.baseline else math.nan,
+        "trip_time_s": ev.summary.trip_time_s if ev else math.nan,
+        "status": p.status.value,
+        "goal_median_ms": GOAL_MEDIAN_MS,
+        "goal_met_cpu": bool(np.median(per["qp_cpu_time_ms"]) <= GOAL_MEDIAN_MS),
+    }
+
+
+def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 0.25) -> dict[str, Any]:
+    """Fuel of the truck's MPC plan against the DP at the MPC's trip time on the 118 km route
+    (goal: within 2 %). The DP here is this checkout's: its stage cost is the evaluation model's,
+    the gear chosen per interval by the optimal-gear rule (no gear state)."""
+    pb = _truck_problem()
+    p = plan(pb, "mpc", {"intervals": 400, "record_updates": False})
+    assert p.evaluation is not None, p.message
+    t_mpc = p.evaluation.summary.trip_time_s
+    pt = PlanningProblem(pb.vehicle, pb.route, Preferences(speed_reduction=1 - 80 / 90, max_accel_mps2=0.5,
+                                                           max_decel_mps2=1.0, target_trip_time_s=t_mpc))
+    c0 = time.process_time()
+    dp = plan(pt, "dp", {"ds_m": ds_m, "dv_mps": dv_mps})
+    cpu = time.process_time() - c0
+    out: dict[str, Any] = {"mpc_fuel_l": p.evaluation.summary.fuel_l, "mpc_trip_time_s": t_mpc,
+                           "dp_status": dp.status.value, "dp_cpu_s": cpu,
+                           "dp_options": {"ds_m": ds_m, "dv_mps": dv_mps}}
+    if dp.evaluation is not None:
+        out["dp_fuel_l"] = dp.evaluation.summary.fuel_l
+        out["dp_trip_time_s"] = dp.evaluation.summary.trip_time_s
+        out["mpc_over_dp_pct"] = 100 * (out["mpc_fuel_l"] / out["dp_fuel_l"] - 1)
+        out["goal_met"] = bool(out["mpc_over_dp_pct"] <= 2.0)
+    else:
+        out["dp_message"] = dp.message
     return out
 
 
@@ -357,6 +520,9 @@ def run() -> dict[str, Any]:
     res["fig16_convergence"] = convergence()
     res["fig15_arrival_change"] = arrival_change()
     res["sqp_vs_dp"] = dp_check()
+    res["truck_closed_loop_n400"] = truck_update_times(400)
+    res["truck_table_ii_cv"] = table_ii_cv()
+    res["truck_vs_dp"] = truck_vs_dp()
     return res
 
 

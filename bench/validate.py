@@ -327,6 +327,79 @@ def part_hamednia(report: Report) -> None:
     )
 
 
+def part_hamednia_cv(report: Report) -> None:
+    """Table II's CV column and Fig. 14 (gear distribution): the diesel truck on the 118 km route."""
+    report.add("## 2b. Hamednia et al., Table II (CV column) and Fig. 14: the diesel truck on the 118 km route\n")
+    if "long_horizon" not in _mpc_modes():
+        report.add("**Not run:** the mpc mode `long_horizon` is not built in this checkout.\n")
+        report.missing.append("Part 2b (Hamednia CV): mode long_horizon not built")
+        return
+    if report.smoke:
+        report.add("(smoke run: the 118 km truck plans take a minute or more; run `make validate` for them)\n")
+        return
+    from bench import bench_mpc_long_horizon as lhb
+
+    t2 = lhb.table_ii_cv()
+    paper = t2["paper_cv"]
+    report.add(
+        f"Vehicle `{t2['vehicle']}` (VECTO generic Group 5 tractor: 325 kW engine, 12-speed AMT; the paper's is "
+        "another truck with a 14-plus-gear box), the route and comfort limits of part 2, cruise 80 km/h, diesel "
+        f"{t2['fuel_price_eur_per_l']} EUR/l, N = {t2['intervals']}, shrinking horizon; the fuel model of "
+        "`solvers/planners/mpc/fuel_fit.py` (eq. 37 over the optimal-gear rule, eq. 39 inner traction limit, "
+        "F >= 0); every number from the evaluation model with the engine map, the gear rule and the brakes; all "
+        "cases at the heuristic's trip time. The heuristic is the plans' baseline, driven at 1 m (its RMS jerk "
+        "and drivability cost taken on the MPC's grid, where the 1 m profile's corners do not dominate them). "
+        "Improvement counted the paper's way: the heuristic's total includes its jerk cost at Case 2's weight "
+        f"({t2['heuristic_drivability_cost_eur_at_case2_weight']:.3f} EUR).\n"
+    )
+    rows = []
+    for key, label, pk in (
+        ("heuristic_1m", "heuristic (Case hg)", "heuristic"),
+        ("case1_no_jerk_penalty", "Case 1: no jerk penalty", "case1"),
+        ("case2_jerk_penalty", "Case 2: jerk penalty", "case2"),
+    ):
+        r = t2[key]
+        if key == "heuristic_1m":
+            r = {**r, "rms_jerk_mps3": r["rms_jerk_mps3_on_mpc_grid"],
+                 "drivability_cost_eur": t2["heuristic_drivability_cost_eur_at_case2_weight"]}
+        if "fuel_l" not in r:
+            rows.append([label, "not run", "", "", "", "", "", "", "", ""])
+            continue
+        rows.append([
+            label, r["fuel_cost_eur"], paper.get(f"{pk}_fuel_cost_eur", ""), r["drivability_cost_eur"],
+            r.get("fuel_improvement_pct", 0.0), r.get("total_improvement_pct", 0.0), r["rms_jerk_mps3"],
+            paper["rms_jerk_mps3"][pk], r["braking_norm_kn"], r["service_brake_norm_kn"],
+        ])
+    report.add(_table(["case", "fuel cost EUR", "paper EUR", "drivability cost EUR", "fuel improvement %",
+                       "total improvement %", "RMS jerk m/s^3", "paper RMS jerk", "||F_brk|| kN",
+                       "||service brake|| kN"], rows))
+    h, c1 = t2["heuristic_1m"], t2["case1_no_jerk_penalty"]
+    report.add(
+        f"Paper (CV): fuel {paper['heuristic_fuel_cost_eur']} -> {paper['case1_fuel_cost_eur']} EUR (Case 1), "
+        f"total improvement {paper['case1_improvement_pct']} % (Case 1) and {paper['case2_improvement_pct']} % "
+        "(Case 2), 11.9 % in fuel alone (Case 1). Here: fuel "
+        f"{h['fuel_l']:.2f} -> {c1['fuel_l']:.2f} l, {c1.get('fuel_improvement_pct', 0.0):.2f} % in fuel alone "
+        f"(Case 1); braking by the engine brake {h['engine_brake_mj']:.1f} -> {c1['engine_brake_mj']:.1f} MJ, "
+        f"at the pads {h['service_brake_mj']:.1f} -> {c1['service_brake_mj']:.1f} MJ. Case 1 closed loop: "
+        f"{t2['case1_cpu_s']:.1f} s CPU, median update {t2['case1_extras']['update_cpu_time_ms_median']:.2f} ms "
+        f"CPU, {t2['case1_extras']['unconverged_steps']} unconverged updates.\n"
+    )
+    sweep = t2["jerk_weight_sweep"]
+    report.add("Case 2's jerk-weight sweep (the first weight with RMS jerk <= the paper's 0.0022 m/s^3 is Case 2, "
+               "else the largest): "
+               + "; ".join(f"w2 = {r['jerk_weight']:g}: RMS jerk {r.get('rms_jerk_mps3', float('nan')):.4f}, "
+                           f"fuel {r.get('fuel_l', float('nan')):.2f} l" for r in sweep) + ".\n")
+    gears = len(h["gear_distance_share"]) - 1
+    report.add(f"Fig. 14 (share of distance per gear, %; the paper's most frequent gear is "
+               f"{paper['most_frequent_gear']} of its box, here the top gear is {gears}):\n")
+    cases = [("heuristic", h), ("Case 1", c1), ("Case 2", t2["case2_jerk_penalty"])]
+    first = min((g for _, r in cases if "gear_distance_share" in r
+                 for g, x in enumerate(r["gear_distance_share"]) if g > 0 and x > 0), default=1)
+    report.add(_table(["case", *[f"gear {g}" for g in range(first, gears + 1)], "most frequent"],
+                      [[name, *[100 * r["gear_distance_share"][g] for g in range(first, gears + 1)],
+                        r["most_frequent_gear"]] for name, r in cases if "gear_distance_share" in r]))
+
+
 # --- part 3b: Dehkordi et al. Table 2 -------------------------------------------------------------
 
 
@@ -731,6 +804,7 @@ def part_side_by_side(report: Report) -> None:
 PARTS: list[tuple[str, Callable[[Report], Any]]] = [
     ("wulf", part_wulf),
     ("hamednia", part_hamednia),
+    ("hamednia_cv", part_hamednia_cv),
     ("dehkordi", part_dehkordi),
     ("dehkordi_table2", part_dehkordi_table2),
     ("rocha", part_rocha),
