@@ -126,6 +126,7 @@ def plan(
 _S_FIXED = 0.1  # fits, the heuristic guess, the grid, the evaluation
 _S_PER_SOLVE = 0.4e-3  # the QP's numbers, the plant and the records of one solve
 _S_PER_VAR = 1.2e-6
+_S_PER_VAR_CV_STARTUP = 2e-4  # diesel-truck-40t, 118 km, N = 400: 16 start-up QPs ~6.5 s CPU (under load)
 _BYTES_FIXED = 10 * 2**20  # the solver's and the evaluation's workspace (measured peak RSS growth)
 _BYTES_PER_VAR = 1_600  # QP data and OSQP's factorisation per QP variable (measured)
 
@@ -135,7 +136,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
 
     ``updates`` = the grid's intervals ``N`` (speed-limit changes and stops add a few), each one
     QP of ``5 n + 2`` variables (``n`` = the window's intervals: ``N`` for the shrinking horizon),
-    plus ``2 + initial_costate_iterations`` start-up QPs when the time costate is tuned;
+    plus ``2 + initial_costate_iterations`` start-up QPs when the time costate is tuned (for an
+    engine each costs 0.4 ms + variables x 0.2 ms: near-linear programs, see ``fuel_fit``);
     ``work`` = QP solves x variables. ``seconds`` = 0.1 s + solves x (0.4 ms + variables x
     1.2 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
     Artemis urban requests with compact-ev at N = 400, WLTC at N = 1600 and the 118 km truck closed
@@ -152,7 +154,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     startup = 0 if problem.preferences.time_weight_w is not None else 2 + opts.initial_costate_iterations
     solves = n + startup
     per_solve = _S_PER_SOLVE + nv * _S_PER_VAR
-    seconds = _S_FIXED + solves * per_solve
+    # An engine's start-up QPs are nearly linear programs, slow for OSQP (fuel_fit.CV_STARTUP_EPS).
+    per_startup = per_solve if problem.vehicle.is_electric else _S_PER_SOLVE + nv * _S_PER_VAR_CV_STARTUP
+    seconds = _S_FIXED + n * per_solve + startup * per_startup
     return WorkEstimate(
         memory_bytes=int(_BYTES_FIXED + nv * _BYTES_PER_VAR),
         work=float(solves * nv),
@@ -160,5 +164,5 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
         nodes=n + 1,
         details={"intervals": n, "updates": n, "window_intervals": n_win, "qp_variables": nv, "qp_rows": rows,
                  "startup_qps": startup, "qp_solves": solves, "mean_interval_m": ds,
-                 "seconds_per_qp": per_solve},
+                 "seconds_per_qp": per_solve, "seconds_per_startup_qp": per_startup},
     )

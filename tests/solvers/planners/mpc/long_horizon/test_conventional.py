@@ -89,3 +89,13 @@ def test_electric_only_modes_refuse_the_truck(truck_hills: PlanningProblem, mode
     with pytest.raises(ProblemError) as err:
         plan(truck_hills, "mpc", {"mode": mode})
     assert err.value.loc[-1] == "powertrain"
+
+
+def test_estimate_counts_the_engines_slower_start_up(truck_hills: PlanningProblem, truck_plan) -> None:  # type: ignore[no-untyped-def]
+    from solvers.planners import estimate
+
+    ev_like = PlanningProblem(load_preset("ev-truck-40t"), truck_hills.route, truck_hills.preferences)
+    est_cv = estimate(truck_hills, "mpc", {"intervals": N_SMALL})
+    est_ev = estimate(ev_like, "mpc", {"intervals": N_SMALL})
+    assert est_cv.seconds > est_ev.seconds
+    assert est_cv.details["seconds_per_startup_qp"] > est_cv.details["seconds_per_qp"]
