@@ -281,10 +281,12 @@ def truck_update_times(intervals: int = 400) -> dict[str, Any]:
     }
 
 
-def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 0.25) -> dict[str, Any]:
+def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 1 / 18) -> dict[str, Any]:
     """Fuel of the truck's MPC plan against the DP at the MPC's trip time on the 118 km route
-    (goal: within 2 %). The DP here is this checkout's: its stage cost is the evaluation model's,
-    the gear chosen per interval by the optimal-gear rule (no gear state)."""
+    (goal: within 2 %); ``dv`` of 1/18 m/s puts the 80 km/h cruise on the grid (at 0.25 m/s the
+    DP's fastest plan is 0.4 % slower than the MPC's). The DP here is this checkout's: its stage
+    cost is the evaluation model's, the gear chosen per interval by the optimal-gear rule (no gear
+    state)."""
     pb = _truck_problem()
     p = plan(pb, "mpc", {"intervals": 400, "record_updates": False})
     assert p.evaluation is not None, p.message

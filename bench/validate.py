@@ -347,8 +347,9 @@ def part_hamednia_cv(report: Report) -> None:
         f"{t2['fuel_price_eur_per_l']} EUR/l, N = {t2['intervals']}, shrinking horizon; the fuel model of "
         "`solvers/planners/mpc/fuel_fit.py` (eq. 37 over the optimal-gear rule, eq. 39 inner traction limit, "
         "F >= 0); every number from the evaluation model with the engine map, the gear rule and the brakes; all "
-        "cases at the heuristic's trip time. The heuristic is the plans' baseline, driven at 1 m (its RMS jerk "
-        "and drivability cost taken on the MPC's grid, where the 1 m profile's corners do not dominate them). "
+        "cases at the heuristic's trip time. The heuristic is the plans' baseline, driven at 1 m (no interval "
+        "above full load); its RMS jerk, drivability cost and braking norms are taken on the MPC's 400-interval "
+        "grid (a norm grows with the number of samples, and at 1 m the profile's corners dominate the jerk). "
         "Improvement counted the paper's way: the heuristic's total includes its jerk cost at Case 2's weight "
         f"({t2['heuristic_drivability_cost_eur_at_case2_weight']:.3f} EUR).\n"
     )
@@ -359,8 +360,10 @@ def part_hamednia_cv(report: Report) -> None:
         ("case2_jerk_penalty", "Case 2: jerk penalty", "case2"),
     ):
         r = t2[key]
-        if key == "heuristic_1m":
-            r = {**r, "rms_jerk_mps3": r["rms_jerk_mps3_on_mpc_grid"],
+        if key == "heuristic_1m":  # the norms and the jerk over the MPC's 400 intervals, as the plans'
+            g = t2["heuristic_on_mpc_grid"]
+            r = {**r, "rms_jerk_mps3": r["rms_jerk_mps3_on_mpc_grid"], "braking_norm_kn": g["braking_norm_kn"],
+                 "service_brake_norm_kn": g["service_brake_norm_kn"],
                  "drivability_cost_eur": t2["heuristic_drivability_cost_eur_at_case2_weight"]}
         if "fuel_l" not in r:
             rows.append([label, "not run", "", "", "", "", "", "", "", ""])
