@@ -303,7 +303,10 @@ def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 1 / 18) -> dict[str, Any]:
         out["dp_fuel_l"] = dp.evaluation.summary.fuel_l
         out["dp_trip_time_s"] = dp.evaluation.summary.trip_time_s
         out["mpc_over_dp_pct"] = 100 * (out["mpc_fuel_l"] / out["dp_fuel_l"] - 1)
-        out["goal_met"] = bool(out["mpc_over_dp_pct"] <= 2.0)
+        out["goal_met"] = bool(abs(out["mpc_over_dp_pct"]) <= 2.0)
+        # Far below the DP means the DP is no optimum for this vehicle (measured: this checkout's DP
+        # burns what the heuristic burns), not that the MPC beats an optimum.
+        out["dp_not_a_reference"] = bool(out["mpc_over_dp_pct"] < -2.0)
     else:
         out["dp_message"] = dp.message
     return out
