@@ -30,6 +30,7 @@ from solvers import (
     route_from_cycle,
 )
 from solvers.centerline import route_from_centreline
+from solvers.tracks import named_track
 
 __all__ = ["SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "route_from_spec", "unit_slip_warnings"]
 
@@ -132,6 +133,13 @@ def _centerline_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Rou
     return dataclasses.replace(route, warnings=(*route.warnings, *slips)) if slips else route
 
 
+def _track_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
+    if stops:
+        raise ProblemError("a built-in track takes no stops (path following drives without stopping)", ("stops",))
+    assert spec.track is not None
+    return named_track(spec.track).route
+
+
 def _geojson(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
     geo = spec.geojson
     assert geo is not None
@@ -158,7 +166,7 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
             route, cycle = _cycle_route(spec, stops, limits)
         else:
             route = {"segments": _segments_route, "points": _points_route, "centerline": _centerline_route,
-                     "geojson": _geojson}[spec.kind](spec, stops, limits)
+                     "geojson": _geojson, "track": _track_route}[spec.kind](spec, stops, limits)
     except ProblemError as err:
         raise _under_route(err) from None
     if route.length_m > limits.max_route_length_m:

@@ -139,11 +139,13 @@ GeoJSONSpec = Annotated[
 ]
 
 
-_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline")
+_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline", "track")
+# The built-in path-following test tracks (solvers.tracks.TRACK_NAMES; a test keeps them equal).
+TRACK_IDS = ("rocha_open", "rocha_circuit")
 
 
 class RouteSpec(StrictModel):
-    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson`` or ``centerline``."""
+    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson``, ``centerline`` or ``track``."""
 
     cycle: str | None = Field(None, max_length=100, description="A built-in reference cycle id (`GET /v1/cycles`).",
                               examples=["wltc_class3b"])
@@ -152,6 +154,10 @@ class RouteSpec(StrictModel):
     points: ElevationProfileSpec | None = None
     geojson: GeoJSONSpec | None = None
     centerline: CenterlineSpec | None = None
+    track: Literal["rocha_open", "rocha_circuit"] | None = Field(
+        None, description="A built-in path-following test track (docs/path_following.md): `rocha_open`, the "
+        "1.5 km open path of five corners, or `rocha_circuit`, the 1.0 km closed circuit of five corners of "
+        "radius 80 to 15 m (7 m wide, 70 km/h limit, in and out at 50 km/h).", examples=["rocha_circuit"])
     stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
     speed_limit_steps_kmh: list[SpeedKmh] | None = Field(
         None, max_length=100,

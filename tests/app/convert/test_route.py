@@ -92,3 +92,20 @@ def test_centerline_route_through_simulate(client: TestClient) -> None:
                                                                              "speed_limit_kmh": 50}}})
     assert bad.status_code == 422
     assert any("centerline" in ".".join(map(str, e["loc"])) for e in bad.json()["errors"])
+
+
+def test_named_tracks_are_the_solvers_and_reach_simulate(client: TestClient) -> None:
+    from app.schemas.route import TRACK_IDS
+    from solvers.tracks import TRACK_NAMES, named_track
+
+    assert TRACK_IDS == TRACK_NAMES
+    route, _ = route_from_spec(RouteSpec(track="rocha_circuit"))
+    assert route.length_m == pytest.approx(named_track("rocha_circuit").route.length_m)
+    r = client.post("/v1/simulate", json={"vehicle": "sports-ev-4wd", "route": {"track": "rocha_open"}})
+    assert r.status_code == 200, r.text
+    assert r.json()["summary"]["distance_m"] == pytest.approx(named_track("rocha_open").route.length_m, rel=1e-6)
+    bad = client.post("/v1/simulate", json={"vehicle": "sports-ev-4wd", "route": {"track": "monza"}})
+    assert bad.status_code == 422 and any("track" in ".".join(map(str, e["loc"])) for e in bad.json()["errors"])
+    stops = client.post("/v1/simulate", json={"vehicle": "sports-ev-4wd",
+                                              "route": {"track": "rocha_open", "stops": [{"s_m": 10}]}})
+    assert stops.status_code == 422

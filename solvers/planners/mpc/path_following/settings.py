@@ -10,6 +10,7 @@ from solvers.planners.mpc.path_following.horizon import TRACK_MARGIN_M
 from solvers.planners.mpc.path_following.ocp import OcpSettings
 from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.problem import PlanningProblem
+from solvers.vehicle import ElectricPowertrain
 
 __all__ = ["ACCEL_MARGIN_MPS2", "check_problem", "ocp_settings"]
 
@@ -20,6 +21,13 @@ ACCEL_MARGIN_MPS2 = 0.1
 
 def check_problem(problem: PlanningProblem, opts: PathFollowingOptions) -> None:
     """Refuse what the spatial model cannot drive, naming the field."""
+    if not isinstance(problem.vehicle.powertrain, ElectricPowertrain):
+        raise ProblemError(
+            f"path following models electric machines (torque and speed at each wheel, the loss polynomial of "
+            f"Rocha et al. eq. 3) and needs an electric powertrain; this vehicle has a "
+            f"{type(problem.vehicle.powertrain).__name__}",
+            ("vehicle", "powertrain"),
+        )
     if problem.vehicle.chassis is None:
         raise ProblemError(
             "path following needs the vehicle's chassis block (cg_to_front_axle_m, cg_to_rear_axle_m, "

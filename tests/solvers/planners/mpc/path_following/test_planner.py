@@ -203,3 +203,15 @@ def test_estimate_counts_steps_and_nodes(sports_ev: Vehicle) -> None:
     with pytest.raises(ProblemError) as err:
         pf.estimate(problem, {"horizon_nodes": 1})
     assert err.value.loc == ("options", "horizon_nodes")
+
+
+def test_refuses_a_vehicle_that_is_not_electric(sports_ev: Vehicle) -> None:
+    import dataclasses
+
+    class _Engine:  # any powertrain that is not an ElectricPowertrain (a conventional one, say)
+        pass
+
+    petrol = dataclasses.replace(sports_ev, powertrain=_Engine())  # type: ignore[arg-type]
+    with pytest.raises(ProblemError, match="electric powertrain") as err:
+        mpc.plan(_short_track_problem(petrol), {"mode": "path_following"})
+    assert err.value.loc == ("vehicle", "powertrain")
