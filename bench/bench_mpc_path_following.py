@@ -5,7 +5,13 @@ are wall-clock per MPC solve (``step_time_ms_*``) and the solving thread's CPU t
 (``step_cpu_ms_*``); on a shared machine the CPU time is the steadier number. The one-off compile
 of the RTI's stage function (cached per machine) is reported separately (``compile_time_s``).
 
-Long: about 25 closed-loop laps of the 1.5 km test track plus a solver comparison on one part.
+Table I on both test tracks (``rocha_circuit``, the closed 526 m circuit, and ``rocha_open``, the
+1.5 km open path) against both plants (``high_fidelity``, the default, and ``model``); the q_d sweep
+on the circuit against the high-fidelity plant; the solver comparison on two corners. Energy for the
+savings is the plant's battery energy (``plant_battery_energy_j``). The step-time goal is checked on
+the circuit's {1, 10} lap against the high-fidelity plant.
+
+Long: about 40 closed-loop laps plus the solver comparison.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import numpy as np
 from solvers import PlanningProblem, Preferences, load_preset
 from solvers.plan import Plan
 from solvers.planners import mpc
-from solvers.tracks import Corner, build_test_track
+from solvers.tracks import Corner, build_test_track, named_track
 
 J_PER_KWH = 3.6e6
 
@@ -41,7 +47,7 @@ def _metrics(plan: Plan, wall_s: float) -> dict[str, Any]:
     out.update(
         {
             "energy_kwh": round(ev.summary.energy_j / J_PER_KWH, 5),
-            "model_energy_kwh": round(x["model_battery_energy_j"] / J_PER_KWH, 5),
+            "model_energy_kwh": round(x["plant_battery_energy_j"] / J_PER_KWH, 5),  # the plant's battery energy
             "mean_speed_kmh": round(x["mean_speed_mps"] * 3.6, 2),
             "mad_d_m": round(x["mad_lateral_offset_m"], 4),
             "max_abs_d_m": round(x["max_abs_lateral_offset_m"], 3),
@@ -57,6 +63,8 @@ def _metrics(plan: Plan, wall_s: float) -> dict[str, Any]:
             "steps": x["steps"],
             "energy_by_source_kwh": {k: round(v / J_PER_KWH, 5) for k, v in x["energy_by_source_j"].items()},
             "electric_loss_kwh": round(x["electric_loss_j"] / J_PER_KWH, 5),
+            "driveline_loss_kwh": round(x.get("driveline_loss_j", 0.0) / J_PER_KWH, 5),
+            "plant": x.get("plant"),
         }
     )
     return out
@@ -101,20 +109,28 @@ def _solver_comparison(vehicle: Any) -> dict[str, Any]:
     return {name: _drive(problem, **opts) for name, opts in variants.items()}
 
 
-def run() -> dict[str, Any]:
-    vehicle = load_preset("sports-ev-4wd")
-    track = build_test_track()
-    problem = PlanningProblem(vehicle, track.route, PREFS)
-
+def _table_i(problem: PlanningProblem, plant: str) -> dict[str, Any]:
     table: dict[str, Any] = {}
     for q_ax, q_e in TABLE_I:
-        table[f"q_ax={q_ax:g},q_e={q_e:g}"] = _drive(problem, q_d=10.0, q_ax=q_ax, q_e=q_e)
-    base = table["q_ax=0,q_e=0"].get("energy_kwh")
-    base_model = table["q_ax=0,q_e=0"].get("model_energy_kwh")
+        table[f"q_ax={q_ax:g},q_e={q_e:g}"] = _drive(problem, q_d=10.0, q_ax=q_ax, q_e=q_e, plant=plant)
+    base = table["q_ax=0,q_e=0"].get("model_energy_kwh")
+    base_eval = table["q_ax=0,q_e=0"].get("energy_kwh")
     for row in table.values():
-        if base and "energy_kwh" in row:
-            row["relative_energy_saving_pct"] = round(100 * (1 - row["energy_kwh"] / base), 2)
-            row["relative_model_energy_saving_pct"] = round(100 * (1 - row["model_energy_kwh"] / base_model), 2)
+        if base and "model_energy_kwh" in row:
+            row["relative_energy_saving_pct"] = round(100 * (1 - row["model_energy_kwh"] / base), 2)
+            row["relative_evaluation_energy_saving_pct"] = round(100 * (1 - row["energy_kwh"] / base_eval), 2)
+    return table
+
+
+def run() -> dict[str, Any]:
+    vehicle = load_preset("sports-ev-4wd")
+    circuit = named_track("rocha_circuit")
+    problem = PlanningProblem(vehicle, circuit.route, PREFS)
+    open_problem = PlanningProblem(vehicle, named_track("rocha_open").route, PREFS)
+    tables = {f"{name}/{plant}": _table_i(pb, plant) for name, pb in (("rocha_circuit", problem),
+                                                                       ("rocha_open", open_problem))
+              for plant in ("high_fidelity", "model")}
+    table = tables["rocha_circuit/high_fidelity"]
 
     solvers = _solver_comparison(vehicle)
     sweep: dict[str, Any] = {}
@@ -132,21 +148,23 @@ def run() -> dict[str, Any]:
         lo, hi = sweep[f"q_e={q_e:g},q_d=0.0001"], sweep[f"q_e={q_e:g},q_d=100"]
         trend[f"q_e={q_e:g}"] = {
             "mean_speed_up_kmh": round((lo["mean_speed_kmh"] or 0) - (hi["mean_speed_kmh"] or 0), 2),
-            "energy_up_pct": round(100 * ((lo["energy_kwh"] or 0) / (hi["energy_kwh"] or 1) - 1), 2),
+            "energy_up_pct": round(100 * ((lo["model_energy_kwh"] or 0) / (hi["model_energy_kwh"] or 1) - 1), 2),
             "mad_d_up_m": round((lo["mad_d_m"] or 0) - (hi["mad_d_m"] or 0), 3),
         }
-    # The lap time-mean speed of eq. (10) itself: what a car exactly on the reference would average.
-    v_ref = _reference_speed(track)
+    v_ref = _reference_speed(circuit)
     chosen = table["q_ax=1,q_e=10"]
     mean, mx = chosen.get("step_time_ms_mean", math.inf), chosen.get("step_time_ms_max", math.inf)
     cpu_mean, cpu_max = chosen.get("step_cpu_ms_mean", math.inf), chosen.get("step_cpu_ms_max", math.inf)
     return {
-        "what": "closed-loop spatial economic MPC on the 1.5 km test track, sports-ev-4wd, N=50 over 50 m",
+        "what": "closed-loop spatial economic MPC, sports-ev-4wd, N=50 over 50 m: Table I on rocha_circuit and "
+                "rocha_open against the high-fidelity plant and the controller's own model; the q_d sweep on "
+                "rocha_circuit, high-fidelity plant",
         "default_solver": "sqp_rti (one SQP iteration per step), HPIPM, exact Hessian, input damping 1, "
                           "stage function compiled to C",
         "reference_mean_speed_kmh": round(v_ref, 2),
         "solver_comparison_two_corners": solvers,
         "table_i": table,
+        "table_i_by_track_and_plant": tables,
         "q_d_sweep": sweep,
         "fig4_trend_low_vs_high_q_d": trend,
         "goal_mean_ms": GOAL_MEAN_MS,

@@ -536,8 +536,63 @@ def _dehkordi_fig9(report: Report, veh: sv.Vehicle) -> None:
 # --- part 4: Rocha et al. Table I and Fig. 4 ------------------------------------------------------
 
 
+def _rocha_row(plan: Any, base: tuple[float, float] | None) -> dict[str, Any]:
+    """One lap's Table I / Fig. 4 numbers (energies in kWh, speeds in km/h); ``base`` is the
+    {0, 0} lap's (battery energy, battery energy less the kinetic energy gained) in J."""
+    x = plan.solver.extras
+    ev = plan.evaluation
+    out: dict[str, Any] = {"status": plan.status.value if plan.success else f"{plan.status.value}: {plan.detail}"}
+    if ev is None or not plan.success:
+        return out
+    e = x["plant_battery_energy_j"]
+    v = np.asarray(x["longitudinal_speed_mps"])
+    s = np.asarray(x["s_m"])
+    t = np.asarray(x["model_time_s"])
+    a_x = np.diff(v) / np.maximum(np.diff(t), 1e-9)  # along the lap, per control interval
+    e_equal = e - x["energy_by_source_j"]["inertial"]  # as if the lap ended with the kinetic energy it began with
+    out.update({
+        "energy_kwh": e / 3.6e6,
+        "energy_j": e,
+        "energy_equal_j": e_equal,
+        "saving_pct": 100 * (1 - e / base[0]) if base else 0.0,
+        "saving_equal_pct": 100 * (1 - e_equal / base[1]) if base else 0.0,
+        "end_speed_kmh": float(v[-1]) * KMH,
+        "eval_energy_kwh": ev.summary.energy_j / 3.6e6,
+        "mean_speed_kmh": x["mean_speed_mps"] * KMH,
+        "mad_d_m": x["mad_lateral_offset_m"],
+        "mad_v_kmh": x["mad_speed_error_mps"] * KMH,
+        "sigma_ax": float(np.sqrt(np.average((a_x - np.average(a_x, weights=np.diff(t))) ** 2, weights=np.diff(t)))),
+        "max_ay": x["max_abs_lateral_accel_mps2"],
+        "failed": x["failed_steps"],
+        "cpu_mean": x.get("step_cpu_time_ms_mean", float("nan")),
+        "cpu_max": x.get("step_cpu_time_ms_max", float("nan")),
+        "by_source_kwh": {k: float(val) / 3.6e6 for k, val in x["energy_by_source_j"].items()},
+        "electric_loss_kwh": x["electric_loss_j"] / 3.6e6,
+        "driveline_kwh": x.get("driveline_loss_j", 0.0) / 3.6e6,
+        "aux_kwh": x["auxiliary_energy_j"] / 3.6e6,
+        "s_m": s,
+        "v_kmh": v * KMH,
+        "v_ref_kmh": np.asarray(x["reference_speed_mps"]) * KMH,
+        "cum_kwh": {k: np.asarray(val) / 3.6e6 for k, val in x["energy_by_source_cumulative_j"].items()},
+    })
+    return out
+
+
+def _rocha_table_i(problem: Any, cases: tuple[tuple[float, float], ...], plant: str) -> dict[tuple[float, float], Any]:
+    rows: dict[tuple[float, float], Any] = {}
+    base: tuple[float, float] | None = None
+    for q_ax, q_e in cases:
+        opts = {"mode": "path_following", "q_d": 10.0, "q_ax": q_ax, "q_e": q_e, "plant": plant}
+        plan = sv.plan(problem, "mpc", opts)
+        row = _rocha_row(plan, base)
+        if base is None and "energy_kwh" in row:
+            base = (row["energy_j"], row["energy_equal_j"])
+        rows[(q_ax, q_e)] = row
+    return rows
+
+
 def part_rocha(report: Report) -> None:
-    report.add("## 4. Rocha et al., Table I and Fig. 4 trends: path following on the test track\n")
+    report.add("## 4. Rocha et al., Table I and Fig. 4 trends: path following on the test tracks\n")
     if "path_following" not in _mpc_modes():
         report.add("**Not run:** the mpc mode `path_following` is not built in this checkout.\n")
         report.missing.append("Part 4 (Rocha): mode path_following not built")
@@ -550,101 +605,130 @@ def part_rocha(report: Report) -> None:
     import matplotlib.pyplot as plt
 
     from bench.bench_mpc_path_following import PREFS, Q_D_SWEEP, Q_E_SWEEP, TABLE_I
-    from solvers.tracks import Corner, build_test_track
+    from solvers.tracks import Corner, build_test_track, named_track
 
     veh = sv.load_preset("sports-ev-4wd")
     if report.smoke:
-        track = build_test_track((Corner(80.0, _math.radians(90), True),), straight_m=40.0)
+        tracks: dict[str, Any] = {
+            "one corner": build_test_track((Corner(40.0, _math.radians(90), True),), straight_m=40.0).route}
         table_cases: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 10.0))
         sweep_q_e: tuple[float, ...] = ()
+        sweep_q_d: tuple[float, ...] = ()
     else:
-        track = build_test_track()
-        table_cases, sweep_q_e = TABLE_I, Q_E_SWEEP
-    problem = sv.PlanningProblem(veh, track.route, PREFS)
+        tracks = {"rocha_circuit": named_track("rocha_circuit").route, "rocha_open": named_track("rocha_open").route}
+        table_cases, sweep_q_e, sweep_q_d = TABLE_I, Q_E_SWEEP, Q_D_SWEEP
     report.add(
-        "Vehicle `sports-ev-4wd` (4 motors, polynomial loss), closed loop on the "
-        f"{track.route.length_m:.0f} m test track of `solvers/tracks.py` (clothoid-arc-clothoid corners), "
-        "N = 50 over 50 m, one SQP iteration per step (HPIPM, exact Hessian, damped input steps). "
-        "The plant is the same single-track model "
-        "integrated finer, not a high-fidelity simulator. Energy is the evaluation model's battery energy of the "
-        "executed speed profile; saving relative to {q_ax, q_e} = {0, 0}.\n"
+        "Vehicle `sports-ev-4wd` (2100 kg, 4 motors, polynomial loss), closed loop, N = 50 over 50 m, one SQP "
+        "iteration per step (HPIPM, exact Hessian, damped input steps). Two tracks (`solvers/tracks.py`, "
+        "`route.track` in the API): `rocha_circuit`, the closed 526 m circuit of five corners of radius 60 to "
+        "15 m made for this comparison (the paper's Fig. 2 track is not published; ours is sized so that its "
+        "laps average 40-50 km/h against the 70 km/h reference, like the paper's 44-45 km/h), and "
+        "`rocha_open`, the 1.5 km open path of five corners of radius 200 to 30 m used until now. Two plants "
+        "(`options.plant`): `high_fidelity` (double track, Pacejka magic-formula tyres with combined slip, "
+        "load transfer, first-order torque and steering lags; the default, and the paper's setting: the "
+        "controller does not know the plant) and `model` (the controller's own single-track model). "
+        "**Energy** is the plant's battery energy: the wheels' torques and speeds through the driveline and the "
+        "vehicle's motor loss model, plus auxiliaries (the evaluation model's energy of the executed v_x(s) is "
+        "the second column). Saving relative to {q_ax, q_e} = {0, 0} on the same track and plant.\n"
     )
-    rows: list[list[Any]] = []
-    plans: dict[tuple[float, float], Any] = {}
-    for q_ax, q_e in table_cases:
-        plan, _ = _timed(
-            lambda q_ax=q_ax, q_e=q_e: sv.plan(
-                problem, "mpc", {"mode": "path_following", "q_d": 10.0, "q_ax": q_ax, "q_e": q_e}
-            )
-        )
-        plans[(q_ax, q_e)] = plan
-    base = plans[table_cases[0]].evaluation
-    for (q_ax, q_e), plan in plans.items():
-        ev, x = plan.evaluation, plan.solver.extras
-        if ev is None or base is None or not plan.success:
-            rows.append([f"{{{q_ax:g}, {q_e:g}}}", f"{plan.status.value}: {plan.detail}", "", "", "", "", "", "", ""])
+    results: dict[tuple[str, str], dict[tuple[float, float], Any]] = {}
+    for tname, route in tracks.items():
+        problem = sv.PlanningProblem(veh, route, PREFS)
+        for plant in ("high_fidelity", "model"):
+            results[(tname, plant)] = _rocha_table_i(problem, table_cases, plant)
+    header = ["track", "plant", "{q_ax, q_e}", "status", "energy kWh (plant)", "saving %",
+              "saving % at equal kinetic energy", "end speed km/h", "energy kWh (evaluation)", "mean speed km/h",
+              "MAD(d) m", "MAD(v_x - v_ref) km/h", "sigma(a_x) m/s^2", "max abs a_y m/s^2", "failed steps",
+              "step ms CPU mean / max"]
+    rows: list[list[Any]] = [["paper (CarMaker)", "", "{0, 0} / {0, 10} / {1, 0} / {1, 10}", "",
+                              "", "- / 0.0 / 12.1 / 14.2", "", "", "", "44.9 / 44.9 / 44.1 / 43.9",
+                              "0.06 / 0.05 / 0.06 / 0.06", "", "", "", "",
+                              "7.7 / 15.2 / 7.4 / 14.6 (max 15.0 / 21.4 / 13.8 / 24.0)"]]
+    for (tname, plant), cases in results.items():
+        for (q_ax, q_e), r in cases.items():
+            if "energy_kwh" not in r:
+                rows.append([tname, plant, f"{{{q_ax:g}, {q_e:g}}}", r["status"]] + [""] * 12)
+                continue
+            rows.append([tname, plant, f"{{{q_ax:g}, {q_e:g}}}", r["status"], r["energy_kwh"], r["saving_pct"],
+                         r["saving_equal_pct"], r["end_speed_kmh"], r["eval_energy_kwh"], r["mean_speed_kmh"],
+                         r["mad_d_m"], r["mad_v_kmh"], r["sigma_ax"], r["max_ay"], r["failed"],
+                         f"{r['cpu_mean']:.2f} / {r['cpu_max']:.2f}"])
+    report.add("**Table I**\n")
+    report.add(_table(header, rows))
+    # Fig. 3: energy per dissipation source, per weighting, on the default track and plant.
+    first = next(iter(results))
+    src_rows = []
+    for (q_ax, q_e), r in results[first].items():
+        if "by_source_kwh" not in r:
             continue
-        rows.append(
-            [
-                f"{{{q_ax:g}, {q_e:g}}}",
-                plan.status.value,
-                100 * (1 - ev.summary.energy_j / base.summary.energy_j),
-                ev.summary.mean_speed_mps * KMH,
-                x.get("mad_lateral_offset_m", float("nan")),
-                x.get("step_time_ms_mean", float("nan")),
-                x.get("step_time_ms_max", float("nan")),
-                x.get("step_cpu_time_ms_mean", float("nan")),
-                x.get("step_cpu_time_ms_max", float("nan")),
-            ]
-        )
-    report.add(
-        _table(
-            ["{q_ax, q_e}", "status", "energy saving %", "mean speed km/h", "MAD(d) m", "step mean ms", "step max ms",
-             "step mean ms CPU", "step max ms CPU"],
-            rows,
-        )
-    )
-    report.add(
-        "Paper (Table I): savings 0.0 / 12.1 / 14.2 % for {0,10}, {1,0}, {1,10}; mean step 7.7–15 ms (acados).\n"
-    )
-    chosen = plans[table_cases[-1]]
-    if chosen.evaluation is not None:
-        x = chosen.solver.extras
-        fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
-        ev = chosen.evaluation
-        axes[0].plot(ev.s_m, ev.speed_mps * KMH, label="speed")
-        axes[0].step(ev.s_m, ev.speed_limit_mps * KMH, where="post", color="k", lw=0.6, ls="--", label="limit")
-        axes[0].set_ylabel("speed [km/h]")
-        axes[0].legend(fontsize=8)
-        axes[1].plot(x["s_m"], x["lateral_offset_m"], label="lateral offset d")
-        axes[1].set_ylabel("d [m]")
-        axes[1].set_xlabel("distance [m]")
-        q_ax_c, q_e_c = table_cases[-1]
-        fig.suptitle(f"Path following, {{q_ax, q_e}} = {{{q_ax_c:g}, {q_e_c:g}}} (cf. Rocha et al. Fig. 3)")
-        fig.tight_layout()
-        fig.savefig(report.figure("rocha_lap.png"), dpi=110)
-        plt.close(fig)
-        by_src = x.get("energy_by_source_j", {})
-        report.add(_table(["source", "energy kWh"], [[k, float(v) / 3.6e6] for k, v in by_src.items()]))
-        report.add("![lap](validation/rocha_lap.png)\n")
+        b = r["by_source_kwh"]
+        src_rows.append([f"{{{q_ax:g}, {q_e:g}}}", b["inertial"], b["longitudinal_slip"], b["lateral_slip"],
+                         b["rolling"], b["drag"], r["driveline_kwh"], r["electric_loss_kwh"], r["aux_kwh"],
+                         r["energy_kwh"]])
+    report.add(f"**Energy by dissipation source** ({first[0]}, {first[1]} plant; kWh; cf. Fig. 3):\n")
+    report.add(_table(["{q_ax, q_e}", "inertial", "longitudinal slip", "lateral slip", "rolling", "drag",
+                       "driveline", "electric loss", "auxiliaries", "battery"], src_rows))
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for (q_ax, q_e), r in results[first].items():
+        if "s_m" not in r:
+            continue
+        axes[0].plot(r["s_m"], r["v_kmh"], lw=0.9, label=f"{{{q_ax:g}, {q_e:g}}}")
+        cum = sum(r["cum_kwh"][k] for k in ("longitudinal_slip", "lateral_slip", "rolling", "drag"))
+        axes[1].plot(r["s_m"], 1e3 * cum, lw=0.9, label=f"{{{q_ax:g}, {q_e:g}}}")
+    some = next((r for r in results[first].values() if "s_m" in r), None)
+    if some is not None:
+        axes[0].plot(some["s_m"], some["v_ref_kmh"], color="k", lw=0.6, ls="--", label="v_ref (eq. 10)")
+    axes[0].set_ylabel("v_x [km/h]")
+    axes[0].legend(fontsize=7, ncol=5)
+    axes[1].set_ylabel("dissipated at the tyres and by drag [Wh]")
+    axes[1].set_xlabel("distance [m]")
+    fig.suptitle(f"Path following on {first[0]}, {first[1]} plant (cf. Rocha et al. Fig. 3)")
+    fig.tight_layout()
+    fig.savefig(report.figure("rocha_lap.png"), dpi=110)
+    plt.close(fig)
+    report.add("![lap](validation/rocha_lap.png)\n")
     if not sweep_q_e:
         report.add("(smoke run: one corner, two weightings, no q_d sweep)\n")
         return
+    problem = sv.PlanningProblem(veh, tracks["rocha_circuit"], PREFS)
     sweep_rows = []
+    sweep: dict[tuple[float, float], Any] = {}
     for q_e in sweep_q_e:
-        for q_d in Q_D_SWEEP:
+        for q_d in sweep_q_d:
             plan = sv.plan(problem, "mpc", {"mode": "path_following", "q_d": q_d, "q_ax": 1.0, "q_e": q_e})
-            ev, x = plan.evaluation, plan.solver.extras
-            sweep_rows.append(
-                [q_e, q_d, plan.status.value]
-                + (
-                    [ev.summary.energy_j / 3.6e6, ev.summary.mean_speed_mps * KMH, x.get("mad_lateral_offset_m")]
-                    if ev is not None and plan.success
-                    else ["", "", ""]
-                )
-            )
-    report.add("q_d sweep (Fig. 4: less penalty on d should give higher mean speed and more energy):\n")
-    report.add(_table(["q_e", "q_d", "status", "energy kWh", "mean speed km/h", "MAD(d) m"], sweep_rows))
+            r = _rocha_row(plan, None)
+            sweep[(q_e, q_d)] = r
+            sweep_rows.append([q_e, q_d, r["status"]] + ([r["energy_kwh"], r["mean_speed_kmh"], r["mad_d_m"],
+                                                          r["mad_v_kmh"], r["sigma_ax"], r["max_ay"], r["failed"]]
+                                                         if "energy_kwh" in r else [""] * 7))
+    report.add("**q_d sweep** (rocha_circuit, high-fidelity plant, q_ax = 1; Fig. 4: less penalty on d gives a "
+               "higher mean speed, a lower MAD(v_x - v_ref) and sigma(a_x), and more energy):\n")
+    report.add(_table(["q_e", "q_d", "status", "energy kWh (plant)", "mean speed km/h", "MAD(d) m",
+                       "MAD(v_x - v_ref) km/h", "sigma(a_x) m/s^2", "max abs a_y m/s^2", "failed steps"], sweep_rows))
+    trend = []
+    for q_e in sweep_q_e:
+        lo, hi = sweep[(q_e, sweep_q_d[0])], sweep[(q_e, sweep_q_d[-1])]
+        if "energy_kwh" in lo and "energy_kwh" in hi:
+            trend.append([q_e, lo["mean_speed_kmh"] - hi["mean_speed_kmh"],
+                          100 * (lo["energy_kwh"] / hi["energy_kwh"] - 1),
+                          lo["mad_v_kmh"] - hi["mad_v_kmh"], lo["sigma_ax"] - hi["sigma_ax"]])
+    report.add(f"Fig. 4 direction, q_d = {sweep_q_d[0]:g} against q_d = {sweep_q_d[-1]:g}:\n")
+    report.add(_table(["q_e", "mean speed up km/h", "energy up %", "MAD(v_x - v_ref) change km/h",
+                       "sigma(a_x) change m/s^2"], trend))
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3.2))
+    for q_e in sweep_q_e:
+        rs = [(q_d, sweep[(q_e, q_d)]) for q_d in sweep_q_d if "energy_kwh" in sweep[(q_e, q_d)]]
+        q = [a for a, _ in rs]
+        for ax, key, lab in zip(axes, ("energy_kwh", "mad_d_m", "mean_speed_kmh", "mad_v_kmh"),
+                                ("E [kWh]", "MAD(d) [m]", "mean v_x [km/h]", "MAD(v_x - v_ref) [km/h]"), strict=True):
+            ax.semilogx(q, [r[key] for _, r in rs], marker="o", ms=3, label=f"q_e = {q_e:g}")
+            ax.set_title(lab, fontsize=9)
+            ax.set_xlabel("q_d")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(report.figure("rocha_fig4.png"), dpi=110)
+    plt.close(fig)
+    report.add("![Fig. 4](validation/rocha_fig4.png)\n")
 
 
 def _mpc_modes() -> list[str]:
@@ -742,10 +826,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="reduced run for CI (one cycle, coarse grids)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs", help="directory for validation.md and plots")
+    ap.add_argument("--part", choices=[name for name, _ in PARTS],
+                    help="regenerate only this part's section of an existing validation.md (the rest is kept)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     report = Report(out_dir=args.out, smoke=args.smoke)
     t0 = time.perf_counter()
+    if args.part:
+        return _regenerate_part(args.part, report, args.out / "validation.md", t0)
     for _, fn in PARTS:
         fn(report)
     elapsed = time.perf_counter() - t0
@@ -761,6 +849,31 @@ def main(argv: list[str] | None = None) -> int:
         head.append("**Missing parts:** " + "; ".join(report.missing) + ".\n")
     (args.out / "validation.md").write_text("\n".join(head + report.sections))
     print(f"written {args.out / 'validation.md'} ({elapsed:.0f} s)")
+    return 0
+
+
+def _regenerate_part(name: str, report: Report, path: Path, t0: float) -> int:
+    """Run one part and put its section in place of the same-numbered section of ``path`` (its
+    "## N." heading up to the next "## "), noting the part's own run time and commit."""
+    fn = dict(PARTS)[name]
+    fn(report)
+    body = "\n".join(report.sections)
+    heading = body.split("\n", 1)[0]
+    number = heading.split(" ", 2)[1]  # "4." of "## 4. ..."
+    note = (f"(This section was regenerated alone by `python -m bench.validate --part {name}` on "
+            f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, commit {_commit()}, in "
+            f"{time.perf_counter() - t0:.0f} s.)\n")
+    body = body.replace(heading + "\n", heading + "\n\n" + note, 1) if "\n" in body else body
+    old = path.read_text() if path.exists() else ""
+    lines = old.split("\n")
+    start = next((i for i, ln in enumerate(lines) if ln.startswith(f"## {number} ")), None)
+    if start is None:
+        path.write_text(old + ("\n" if old else "") + body)
+    else:
+        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+        path.write_text("\n".join(lines[:start]) + ("\n" if start else "") + body.rstrip("\n") + "\n\n"
+                        + "\n".join(lines[end:]))
+    print(f"written {path} (part {name}, {time.perf_counter() - t0:.0f} s)")
     return 0
 
 

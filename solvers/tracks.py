@@ -31,20 +31,19 @@ curvature, each a clothoid-arc-clothoid whose two clothoids take 30 % of its tur
 =========  ========  ==========  ===================
 corner     radius m  turn deg    v_ref = sqrt(3/k)
 =========  ========  ==========  ===================
-1          80        60          56 km/h
-2          50        75          44 km/h
-3          35        75          37 km/h
-4          25        70          31 km/h
-5          15        80          23 km/h
+1          60        60          48 km/h
+2          40        90          39 km/h
+3          30        60          34 km/h
+4          20        60          28 km/h
+5          15        90          23 km/h
 =========  ========  ==========  ===================
 
-Straights of 50 m join them, except the straights after corners 2 and 4, whose lengths (220 m and
-264 m) are solved so that the path closes (end point = start point, heading +360 deg); 1.00 km in
+Straights of 30 m join them, except the straights after corners 3 and 4, whose lengths (74.7 m and
+69.1 m) are solved so that the path closes (end point = start point, heading +360 deg); 526 m in
 all. It is sized so that a lap under the paper's limits (|a_x|, |a_y| <= 3 m/s^2) against a
-70 km/h reference averages 40-50 km/h like the paper's laps (44-45 km/h): the lap time-mean of
-eq. (10) braked and accelerated at 3 m/s^2 is 44.2 km/h. The lap starts and ends on the start
-straight at 50 km/h. Clothoids of a circuit corner are sampled in pieces of ``step_m`` like the
-open track's.
+70 km/h reference averages 40-50 km/h like the paper's laps (44-45 km/h): eq. (10) braked and
+accelerated at 3 m/s^2 (sampled every 0.5 m) averages 44.4 km/h over the lap. The lap starts and
+ends on the start straight at 50 km/h.
 """
 
 from __future__ import annotations
@@ -104,11 +103,11 @@ def _circuit_corner(radius_m: float, turn_deg: float) -> Corner:
 
 
 CIRCUIT_CORNERS: tuple[Corner, ...] = (
-    _circuit_corner(80.0, 60.0),
-    _circuit_corner(50.0, 75.0),
-    _circuit_corner(35.0, 75.0),
-    _circuit_corner(25.0, 70.0),
-    _circuit_corner(15.0, 80.0),
+    _circuit_corner(60.0, 60.0),
+    _circuit_corner(40.0, 90.0),
+    _circuit_corner(30.0, 60.0),
+    _circuit_corner(20.0, 60.0),
+    _circuit_corner(15.0, 90.0),
 )
 
 
@@ -222,8 +221,8 @@ def build_test_track(
 def build_circuit_track(
     corners: Sequence[Corner] = CIRCUIT_CORNERS,
     *,
-    straight_m: float = 50.0,
-    closing_straights: tuple[int, int] = (2, 4),
+    straight_m: float = 30.0,
+    closing_straights: tuple[int, int] = (3, 4),
     clothoid_m: float = 20.0,
     half_width_m: float = 3.5,
     speed_limit_mps: float = 70 / 3.6,

@@ -156,8 +156,8 @@ class RouteSpec(StrictModel):
     centerline: CenterlineSpec | None = None
     track: Literal["rocha_open", "rocha_circuit"] | None = Field(
         None, description="A built-in path-following test track (docs/path_following.md): `rocha_open`, the "
-        "1.5 km open path of five corners, or `rocha_circuit`, the 1.0 km closed circuit of five corners of "
-        "radius 80 to 15 m (7 m wide, 70 km/h limit, in and out at 50 km/h).", examples=["rocha_circuit"])
+        "1.5 km open path of five corners, or `rocha_circuit`, the 526 m closed circuit of five corners of "
+        "radius 60 to 15 m (7 m wide, 70 km/h limit, in and out at 50 km/h).", examples=["rocha_circuit"])
     stops: list[StopSpec] = Field(default_factory=list, description="Stops (segments, points, geojson routes).")
     speed_limit_steps_kmh: list[SpeedKmh] | None = Field(
         None, max_length=100,

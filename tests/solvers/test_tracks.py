@@ -23,13 +23,16 @@ def test_hilly_route_data_is_reproducible() -> None:
     assert route.initial_speed_mps == pytest.approx(80 * KMH)
 
 
-def _limited_mean_speed_kmh(route: object, accel_mps2: float = 3.0) -> float:
-    """Lap mean (km/h) of eq. (10) (a_y,max 3 m/s^2) braked and accelerated at ``accel_mps2``."""
+def _limited_mean_speed_kmh(route: object, accel_mps2: float = 3.0, step_m: float = 0.5) -> float:
+    """Lap mean (km/h) of eq. (10) (a_y,max 3 m/s^2) braked and accelerated at ``accel_mps2``,
+    sampled every ``step_m`` (a straight is one segment: its middle runs faster than its ends)."""
     from solvers.route import Route
 
     assert isinstance(route, Route)
-    lengths = np.diff(route.breaks_m)
-    v = np.minimum(route.speed_limit_mps, np.sqrt(3.0 / np.maximum(np.abs(route.curvature_1pm), 1e-12)))
+    s = np.append(np.arange(0.0, route.length_m, step_m), route.length_m)
+    seg = route.segment_at(np.minimum(0.5 * (s[1:] + s[:-1]), route.length_m))
+    lengths = np.diff(s)
+    v = np.minimum(route.speed_limit_mps[seg], np.sqrt(3.0 / np.maximum(np.abs(route.curvature_1pm[seg]), 1e-12)))
     nodes = np.minimum(np.r_[v, v[-1]], np.r_[v[0], v])
     nodes[0], nodes[-1] = min(nodes[0], route.initial_speed_mps), min(nodes[-1], route.final_speed_mps)
     for i in range(lengths.size):
@@ -46,7 +49,7 @@ def test_circuit_closes_with_corners_of_increasing_curvature() -> None:
     t = named_track("rocha_circuit")
     assert t.x_m[-1] == pytest.approx(0.0, abs=1e-6) and t.y_m[-1] == pytest.approx(0.0, abs=1e-6)
     assert t.heading_rad[-1] == pytest.approx(2 * np.pi, abs=1e-9)
-    assert t.route.length_m == pytest.approx(1004.5, abs=1.0)
+    assert t.route.length_m == pytest.approx(525.9, abs=0.5)
     assert np.all(t.route.half_width_m == 3.5)  # constant width
     # Arc curvatures in driving order rise corner by corner.
     k = np.abs(t.route.curvature_1pm)
@@ -55,6 +58,7 @@ def test_circuit_closes_with_corners_of_increasing_curvature() -> None:
     assert arcs[-1] == pytest.approx(1 / 15)
     # The {0, 0} lap's target: 40-50 km/h under |a| <= 3 m/s^2 against 70 km/h (the paper: 44-45).
     assert 40.0 <= _limited_mean_speed_kmh(t.route) <= 50.0
+    assert _limited_mean_speed_kmh(named_track("rocha_open").route) > 60.0  # the open track barely binds
     assert named_track("rocha_open").route.length_m == pytest.approx(1503.6, abs=1.0)
 
 

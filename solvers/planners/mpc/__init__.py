@@ -6,7 +6,8 @@ remaining options go to the mode's own options class (:data:`MODES`). Shared by 
 :mod:`.closed_loop` (the loop they specialise: step, plant, step log, statistics, plan tail),
 :mod:`.fit` (the eq. (40) power fit and force limits), :mod:`.qp` (fixed-pattern sparse QPs) and
 :mod:`.reach` (what the comfort limits let the vehicle reach). :func:`warm_up` runs each mode
-package's own ``warm_up()`` where it has one (``long_horizon.warm``, ``car_following.warm``).
+package's own ``warm_up()`` where it has one (``long_horizon.warm``, ``car_following.warm``,
+``path_following.warm``).
 """
 
 from __future__ import annotations

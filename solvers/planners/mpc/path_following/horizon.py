@@ -3,6 +3,7 @@ of eq. (10), the hard speed cap and the lateral bounds."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +13,7 @@ from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.problem import PlanningProblem
 from solvers.route import Route
 
-__all__ = ["SPEED_CAP_MARGIN_MPS", "TRACK_MARGIN_M", "Horizon", "RouteLookup", "lookup"]
+__all__ = ["SPEED_CAP_MARGIN_MPS", "TRACK_MARGIN_M", "Horizon", "RouteLookup", "braking_envelope", "lookup"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -43,8 +44,9 @@ class RouteLookup:
     v_ref_mps: FloatArray  # per segment, eq. (10) with (1 - tau) on the limit
     half_width_m: FloatArray  # per segment, inf where none
     final_speed_mps: float
-    decel_mps2: float  # the reference brakes into the final speed at this rate
+    decel_mps2: float  # the reference brakes into the final speed and into corners at this rate
     vehicle_half_width_m: float
+    entry_mps: FloatArray | None = None  # per break: the braking envelope there (m/s), see reference()
 
     def segment(self, s_m: FloatArray) -> npt.NDArray[np.int64]:
         return self.route.segment_at(np.minimum(s_m, self.route.length_m))
@@ -62,14 +64,25 @@ class RouteLookup:
         return np.asarray((h(s_b) - h(s_a)) / (s_b - s_a), dtype=float)
 
     def reference(self, s_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Eq. (10) at nodes ``s_m`` with a braking envelope into the final speed at the route's
-        end, and the hard cap there (the lower limit at a boundary), less the margin (m/s)."""
+        """Eq. (10) at nodes ``s_m`` under a braking envelope at ``decel_mps2`` into every later
+        segment's eq. (10) speed and into the final speed at the route's end; and the hard cap there
+        (the lower limit at a boundary), less the margin (m/s).
+
+        Why the envelope: eq. (10) is local, and from 70 km/h a 15 m corner (23 km/h at 3 m/s^2)
+        needs 55 m of braking at 3 m/s^2, more than the 50 m horizon sees; without it the closed
+        loop on the circuit track entered the hairpin at 11 m/s^2 of lateral acceleration and the
+        QPs failed (measured; docs/path_following.md)."""
         seg = self.segment(s_m)
         cap = self.v_cap_mps[seg].copy()
         prev = self.segment(np.maximum(s_m - 1e-6, 0.0))
         cap = np.minimum(cap, self.v_cap_mps[prev])  # at a boundary both limits apply
         to_go = np.maximum(self.route.length_m - s_m, 0.0)
         v_ref = np.minimum(self.v_ref_mps[seg], np.sqrt(self.final_speed_mps**2 + 2 * self.decel_mps2 * to_go))
+        if self.entry_mps is not None:
+            b = self.route.breaks_m
+            nxt = np.minimum(seg + 1, b.size - 1)
+            ahead = np.maximum(b[nxt] - np.minimum(s_m, self.route.length_m), 0.0)
+            v_ref = np.minimum(v_ref, np.sqrt(self.entry_mps[nxt] ** 2 + 2 * self.decel_mps2 * ahead))
         return v_ref, cap - SPEED_CAP_MARGIN_MPS
 
     def horizon(self, s0_m: float, ds_m: float, nodes: int) -> Horizon:
@@ -90,4 +103,19 @@ def lookup(problem: PlanningProblem, opts: PathFollowingOptions, decel_mps2: flo
     cap = route.effective_speed_limit_mps
     cruise = cap * (1.0 - problem.preferences.speed_reduction)
     hw = np.where(np.isnan(route.half_width_m), np.inf, route.half_width_m)
-    return RouteLookup(route, cap, np.minimum(cruise, corner), hw, problem.vf, decel_mps2, opts.vehicle_half_width_m)
+    v_ref = np.minimum(cruise, corner)
+    return RouteLookup(route, cap, v_ref, hw, problem.vf, decel_mps2, opts.vehicle_half_width_m,
+                       braking_envelope(route.breaks_m, v_ref, problem.vf, decel_mps2))
+
+
+def braking_envelope(breaks_m: FloatArray, v_seg_mps: FloatArray, final_mps: float, decel_mps2: float) -> FloatArray:
+    """At each break (m): the highest speed (m/s) from which every later segment's speed
+    ``v_seg_mps`` (entered at its start) and ``final_mps`` at the end can be reached braking at
+    ``decel_mps2``."""
+    n = v_seg_mps.size
+    out = np.empty(n + 1)
+    out[n] = final_mps
+    for i in range(n - 1, -1, -1):
+        ell = breaks_m[i + 1] - breaks_m[i]
+        out[i] = min(float(v_seg_mps[i]), math.sqrt(out[i + 1] ** 2 + 2 * decel_mps2 * ell))
+    return out

@@ -43,6 +43,7 @@ which the closed loop could not tell from a good step.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -70,8 +71,20 @@ from solvers.planners.mpc.path_following.bicycle import (
 )
 
 __all__ = [
-    "NU", "NZ", "CompiledFunction", "OcpSettings", "OcpSolution", "PathOcp", "SolverName", "cache_dir",
-    "compile_function", "variable_scales",
+    "DEFAULT_CACHE_MAX_MB",
+    "NU",
+    "NZ",
+    "CompiledFunction",
+    "OcpSettings",
+    "OcpSolution",
+    "PathOcp",
+    "SolverName",
+    "cache_dir",
+    "cache_max_bytes",
+    "compile_function",
+    "evict",
+    "variable_scales",
+    "verify_library",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -117,6 +130,7 @@ class OcpSettings:
     hessian: Literal["exact", "cost"] = "exact"
     codegen: Literal["auto", "off"] = "auto"
     rti_input_damping: float = 1.0
+    rk4_steps: int = 1  # explicit RK4 steps per shooting interval
 
 
 # Entries of the weight vector the stage and terminal functions take (scaled as in Sec. III-B):
@@ -161,6 +175,122 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "ecoplan" / "casadi"
 
 
+DEFAULT_CACHE_MAX_MB = 256.0  # a stage function is 0.5-2 MB; the plant's about 0.2 MB
+_STALE_TMP_S = 3600.0  # a compile's temporary folder older than this was left by a killed process
+
+
+def cache_max_bytes() -> int:
+    """The cache's size cap (bytes): ``$ECOPLAN_CASADI_CACHE_MAX_MB`` (MB, > 0) or 256 MB."""
+    raw = os.environ.get("ECOPLAN_CASADI_CACHE_MAX_MB")
+    if raw is None:
+        return int(DEFAULT_CACHE_MAX_MB * 2**20)
+    try:
+        mb = float(raw)
+    except ValueError:
+        mb = math.nan
+    if not (math.isfinite(mb) and mb > 0):
+        raise PlannerError(f"ECOPLAN_CASADI_CACHE_MAX_MB must be a number of MB > 0; got {raw!r}")
+    return int(mb * 2**20)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _safe_owned(path: Path) -> str | None:
+    """Why ``path`` must not be trusted (not ours, or writable by group or others), or None."""
+    st = path.lstat()
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"{path} is owned by uid {st.st_uid}, not by this process's {os.getuid()}"
+    if st.st_mode & 0o022:
+        return f"{path} is writable by its group or others (mode {st.st_mode & 0o777:o})"
+    if path.is_symlink():
+        return f"{path} is a symbolic link"
+    return None
+
+
+def verify_library(library: Path) -> str | None:
+    """Why the cached ``library`` must not be loaded, or None when it may: it and its folder are
+    owned by this user and not group- or world-writable, and its SHA-256 matches the digest
+    written beside it (``<library>.sha256``) when it was compiled."""
+    for path in (library.parent, library):
+        why = _safe_owned(path)
+        if why:
+            return why
+    digest = library.with_name(library.name + ".sha256")
+    if not digest.exists():
+        return f"{library} has no digest file"
+    why = _safe_owned(digest)
+    if why:
+        return why
+    if digest.read_text().strip() != _sha256(library):
+        return f"{library} does not match its SHA-256 digest (changed since it was compiled)"
+    return None
+
+
+def evict(folder: Path, max_bytes: int, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used libraries (by modification time, which a load refreshes) until
+    the folder's libraries total at most ``max_bytes``; ``keep`` is never removed. Also removes
+    compile folders left by killed processes. Returns the removed libraries."""
+    now = time.time()
+    for tmp in folder.glob("tmp*"):
+        try:
+            if tmp.is_dir() and now - tmp.stat().st_mtime > _STALE_TMP_S:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except OSError:
+            continue
+    libs = []
+    for lib in folder.glob("*.so"):
+        try:
+            st = lib.stat()
+        except OSError:
+            continue
+        libs.append((st.st_mtime, st.st_size, lib))
+    total = sum(size for _, size, _ in libs)
+    removed = []
+    for _, size, lib in sorted(libs, key=lambda t: t[0]):
+        if total <= max_bytes:
+            break
+        if keep is not None and lib == keep:
+            continue
+        for path in (lib, lib.with_name(lib.name + ".sha256")):
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        total -= size
+        removed.append(lib)
+    return removed
+
+
+def _compile_into(fn: ca.Function, folder: Path, library: Path) -> bool:
+    """Generate, compile and install ``library`` with its digest; False without a compiler or on failure."""
+    compiler = shutil.which(os.environ.get("CC", "gcc"))
+    if compiler is None:
+        return False
+    name = fn.name()
+    try:
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            gen.add(fn)
+            gen.generate(tmp + os.sep)
+            built = Path(tmp) / f"{name}.so"
+            subprocess.run([compiler, *_CFLAGS, str(Path(tmp) / f"{name}.c"), "-o", str(built), "-lm"],
+                           check=True, capture_output=True, timeout=600)
+            os.chmod(built, 0o755)
+            digest = Path(tmp) / "digest"
+            digest.write_text(_sha256(built))
+            os.chmod(digest, 0o644)
+            # Digest first, then the library, each atomic: a concurrent process sees all or nothing.
+            os.replace(digest, library.with_name(library.name + ".sha256"))
+            os.replace(built, library)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return True
+
+
 _CFLAGS = ("-O1", "-shared", "-fPIC")  # -O2 compiles 1.5x longer and runs no faster (measured)
 
 
@@ -169,36 +299,44 @@ def compile_function(fn: ca.Function) -> CompiledFunction | None:
 
     The library is cached under :func:`cache_dir`, named by a hash of the serialised function
     (which includes every constant baked into it, e.g. the vehicle's parameters) and the flags,
-    so each distinct function compiles once per machine. Returns ``None`` (the caller keeps
-    CasADi's virtual machine) when there is no compiler or the compile fails.
+    so each distinct function compiles once per machine. What is loaded is checked first
+    (:func:`verify_library`: owner, no group/world write permission, the SHA-256 digest written at
+    compile time); a library that fails the check is compiled again in its place. The folder is
+    created private (0700) and kept under :func:`cache_max_bytes` by evicting the least recently
+    used libraries (:func:`evict`). Returns ``None`` (the caller keeps CasADi's virtual machine)
+    when there is no compiler, the compile fails, or the folder itself is not safe to load from.
     """
     key = hashlib.sha256((fn.serialize() + " ".join(_CFLAGS)).encode()).hexdigest()[:20]
     name = fn.name()
     folder = cache_dir()
     library = folder / f"{name}_{key}.so"
     t0 = time.perf_counter()
-    compiled_now = not library.exists()
-    if compiled_now:
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError:
+        return None
+    if _safe_owned(folder) is not None:
+        return None  # someone else could swap what we load: no cache, no compiled code
+    compiled_now = False
+    if library.exists() and verify_library(library) is not None:
+        for path in (library, library.with_name(library.name + ".sha256")):
+            try:
+                path.unlink()
+            except OSError:
+                return None
+    if not library.exists():
         # Only a library missing from the cache needs the compiler (an image may ship the cache only).
-        compiler = shutil.which(os.environ.get("CC", "gcc"))
-        if compiler is None:
+        if not _compile_into(fn, folder, library):
             return None
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=folder) as tmp:
-                gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-                gen.add(fn)
-                gen.generate(tmp + os.sep)
-                built = Path(tmp) / f"{name}.so"
-                subprocess.run([compiler, *_CFLAGS, str(Path(tmp) / f"{name}.c"), "-o", str(built), "-lm"],
-                               check=True, capture_output=True, timeout=600)
-                os.replace(built, library)  # atomic: a concurrent process sees all or nothing
-        except (OSError, subprocess.SubprocessError):
-            return None
+        compiled_now = True
+        evict(folder, cache_max_bytes(), keep=library)
+    if verify_library(library) is not None:
+        return None
     compile_s = time.perf_counter() - t0 if compiled_now else 0.0
     try:
+        os.utime(library)  # recently used: the eviction keeps it longest
         loaded = ca.external(name, str(library))
-    except RuntimeError:
+    except (OSError, RuntimeError):
         return None
     return CompiledFunction(loaded, str(library), compile_s)
 
@@ -274,7 +412,7 @@ class PathOcp:
             + q[6] * ca.sumsqr(z) + q[7] * ca.sum1(z)
         )
         stage_con = ca.vertcat(
-            xn_s - rk4_spatial(p, xi, u, k_s, ds),
+            xn_s - rk4_spatial(p, xi, u, k_s, ds, st.rk4_steps),
             a_l - z[0],  # <= a_max
             a_l + z[0],  # >= -a_min
             pw.accel_y - z[1],

@@ -58,6 +58,14 @@ class PathFollowingOptions:
                                            "damps the step, not the solution it converges to.", ge=0)
     sqp_iterations: int = option(1, "SQP iterations per step for sqp_rti (1: real-time iteration).", ge=1, le=100)
     max_iterations: int = option(100, "Iteration limit of ipopt/fatrop per step.", ge=1, le=10_000)
+    model_rk4_steps: int | None = option(None, "Explicit RK4 steps per shooting interval of the MPC's model; null: "
+                                               "enough for the route's slowest reference speed (the lateral "
+                                               "dynamics are stiffer in space as 1/v^2; docs/path_following.md).",
+                                         ge=1, le=20)
+    plant: Literal["high_fidelity", "model"] = option("high_fidelity", "The closed loop's plant: high_fidelity "
+                                                      "(double track, magic-formula tyres, load transfer, actuator "
+                                                      "lags) or model (the controller's own single-track model).",
+                                                      choices=("high_fidelity", "model"))
     plant_substeps: int = option(10, "RK4 sub-steps of the plant per control interval.", ge=1, le=100)
     front_torque_share: float = option(0.5, "Share of the torque on the front axle (4 equal motors: 0.5).",
                                        ge=0, le=1)

@@ -31,7 +31,7 @@ NAME = "mpc"
 MODE = "path_following"
 OPTIMALITY = (
     "feasible, not proven optimal: a closed loop of economic MPCs over a 50 m horizon (sqp_rti: one QP per step; "
-    "ipopt/fatrop: solved per step), the plant the controller's own single-track model"
+    "ipopt/fatrop: solved per step) against the plant of options.plant"
 )
 _FINAL_SPEED_TOL_MPS = 0.5 / 3.6  # a lap ending further than this from the requested speed is warned about
 _TRIP_TIME_PREFS = ("time_weight_w", "target_trip_time_s", "max_trip_time_s")
@@ -83,7 +83,8 @@ def _extras(opts: PathFollowingOptions, run: PathFollowingRun, params: BicyclePa
                            "max_bound_projection": run.max_projection, "loss_fit_rmse_w": fit_rmse_w,
                            "qp_solver": opts.qp_solver if opts.solver == "sqp_rti" else None,
                            "stage_function": "compiled C" if ocp.codegen is not None else "CasADi virtual machine",
-                           "compile_time_s": ocp.codegen.compile_s if ocp.codegen is not None else 0.0}
+                           "compile_time_s": ocp.codegen.compile_s if ocp.codegen is not None else 0.0,
+                           "plant": opts.plant, "model_rk4_steps": ocp.settings.rk4_steps}
     if run.s_m.size > 1:
         out.update(profile_extras(run, params, problem.route, margin))
         out.update(energy_extras(run, params, problem.vehicle))
@@ -114,7 +115,8 @@ def plan(
     params = BicycleParams.from_vehicle(veh, coeffs, front_torque_share=opts.front_torque_share)
     ocp = PathOcp(params, ocp_settings(problem, opts))
     look = lookup(problem, opts, ocp.settings.max_long_decel_mps2)
-    run, _setup = run_closed_loop(problem, params, ocp, look, opts.plant_substeps, progress=progress, cancel=cancel)
+    run, _setup = run_closed_loop(problem, params, ocp, look, opts.plant_substeps, plant=opts.plant,
+                                  front_torque_share=opts.front_torque_share, progress=progress, cancel=cancel)
     ev = _evaluation(problem, run) if run.loop.completed else None
     base = fair_baseline(problem, float(run.states[-1, 2]) if ev is not None else None)
     stats = SolverStats(f"{NAME}/{MODE} ({opts.solver})", (time.perf_counter() - t_start) * 1e3,

@@ -3,6 +3,8 @@ comfort limits above the planning margin), and the OCP settings made from it."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from solvers.errors import ProblemError
@@ -10,9 +12,9 @@ from solvers.planners.mpc.path_following.horizon import TRACK_MARGIN_M
 from solvers.planners.mpc.path_following.ocp import OcpSettings
 from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.problem import PlanningProblem
-from solvers.vehicle import ElectricPowertrain
+from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain
 
-__all__ = ["ACCEL_MARGIN_MPS2", "check_problem", "ocp_settings"]
+__all__ = ["ACCEL_MARGIN_MPS2", "check_problem", "model_rk4_steps", "ocp_settings"]
 
 # The longitudinal acceleration is constrained at the nodes; the evaluation model checks interval
 # means (which a curvature step can lift), so the MPC plans this far inside the comfort limits.
@@ -95,4 +97,32 @@ def ocp_settings(problem: PlanningProblem, opts: PathFollowingOptions) -> OcpSet
         slack_weight_quadratic=opts.slack_weight_quadratic, slack_weight_linear=opts.slack_weight_linear,
         solver=opts.solver, qp_solver=opts.qp_solver, sqp_iterations=opts.sqp_iterations, hessian=opts.hessian,
         codegen=opts.codegen, rti_input_damping=opts.rti_input_damping, max_iterations=opts.max_iterations,
+        rk4_steps=opts.model_rk4_steps or model_rk4_steps(problem, opts),
     )
+
+
+# Largest |h lambda| of one explicit RK4 step of the model: RK4 is stable to 2.8 on the real axis
+# and accurate well inside it.
+_RK4_STEP_STIFFNESS = 1.4
+
+
+def model_rk4_steps(problem: PlanningProblem, opts: PathFollowingOptions) -> int:
+    """RK4 steps per interval for the route's slowest planned speed.
+
+    The single-track model's lateral and yaw modes decay at about ``c_y g / v`` per second
+    (``c_y`` the cornering stiffness per load), i.e. ``c_y g / v^2`` per metre in the spatial
+    form: 1.9 /m at 9.5 m/s but 3.7 /m at 6.7 m/s (a 15 m corner at 3 m/s^2). One RK4 step per
+    metre there is unstable (|h lambda| > 2.8): the closed loop on the circuit track lost the 25 m
+    corner with QPs still converging (docs/path_following.md). Steps are chosen so that
+    ``h c_y g / v_low^2 <= 1.4`` with ``v_low`` the lowest of eq. (10) and the boundary speeds
+    (not below ``min_speed_mps``)."""
+    ch = problem.vehicle.chassis
+    assert ch is not None
+    route = problem.route
+    kappa = np.abs(route.curvature_1pm)
+    corner = np.sqrt(opts.max_lateral_accel_mps2 / np.maximum(kappa, 1e-12))
+    v_low = max(min(float(np.min(np.minimum(corner, route.effective_speed_limit_mps))), problem.v0, problem.vf),
+                opts.min_speed_mps)
+    stiffness_per_m = ch.cornering_stiffness_per_load * GRAVITY_MPS2 / v_low**2
+    ds = opts.horizon_m / opts.horizon_nodes
+    return max(1, min(20, math.ceil(ds * stiffness_per_m / _RK4_STEP_STIFFNESS)))

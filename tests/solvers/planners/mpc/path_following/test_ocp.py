@@ -33,7 +33,7 @@ def test_economic_weighting_keeps_the_tight_corner_within_limits(sports_ev: Vehi
     track = build_test_track((Corner(50.0, math.radians(90), False), Corner(30.0, math.radians(120), True)),
                              straight_m=60.0)
     problem = PlanningProblem(sports_ev, track.route, PREFS)
-    plan = mpc.plan(problem, {"mode": "path_following", "q_d": 10.0, "q_ax": 0.0, "q_e": 10.0})
+    plan = mpc.plan(problem, {"mode": "path_following", "q_d": 10.0, "q_ax": 0.0, "q_e": 10.0, "plant": "model"})
     assert plan.status is Status.FEASIBLE, plan.message
     x = plan.solver.extras
     assert x["failed_steps"] == 0

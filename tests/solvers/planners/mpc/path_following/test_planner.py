@@ -32,8 +32,10 @@ def _short_track_problem(vehicle: Vehicle) -> PlanningProblem:
 
 @pytest.fixture(scope="module")
 def closed_loop(sports_ev: Vehicle) -> tuple[PlanningProblem, Plan]:
+    # The controller against its own model: its limits and its energy bookkeeping hold exactly
+    # (the high-fidelity plant's own checks are in test_plant.py).
     problem = _short_track_problem(sports_ev)
-    return problem, mpc.plan(problem, {"mode": "path_following"})
+    return problem, mpc.plan(problem, {"mode": "path_following", "plant": "model"})
 
 
 def test_closed_loop_stays_on_track_within_limits(closed_loop: tuple[PlanningProblem, Plan]) -> None:
@@ -103,8 +105,8 @@ def test_lateral_freedom_raises_speed(sports_ev: Vehicle) -> None:
         initial_speed_mps=50 * KMH, final_speed_mps=50 * KMH,
     )
     problem = PlanningProblem(sports_ev, route, Preferences(max_accel_mps2=3.0, max_decel_mps2=3.0))
-    tight = mpc.plan(problem, {"mode": "path_following", "q_d": 10.0})
-    loose = mpc.plan(problem, {"mode": "path_following", "q_d": 1e-3})
+    tight = mpc.plan(problem, {"mode": "path_following", "q_d": 10.0, "plant": "model"})
+    loose = mpc.plan(problem, {"mode": "path_following", "q_d": 1e-3, "plant": "model"})
     # Using the width does not leave the road: the softened track limit is planned inside it.
     assert tight.status is Status.FEASIBLE and loose.status is Status.FEASIBLE, loose.message
     t, lo = tight.solver.extras, loose.solver.extras
@@ -215,3 +217,14 @@ def test_refuses_a_vehicle_that_is_not_electric(sports_ev: Vehicle) -> None:
     with pytest.raises(ProblemError, match="electric powertrain") as err:
         mpc.plan(_short_track_problem(petrol), {"mode": "path_following"})
     assert err.value.loc == ("vehicle", "powertrain")
+
+
+def test_warm_up_plans_a_short_straight_and_the_family_dispatches_to_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solvers.planners.mpc.path_following import warm
+
+    plans: list[Plan] = []
+    original = warm.plan
+    monkeypatch.setattr(warm, "plan", lambda problem: plans.append(original(problem)) or plans[-1])
+    mpc.warm_up(("path_following",))
+    assert len(plans) == 1 and plans[0].status is Status.FEASIBLE, plans[0].detail
+    assert plans[0].solver.extras["plant"] == "high_fidelity"
