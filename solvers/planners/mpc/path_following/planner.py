@@ -20,7 +20,7 @@ from solvers.planners.mpc.path_following.horizon import lookup
 from solvers.planners.mpc.path_following.ocp import PathOcp
 from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.planners.mpc.path_following.result import edge_margin_m, energy_extras, profile_extras
-from solvers.planners.mpc.path_following.settings import check_problem, ocp_settings
+from solvers.planners.mpc.path_following.settings import check_problem, model_rk4_steps, ocp_settings
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
 from solvers.status import Status
@@ -137,6 +137,8 @@ def plan(
 # (docs/path_following.md, "Estimate").
 _S_PER_NODE = {"sqp_rti": 5.5e-5, "ipopt": 4.0e-3, "fatrop": 4.0e-3}
 _S_PER_STEP = 0.8e-3  # the horizon's route queries, the plant (RK4 sub-steps) and the records
+_S_PER_STEP_HIGH_FIDELITY = 0.5e-3  # the compiled double-track plant, one to four calls per step
+_PER_EXTRA_RK4_STEP = 0.3  # each RK4 step beyond the first adds this share to the per-node cost
 _S_FIXED = 1.0  # the OCP's construction (CasADi), loading the compiled function, the fits, the baseline
 _BYTES_FIXED = 10 * 2**20  # CasADi's and HPIPM's workspace (measured peak RSS growth)
 _BYTES_PER_STEP = 2_000  # states, quadratures and the extras' lists per control node
@@ -146,18 +148,22 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | PathFollowin
     """The work of a path-following plan from its inputs: steps x nodes.
 
     ``steps`` = route length / ``(horizon_m / horizon_nodes)``, each one NLP of ``horizon_nodes``
-    stages (``work`` = steps x nodes x SQP iterations); ``seconds`` = steps x (nodes x a + 0.8 ms)
-    + 1 s with ``a`` = 55 us per node for ``sqp_rti`` (x ``sqp_iterations``) and 4 ms for
-    ipopt/fatrop, calibrated on the reference machine against the Rocha lap (1.5 km, N = 50:
-    5.5 s measured, 6.4 s estimated) and the two-corner test piece (2.4 s, 2.6 s); the one-off
-    compile of the stage function on a machine that has not cached it (5-30 s) is not included.
+    stages (``work`` = steps x nodes x SQP iterations); ``seconds`` = steps x (nodes x a x (1 + 0.3
+    (RK4 steps - 1)) + 0.8 ms + 0.5 ms for the high-fidelity plant) + 1 s with ``a`` = 55 us per
+    node for ``sqp_rti`` (x ``sqp_iterations``) and 4 ms for ipopt/fatrop, calibrated on the
+    reference machine against the Rocha lap (1.5 km, N = 50, before the RK4 steps and the plant
+    terms: 5.5 s measured, 6.4 s estimated) and the two-corner test piece (2.4 s, 2.6 s); the
+    one-off compile of the stage function and the plant on a machine that has not cached them
+    (10-150 s, depending on the load) is not included (``warm_up`` pays it at start-up).
     ``memory_bytes`` = 10 MB + 2 kB per step (peak RSS growth measured on the lap).
     """
     opts = parse_options(PathFollowingOptions, options)
     ds = opts.horizon_m / opts.horizon_nodes
     steps = max(1, math.ceil(problem.route.length_m / ds - 1e-9))
     iters = opts.sqp_iterations if opts.solver == "sqp_rti" else 1
-    per_step = opts.horizon_nodes * _S_PER_NODE[opts.solver] * iters + _S_PER_STEP
+    rk4 = opts.model_rk4_steps or (model_rk4_steps(problem, opts) if problem.vehicle.chassis is not None else 1)
+    per_step = (opts.horizon_nodes * _S_PER_NODE[opts.solver] * iters * (1 + _PER_EXTRA_RK4_STEP * (rk4 - 1))
+                + _S_PER_STEP + (_S_PER_STEP_HIGH_FIDELITY if opts.plant == "high_fidelity" else 0.0))
     seconds = steps * per_step + _S_FIXED
     return WorkEstimate(
         memory_bytes=int(_BYTES_FIXED + steps * _BYTES_PER_STEP),
@@ -165,5 +171,6 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | PathFollowin
         seconds=float(seconds),
         nodes=steps + 1,
         details={"steps": steps, "horizon_nodes": opts.horizon_nodes, "control_step_m": ds,
-                 "sqp_iterations": iters},
+                 "sqp_iterations": iters, "model_rk4_steps": rk4,
+                 "high_fidelity_plant": float(opts.plant == "high_fidelity")},
     )
