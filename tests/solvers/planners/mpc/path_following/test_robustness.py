@@ -60,9 +60,11 @@ def test_reference_brakes_into_corners_beyond_the_horizon() -> None:
     breaks = np.array([0.0, 200.0, 220.0, 300.0])
     v_seg = np.array([19.44, math.sqrt(45.0), 19.44])
     env = braking_envelope(breaks, v_seg, 19.44, 2.9)
-    assert env[1] == pytest.approx(min(19.44, math.sqrt(45.0 + 2 * 2.9 * 200.0)))
-    assert env[2] == pytest.approx(math.sqrt(45.0))  # the corner's start is its own speed
-    assert env[2] ** 2 + 2 * 2.9 * 60.0 < 19.44**2  # 60 m before it the reference is already braking
+    assert env[0] == pytest.approx(19.44)  # 200 m before the corner: no braking yet
+    assert env[1] == pytest.approx(math.sqrt(45.0))  # the corner's start is its own speed
+    assert env[2] == pytest.approx(19.44) and env[3] == pytest.approx(19.44)
+    # 55 m before the corner, beyond the 50 m horizon's reach, the reference is already braking.
+    assert math.sqrt(env[1] ** 2 + 2 * 2.9 * 55.0) < 19.44
 
 
 def test_a_lap_it_cannot_drive_ends_as_a_plan_with_the_reason(sports_ev: Vehicle) -> None:
