@@ -32,6 +32,7 @@ from solvers import (
 )
 from solvers.centerline import route_from_centreline
 from solvers.signals import Signal
+from solvers.tracks import named_track
 
 __all__ = ["SHIPPED_ROUTES", "SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "ShippedRoute", "route_from_spec", "shipped_route",
            "unit_slip_warnings"]
@@ -135,6 +136,13 @@ def _centerline_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Rou
     return dataclasses.replace(route, warnings=(*route.warnings, *slips)) if slips else route
 
 
+def _track_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
+    if stops:
+        raise ProblemError("a built-in track takes no stops (path following drives without stopping)", ("stops",))
+    assert spec.track is not None
+    return named_track(spec.track).route
+
+
 def _geojson(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:
     geo = spec.geojson
     assert geo is not None
@@ -210,8 +218,9 @@ def route_from_spec(spec: RouteSpec, limits: Limits = DEFAULT_LIMITS) -> tuple[R
             route, cycle = _cycle_route(spec, stops, limits)
         else:
             route = {"segments": _segments_route, "points": _points_route, "centerline": _centerline_route,
-                     "geojson": _geojson, "name": _named_route}[spec.kind](spec, stops, limits)
-        if spec.signals and spec.kind in ("cycle", "trace", "centerline"):
+                     "geojson": _geojson, "name": _named_route,
+                     "track": _track_route}[spec.kind](spec, stops, limits)
+        if spec.signals and spec.kind in ("cycle", "trace", "centerline", "track"):
             raise ProblemError(f"traffic signals need a segments, points, geojson or named route (a {spec.kind} "
                                "route's baseline and stops do not know them)", ("signals",))
         if spec.signals:

@@ -165,11 +165,14 @@ GeoJSONSpec = Annotated[
 ]
 
 
-_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline", "name")
+_ROUTE_KINDS = ("cycle", "trace", "segments", "points", "geojson", "centerline", "name", "track")
+# The built-in path-following test tracks (solvers.tracks.TRACK_NAMES; a test keeps them equal).
+TRACK_IDS = ("rocha_open", "rocha_circuit")
 
 
 class RouteSpec(StrictModel):
-    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson``, ``centerline`` or ``name``."""
+    """Exactly one of ``cycle``, ``trace``, ``segments``, ``points``, ``geojson``, ``centerline``, ``name``
+    or ``track``."""
 
     cycle: str | None = Field(None, max_length=100, description="A built-in reference cycle id (`GET /v1/cycles`).",
                               examples=["wltc_class3b"])
@@ -180,6 +183,10 @@ class RouteSpec(StrictModel):
     centerline: CenterlineSpec | None = None
     name: str | None = Field(None, max_length=100, description="A route the package ships (`GET /v1/routes`).",
                              examples=["hilly_118km"])
+    track: Literal["rocha_open", "rocha_circuit"] | None = Field(
+        None, description="A built-in path-following test track (docs/path_following.md): `rocha_open`, the "
+        "1.5 km open path of five corners, or `rocha_circuit`, the 526 m closed circuit of five corners of "
+        "radius 60 to 15 m (7 m wide, 70 km/h limit, in and out at 50 km/h).", examples=["rocha_circuit"])
     stops: list[StopSpec] = Field(default_factory=list,
                                   description="Stops (segments, points, geojson and named routes).")
     signals: list[SignalSpec] = Field(
