@@ -170,10 +170,8 @@ class ShippedRoute:
     build: Callable[[], Route]
 
 
-def _test_track() -> Route:
-    from solvers.tracks import build_test_track
-
-    return build_test_track().route
+def _track(name: str) -> Callable[[], Route]:
+    return lambda: named_track(name).route
 
 
 def _hilly() -> Route:
@@ -187,9 +185,13 @@ SHIPPED_ROUTES: dict[str, ShippedRoute] = {r.id: r for r in (
                  "The long-horizon studies' hilly road (Hamednia et al. class): six sinusoids in elevation, the "
                  "steepest 100 m at 4.5 %, limit 90 km/h with a 70 km/h town at 52-56 km, 80 km/h at both ends.",
                  _hilly),
-    ShippedRoute("path_following_track", "Path-following test track",
-                 "The path-following studies' track (Rocha et al. class): straights, clothoids and arcs, 70 km/h, "
-                 "half width 3.5 m; starts and ends at the limit.", _test_track),
+    ShippedRoute("rocha_open", "Path-following test track (open)",
+                 "The path-following studies' open track (Rocha et al. class): straights, clothoids and arcs of "
+                 "increasing curvature, 70 km/h, half width 3.5 m; starts and ends at the limit (also `route.track`).",
+                 _track("rocha_open")),
+    ShippedRoute("rocha_circuit", "Path-following test circuit",
+                 "A 526 m closed circuit of five corners of radius 60 to 15 m, 7 m wide, 70 km/h limit, in and out "
+                 "at 50 km/h (also `route.track`).", _track("rocha_circuit")),
 )}
 """The routes ``GET /v1/routes`` lists and ``{"route": {"name": ...}}`` accepts."""
 

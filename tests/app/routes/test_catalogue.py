@@ -52,7 +52,7 @@ def test_planners_list_every_planner_with_its_options(client: TestClient) -> Non
 def test_shipped_routes_are_listed_and_plannable_by_name(client: TestClient) -> None:
     rows = client.get("/v1/routes").json()
     by_id = {r["id"]: r for r in rows}
-    assert {"hilly_118km", "path_following_track"} <= set(by_id)
+    assert {"hilly_118km", "rocha_open", "rocha_circuit"} <= set(by_id)
     hilly = by_id["hilly_118km"]
     assert hilly["length_m"] == pytest.approx(118_000, rel=0.01) and hilly["max_speed_limit_kmh"] == pytest.approx(90)
     full = client.get("/v1/routes/hilly_118km").json()
