@@ -20,7 +20,7 @@ from typing import Any
 
 import orjson
 
-__all__ = ["CLASSES", "FAST", "SLOW", "cost_class", "estimated_seconds"]
+__all__ = ["CLASSES", "FAST", "SLOW", "cost_class", "estimated_seconds", "warm_up"]
 
 log = logging.getLogger("ecoplan.pool")
 FAST = "fast"
@@ -86,3 +86,13 @@ def _estimate(kind: str, payload: Mapping[str, Any]) -> float | None:
             return None
         total += float(est.seconds)
     return total
+
+
+def warm_up() -> None:
+    """Class one small request of each built-in planner: the server's first real request then
+    does not pay the imports and the cycle tables on the event loop (about 0.2 s CPU, measured)."""
+    from solvers.planners import REGISTRY
+
+    for name in [n for n in ("analytical", "dp", "mpc") if n in REGISTRY]:
+        request = {"vehicle": "compact-ev", "route": {"cycle": "ece15"}, "planner": name}
+        _estimate("plan", {"request": request, "limits": {}, "planner_modules": {}})

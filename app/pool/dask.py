@@ -26,7 +26,7 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from app.pool import Executor, QueueFullError, Task, TaskFailedError
+from app.pool import Executor, QueueFullError, Task, TaskFailedError, classes
 from app.pool.classes import CLASSES, FAST
 from app.problems import problem
 
@@ -130,6 +130,7 @@ class DaskExecutor(Executor):
     def start(self) -> None:
         from distributed import Client
 
+        classes.warm_up()  # here, not on the event loop at the first request
         self.client = Client(self.address, timeout=30, set_as_default=False)  # type: ignore[no-untyped-call]
         self.client.subscribe_topic(TOPIC, self._on_event)
         try:

@@ -28,7 +28,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.pool import Executor, QueueFullError, Task, TaskFailedError
+from app.pool import Executor, QueueFullError, Task, TaskFailedError, classes
 from app.pool.classes import FAST, SLOW
 from app.problems import problem
 
@@ -149,6 +149,7 @@ class LocalPool(Executor):
         """Start the workers and the dispatcher thread."""
         if self._thread is not None:
             return
+        classes.warm_up()  # here, not on the event loop at the first request
         self._workers = [self._spawn(i) for i in range(self.size)]
         self._thread = threading.Thread(target=self._run, name="ecoplan-dispatcher", daemon=True)
         self._thread.start()
