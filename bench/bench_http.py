@@ -24,7 +24,8 @@ streams, the request bytes built once), so it costs the 2 shared cores as little
 client can.
 
 ``python -m bench http --duration_s 40 --parts requests,mixed,throughput --variants classes``
-runs it into ``bench/results.json`` (those are the defaults); ``python -m bench.bench_http client
+runs it into ``bench/results.json`` (those are the defaults; ``--repeats N`` caps the repetitions
+of the one-at-a-time requests); ``python -m bench.bench_http client
 URL SPEC_FILE CLIENTS DURATION_S OUT_FILE`` is the load generator's entry point.
 """
 
@@ -331,20 +332,39 @@ def _httpx_client(url: str, path: str, body: dict[str, Any]) -> Any:
     return load
 
 
-def _one_by_one(url: str) -> dict[str, Any]:
-    """Each request of :data:`REQUESTS` alone, one at a time: round trip and solver figures."""
+def _follow_job(client: httpx.Client, job_id: str) -> httpx.Response:
+    """Poll a job until it ends; its result (or the last status answer when it failed)."""
+    while True:
+        r = client.get(f"/v1/jobs/{job_id}")
+        if r.status_code != 200 or r.json()["status"] in ("succeeded", "failed", "cancelled"):
+            break
+        time.sleep(0.05)
+    return client.get(f"/v1/jobs/{job_id}/result") if r.status_code == 200 and r.json()["status"] == "succeeded" \
+        else r
+
+
+def _one_by_one(url: str, repeats: int | None = None) -> dict[str, Any]:
+    """Each request of :data:`REQUESTS` alone, one at a time (``repeats``: at most this many of
+    each, after the first): round trip and solver figures."""
     out: dict[str, Any] = {}
     with httpx.Client(base_url=url, timeout=300) as client:
         for name, (body, reps, goal_ms, goal_solve_ms) in REQUESTS.items():
+            reps = min(reps, repeats) if repeats else reps
             trips: list[float] = []
             solves: list[float] = []
             solver: dict[str, Any] = {}
             errors: list[str] = []
+            via_job = 0
             for k in range(reps + 1):  # the first warms the connection and the caches: not counted
                 t0 = time.perf_counter()
                 r = client.post("/v1/plans", json=body)
+                if r.status_code == 504 and r.json().get("job_id"):
+                    # Past sync_timeout_s the plan continues as a job: wait for it as a user would (and
+                    # so the next request does not queue behind it).
+                    via_job += 1
+                    r = _follow_job(client, r.json()["job_id"])
                 dt = (time.perf_counter() - t0) * 1e3
-                if r.status_code != 200:
+                if r.status_code != 200 or "solver" not in r.json():  # an error, or a job that failed
                     errors.append(f"{r.status_code}: {r.text[:300]}")
                     continue
                 solver = r.json()["solver"]
@@ -359,6 +379,7 @@ def _one_by_one(url: str) -> dict[str, Any]:
                 "iterations": solver.get("iterations"),
                 "passes": (solver.get("extras") or {}).get("passes"),
                 "errors": errors,
+                "answered_as_job": via_job,
                 "goal_round_trip_ms": goal_ms,
             }
             if goal_solve_ms is not None:
@@ -415,10 +436,11 @@ def _throughput(url: str, server: psutil.Process) -> dict[str, Any]:
 
 
 def run(duration_s: float = MIXED_DURATION_S, parts: str = "requests,mixed,throughput",
-        variants: str = "classes") -> dict[str, Any]:
+        variants: str = "classes", repeats: int = 0) -> dict[str, Any]:
     """``parts`` (comma-separated: ``requests``, ``mixed``, ``throughput``) against a live server
     with the default settings; the mixed load (``duration_s`` long) also against a server for each
-    further name in ``variants`` (:data:`VARIANTS`). Figures in ms, requests per second, CPU ms."""
+    further name in ``variants`` (:data:`VARIANTS`); ``repeats`` > 0 caps the repetitions of each
+    one-at-a-time request. Figures in ms, requests per second, CPU ms."""
     wanted = {p.strip() for p in parts.split(",") if p.strip()}
     names = [v.strip() for v in variants.split(",") if v.strip()]
     unknown = (wanted - {"requests", "mixed", "throughput"}) | (set(names) - set(VARIANTS))
@@ -434,7 +456,7 @@ def run(duration_s: float = MIXED_DURATION_S, parts: str = "requests,mixed,throu
                 server = psutil.Process(proc.pid)
                 if variant == "classes":
                     if "requests" in wanted:
-                        out["requests"] = _one_by_one(url)
+                        out["requests"] = _one_by_one(url, repeats or None)
                     if "throughput" in wanted:
                         out["throughput"] = _throughput(url, server)
                 if "mixed" in wanted:
