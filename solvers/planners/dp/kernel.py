@@ -32,6 +32,8 @@ import numpy.typing as npt
 from solvers.evaluate import STANDSTILL_MPS, cv_one_interval, cv_params, interval_response
 from solvers.evaluate import _fused_params as fused_params  # the evaluation model's compiled path
 from solvers.evaluate import _one_interval as one_interval
+from solvers.planners.dp.gears import GEAR_SEARCHES, GearSearch, fill_conventional_table
+from solvers.powertrain import ConventionalPowertrain
 from solvers.vehicle import Vehicle
 
 __all__ = [
@@ -130,6 +132,7 @@ def build_tables(
     key_cos: FloatArray,
     key_bands: list[tuple[IntArray, IntArray]],
     accel_weight: float = 0.0,
+    gear_search: GearSearch = "table",
 ) -> TransitionTables:
     """The tables of every key from its :func:`bands` (one ``(lo, width)`` pair per key).
 
@@ -141,6 +144,11 @@ def build_tables(
     function (the same expressions, bit-identical energies, no temporaries: ~20x faster than the
     NumPy chunks, whose ~0.5 MB temporaries are page-faulted again per chunk until the allocator
     keeps them); any other powertrain takes :func:`~solvers.evaluate.interval_response` in chunks.
+
+    A conventional vehicle's gear per transition: ``gear_search`` ``"exhaustive"`` is the
+    evaluation model's rule over every gear; ``"table"`` the same rule over the candidates of the
+    tabulated gear map (:mod:`~solvers.planners.dp.gears`: the model's exact fuel in the gear found,
+    ~4x faster).
     """
     t = _empty_tables(speeds, key_ds_m, key_bands)
     fused = fused_params(vehicle)
@@ -155,8 +163,18 @@ def build_tables(
     if cv is not None:
         # A conventional vehicle: the gear chosen per transition by the evaluation model's rule (the
         # bi-level result: the bottom level is the argmin over gears inside each stage cost).
-        road, lhv, (par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr,
-                    idx) = cv
+        road, lhv, args = cv
+        if gear_search == "table":
+            pt = vehicle.powertrain
+            assert isinstance(pt, ConventionalPowertrain)
+            fill_conventional_table(pt, t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
+                                    np.ascontiguousarray(key_sin, dtype=np.float64),
+                                    np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows,
+                                    t.entry_ptr, t.band_lo, t.band_w, road, lhv, args, float(accel_weight), t.energy_j)
+            return t
+        if gear_search != "exhaustive":
+            raise ValueError(f"gear_search must be one of {GEAR_SEARCHES}; got {gear_search!r}")
+        par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = args
         _fill_conventional(t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
                            np.ascontiguousarray(key_sin, dtype=np.float64),
                            np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows, t.entry_ptr,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from solvers.planners.dp.gears import GEAR_SEARCHES, GearSearch
 from solvers.planners.options import option
 
 __all__ = ["REFINE_MEMORY_BYTES", "DPOptions"]
@@ -18,7 +19,8 @@ work started is the requested grid's (a larger finer grid is the client's to ask
 @dataclass(frozen=True, slots=True)
 class DPOptions:
     """Options of the dp planner: the grid (distance and speed steps), a comfort weight, how far it
-    refines its speed grid by itself, and whether it estimates its grid's error.
+    refines its speed grid by itself, whether it estimates its grid's error, and how an engine's gear
+    is searched per transition.
 
     There is no memory limit among them: limits are the operator's, never the client's. The
     service compares :func:`~solvers.planners.dp.estimate` (memory, seconds) of a request with its
@@ -56,4 +58,12 @@ class DPOptions:
         True,
         "Estimate the grid's error: one more backward pass at the plan's time weight on a speed grid of "
         "2 dv_mps (about a quarter of a pass; solver.grid_error_estimate_j); false skips it.",
+    )
+    gear_search: GearSearch = option(
+        "table",
+        "Conventional (engine) vehicles: how each transition's gear is found. 'table': the evaluation model's exact "
+        "fuel rate in the candidate gears of the tabulated optimal-gear map (the gears at the corners of the map's "
+        "cell and one either side; the exhaustive rule where the map cannot tell), about 4x faster; 'exhaustive': "
+        "the evaluation model's rule over every gear. Ignored for electric vehicles.",
+        choices=GEAR_SEARCHES,
     )

@@ -202,7 +202,7 @@ def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> 
             s_m=dead_end.s_m, constraint=dead_end.constraint, needed=dead_end.needed, limit=dead_end.limit,
             segment_index=dead_end.segment_index, loc=dead_end.loc, refinement_bytes=need,
         )
-    st = build_stages(problem, layout, bands, run.opts.accel_weight)
+    st = build_stages(problem, layout, bands, run.opts.accel_weight, run.opts.gear_search)
     run.tables_s += time.perf_counter() - t0
     run.peak_bytes = max(run.peak_bytes, st.memory_bytes)
     return st

@@ -19,6 +19,7 @@ from solvers.errors import PlannerError
 from solvers.plan import CancelCheck
 from solvers.planners.dp import kernel
 from solvers.planners.dp.feasibility import dead_end
+from solvers.planners.dp.gears import GearSearch
 from solvers.planners.dp.grid import Layout
 from solvers.problem import PlanningProblem
 
@@ -78,11 +79,15 @@ def _stages(layout: Layout, tables: kernel.TransitionTables, memory: int, transi
     return Stages(layout, tables, np.empty_like(tables.energy_j), policy, policy_off, memory, transient)
 
 
-def build_stages(problem: PlanningProblem, layout: Layout, bands: Bands, accel_weight: float) -> Stages:
-    """The tables of ``layout`` (the evaluation model per transition) and the buffers of a pass."""
+def build_stages(
+    problem: PlanningProblem, layout: Layout, bands: Bands, accel_weight: float, gear_search: GearSearch = "table"
+) -> Stages:
+    """The tables of ``layout`` (the evaluation model per transition; an engine's gear per
+    ``gear_search``, see :func:`~solvers.planners.dp.kernel.build_tables`) and the buffers of a pass."""
     keys = layout.keys
     tables = kernel.build_tables(
-        problem.vehicle, layout.speeds, keys[:, 0].copy(), keys[:, 1].copy(), keys[:, 2].copy(), bands, accel_weight
+        problem.vehicle, layout.speeds, keys[:, 0].copy(), keys[:, 1].copy(), keys[:, 2].copy(), bands, accel_weight,
+        gear_search,
     )
     chunked = kernel.chunked(problem.vehicle)
     memory = stages_bytes(layout, bands, evaluated=chunked)

@@ -49,8 +49,9 @@ def _exhaustive(problem: PlanningProblem, ds_m: float, dv_mps: float, beta: floa
     return float(cost[k]), seqs[k]
 
 
+@pytest.mark.parametrize("gear_search", ["exhaustive", "table"])
 @pytest.mark.parametrize("grade_pct", [0.0, 3.0, -4.0])
-def test_dp_with_gears_equals_exhaustive_search(diesel_truck: Vehicle, grade_pct: float) -> None:
+def test_dp_with_gears_equals_exhaustive_search(diesel_truck: Vehicle, grade_pct: float, gear_search: str) -> None:
     route = Route.from_segments([Segment(100.0, 16.0, grade_rad=math.atan(grade_pct / 100))],
                                 initial_speed_mps=14.0, final_speed_mps=14.0)
     beta = 20_000.0
@@ -58,7 +59,7 @@ def test_dp_with_gears_equals_exhaustive_search(diesel_truck: Vehicle, grade_pct
                                                                max_decel_mps2=3.0))
     best, seq = _exhaustive(problem, ds_m=20.0, dv_mps=1.0, beta=beta)
     assert math.isfinite(best)
-    res = dp.plan(problem, {"ds_m": 20.0, "dv_mps": 1.0})
+    res = dp.plan(problem, {"ds_m": 20.0, "dv_mps": 1.0, "gear_search": gear_search})
     assert res.status is Status.OPTIMAL and res.evaluation is not None
     assert res.solver.extras["objective_j"] == pytest.approx(best, rel=SAME_MODEL_RTOL)
     np.testing.assert_allclose(res.evaluation.speed_mps, seq, atol=1e-12)
@@ -102,11 +103,48 @@ def test_compiled_conventional_tables_are_the_evaluation_models(diesel_truck: Ve
     k = layout.keys
     args = (layout.speeds, k[:, 0].copy(), k[:, 1].copy(), k[:, 2].copy(), bands, accel_weight)
     assert not kernel.chunked(diesel_truck)
-    compiled = kernel.build_tables(diesel_truck, *args)
+    compiled = kernel.build_tables(diesel_truck, *args, gear_search="exhaustive")
     with mock.patch.object(kernel, "cv_params", lambda _vehicle: None):
         chunks = kernel.build_tables(diesel_truck, *args)
     np.testing.assert_array_equal(compiled.energy_j, chunks.energy_j)
     assert np.isinf(compiled.energy_j).any() and np.isfinite(compiled.energy_j).any()
+    # The table-guided gear: the same forbidden transitions, the model's exact fuel in a usable gear, so
+    # never below the exhaustive rule's least fuel, and equal to it nearly everywhere.
+    guided = kernel.build_tables(diesel_truck, *args, gear_search="table")
+    fin = np.isfinite(chunks.energy_j)
+    np.testing.assert_array_equal(np.isinf(guided.energy_j), ~fin)
+    assert np.all(guided.energy_j[fin] >= chunks.energy_j[fin])
+    assert np.mean(guided.energy_j[fin] == chunks.energy_j[fin]) > 0.99
+    assert np.all(guided.energy_j[fin] <= 1.02 * chunks.energy_j[fin])
+
+
+def test_table_gear_is_the_rules_fuel_in_the_gear_it_reports(diesel_truck: Vehicle) -> None:
+    """guided_fuel_rate: a usable gear whose forced response gives its fuel rate; the exhaustive rule's
+    least fuel or more; and a miss exactly where the rule finds no usable gear."""
+    from solvers.planners.dp.gears import guided_fuel_rate, table_args
+
+    pt = diesel_truck.powertrain
+    assert isinstance(pt, ConventionalPowertrain)
+    grid, masks = table_args(pt)
+    args = pt.kernel_args()
+    rng = np.random.default_rng(3)
+    v = rng.uniform(0.5, pt.top_speed_mps() + 2.0, 3000)
+    f = rng.uniform(-60_000.0, 60_000.0, 3000)
+    exact = pt.respond(v, f)
+    assert exact.fuel_rate_kg_per_s is not None and exact.gear is not None
+    res = np.empty(7)
+    same = 0
+    for k in range(v.size):
+        g, miss, fuel = guided_fuel_rate(float(v[k]), float(f[k]), grid, masks, *args, res)
+        assert miss == bool(exact.miss[k])
+        if miss:
+            continue
+        forced = pt.respond_in_gears(v[k:k + 1], f[k:k + 1], np.array([g]))
+        assert forced.fuel_rate_kg_per_s is not None and not forced.miss[0]
+        assert fuel == forced.fuel_rate_kg_per_s[0]
+        assert fuel >= exact.fuel_rate_kg_per_s[k]
+        same += int(g == exact.gear[k])
+    assert same > 0.95 * int((~exact.miss).sum())
 
 
 def test_estimate_prices_the_gear_search(diesel_truck: Vehicle, truck: Vehicle) -> None:
