@@ -49,7 +49,12 @@ def table_args(pt: ConventionalPowertrain) -> tuple[FloatArray, IntArray]:
     v, f = gm.speed_mps, gm.force_n
     grid = np.array([v[0], (v[-1] - v[0]) / (v.size - 1), v.size, f[0], (f[-1] - f[0]) / (f.size - 1), f.size],
                     dtype=np.float64)
-    return grid, np.ascontiguousarray(gm.candidate_masks(pt.gear_count, CANDIDATE_SPREAD))
+    masks = gm.candidate_masks(pt.gear_count, CANDIDATE_SPREAD)
+    # A cell with a node no gear can drive is near the full-load edge: the exhaustive rule decides
+    # there at once (a forced gear would mostly miss and pay twice).
+    ok = np.isfinite(gm.fuel_kg_per_s)
+    masks[~(ok[:-1, :-1] & ok[1:, :-1] & ok[:-1, 1:] & ok[1:, 1:])] = 0
+    return grid, np.ascontiguousarray(masks)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -75,7 +80,7 @@ def guided_fuel_rate(
     launch = v * ratios[0] * par[1] / par[0] < par[3]
     if i >= 0 and not launch:
         m = masks[i, j]
-        if m & (m - 1) == 0:  # one gear at all four corners: the rule's choice inside the cell
+        if m != 0 and m & (m - 1) == 0:  # one gear at all four corners: the rule's choice inside the cell
             g = 0
             while not (m >> g) & 1:
                 g += 1
