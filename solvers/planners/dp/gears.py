@@ -3,14 +3,14 @@
 The evaluation model's rule (:func:`~solvers.powertrain.conventional.respond_one`) searches every
 gear per interval. With ``"table"`` the DP looks up the cell of the powertrain's gear map
 (:func:`~solvers.powertrain.gear_map.gear_map`, built once per powertrain) around the interval's
-(mean speed, wheel force): when the tabulated gears at the cell's four corners agree, it evaluates
-the rule's equations in that gear only (the same compiled ``respond_one``, the gear forced), so the
-stage cost is the evaluation model's exact fuel in a usable gear: bit-identical to the exhaustive
-search when that gear is the rule's choice (99.7 % of the finite entries on the 118 km benchmark,
-see docs/dp.md), otherwise an upper bound, never below the model. Cells whose corners disagree (a
-gear change inside), points outside the table, launch (the first gear's clutch slipping) and a
-gear that cannot drive the point take the exhaustive rule, so no transition is forbidden that a
-gear could drive. ``"exhaustive"`` searches every gear always.
+(mean speed, wheel force): when the tabulated gears at the cell's four corners agree (and all four
+can be driven), it evaluates the rule's equations in that gear only (the same compiled
+``respond_one``, the gear forced), so the stage cost is the evaluation model's exact fuel in a
+usable gear: bit-identical to the exhaustive search when that gear is the rule's choice (99.8 % of
+the finite entries on the 118 km benchmark, see docs/dp.md), otherwise above it, never below. Cells
+whose corners disagree (a gear change inside) or include an undrivable node, points outside the
+table, launch (the first gear's clutch slipping) and a gear that cannot drive the point take the
+exhaustive rule, so no transition is forbidden that a gear could drive. ``"exhaustive"`` searches every gear always.
 
 Measured (shared machine, under load): the exhaustive rule ~390 ns per interval, one forced gear
 ~190 ns, of which the fuel map's triangle lookup (:func:`~solvers.powertrain.fuel_map.fuel_rate`)

@@ -146,9 +146,9 @@ def build_tables(
     keeps them); any other powertrain takes :func:`~solvers.evaluate.interval_response` in chunks.
 
     A conventional vehicle's gear per transition: ``gear_search`` ``"exhaustive"`` is the
-    evaluation model's rule over every gear; ``"table"`` the same rule over the candidates of the
-    tabulated gear map (:mod:`~solvers.planners.dp.gears`: the model's exact fuel in the gear found,
-    ~4x faster).
+    evaluation model's rule over every gear; ``"table"`` the model's exact fuel in the one gear the
+    tabulated gear map's cell agrees on, the full rule elsewhere (:mod:`~solvers.planners.dp.gears`;
+    measured 15 to 25 % less CPU per entry, never below the exhaustive cost).
     """
     t = _empty_tables(speeds, key_ds_m, key_bands)
     fused = fused_params(vehicle)

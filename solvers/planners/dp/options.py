@@ -62,8 +62,8 @@ class DPOptions:
     gear_search: GearSearch = option(
         "table",
         "Conventional (engine) vehicles: how each transition's gear is found. 'table': the evaluation model's exact "
-        "fuel rate in the candidate gears of the tabulated optimal-gear map (the gears at the corners of the map's "
-        "cell and one either side; the exhaustive rule where the map cannot tell), about 4x faster; 'exhaustive': "
+        "fuel rate in the gear of the tabulated optimal-gear map where the four corners of the map's cell agree on "
+        "one gear (the rule over every gear elsewhere; never below its cost, about 20 % faster); 'exhaustive': "
         "the evaluation model's rule over every gear. Ignored for electric vehicles.",
         choices=GEAR_SEARCHES,
     )
