@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from solvers.planners.dp.gears import GEAR_SEARCHES, GearSearch
 from solvers.planners.options import option
 
 __all__ = ["REFINE_MEMORY_BYTES", "DPOptions"]
@@ -18,7 +19,8 @@ work started is the requested grid's (a larger finer grid is the client's to ask
 @dataclass(frozen=True, slots=True)
 class DPOptions:
     """Options of the dp planner: the grid (distance and speed steps), a comfort weight, how far it
-    refines its speed grid by itself, and whether it estimates its grid's error.
+    refines its speed grid by itself, whether it estimates its grid's error, and how an engine's gear
+    is searched per transition.
 
     There is no memory limit among them: limits are the operator's, never the client's. The
     service compares :func:`~solvers.planners.dp.estimate` (memory, seconds) of a request with its
@@ -73,4 +75,12 @@ class DPOptions:
         0.25,
         "Routes with traffic signals: the speed grid step (dv_mps applies to routes without signals).",
         unit="m/s", ge=0.01, le=5.0,
+    )
+    gear_search: GearSearch = option(
+        "table",
+        "Conventional (engine) vehicles: how each transition's gear is found. 'table': the evaluation model's exact "
+        "fuel rate in the gear of the tabulated optimal-gear map where the four corners of the map's cell agree on "
+        "one gear (the rule over every gear elsewhere; never below its cost, about 20 % faster); 'exhaustive': "
+        "the evaluation model's rule over every gear. Ignored for electric vehicles.",
+        choices=GEAR_SEARCHES,
     )
