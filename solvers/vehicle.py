@@ -558,7 +558,8 @@ class Vehicle:
         if not isinstance(pt, ElectricPowertrain) or b is None:
             raise ProblemError(
                 f"{what} supports electric vehicles only (its model is fitted to a motor and a battery); "
-                f"this vehicle has a {pt.kind} powertrain: use planner 'dp' or /v1/simulate",
+                f"this vehicle has a {pt.kind} powertrain: use planner 'dp', 'analytical' or 'mpc' (mode "
+                f"'long_horizon'), or /v1/simulate",
                 ("vehicle", "powertrain"),
             )
         return pt, b

@@ -20,6 +20,8 @@ PUBLIC = [
     "evaluate", "evaluate_trace", "get_planner", "heuristic_baseline", "heuristic_profile", "interval_response",
     "list_presets", "load_cycle", "load_preset", "plan", "preset_spec", "route_from_cycle", "vehicle_from_spec",
     "vehicle_to_spec",
+    # The conventional powertrain (issue 15).
+    "ConventionalPowertrain", "Engine", "Fuel", "FuelMap", "FullLoadCurve", "Retarder", "Transmission",
 ]
 
 

@@ -85,12 +85,23 @@ def test_unknown_preset_and_bad_override_are_422(client: TestClient) -> None:
     assert r.status_code == 422 and "fuel_map" in r.text and "1957 rpm" in r.text
 
 
-@pytest.mark.parametrize("planner", ["analytical", "mpc"])
-def test_planners_without_an_engine_model_refuse_with_422(client: TestClient, planner: str) -> None:
-    r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": planner,
+@pytest.mark.parametrize("mode", ["car_following", "path_following"])
+def test_mpc_modes_without_an_engine_model_refuse_with_422(client: TestClient, mode: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": "mpc", "options": {"mode": mode},
                                        "route": {"segments": [{"length_m": 2000, "speed_limit_kmh": 70}]}})
     assert r.status_code == 422, r.text
-    assert "electric vehicles only" in r.text and "conventional" in r.text
+    assert "electric vehicles only" in r.text and "conventional" in r.text and "long_horizon" in r.text
+
+
+@pytest.mark.parametrize("planner", ["analytical", "dp", "mpc"])
+def test_the_truck_plans_with_every_family(client: TestClient, planner: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": planner,
+                                       "route": {"segments": [{"length_m": 2000, "speed_limit_kmh": 70}]}})
+    assert r.status_code == 200, r.text[:500]
+    body = r.json()
+    assert body["status"] in ("optimal", "feasible"), body["status"]
+    assert body["summary"]["fuel_l"] > 0 and body["summary"]["final_soc"] is None
+    assert all(g is None or 1 <= g <= 12 for g in body["profile"]["gear"])
 
 
 def test_inline_conventional_vehicle_is_accepted(client: TestClient) -> None:

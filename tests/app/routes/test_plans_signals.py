@@ -80,7 +80,7 @@ def test_signals_on_a_cycle_route_are_refused(client: TestClient) -> None:
     r = client.post("/v1/plans", json={"vehicle": "compact-ev", "planner": "dp",
                                        "route": {"cycle": "ece15", "signals": [{"s_m": 100, "cycle_s": 60,
                                                                                 "green_s": 30}]}})
-    assert r.status_code == 422 and "segments, points or geojson" in r.text
+    assert r.status_code == 422 and "segments, points, geojson or named" in r.text
 
 
 def test_simulate_a_profile_standing_at_a_red_waits_with_the_margin(client: TestClient) -> None:

@@ -207,15 +207,12 @@ def test_estimate_counts_steps_and_nodes(sports_ev: Vehicle) -> None:
     assert err.value.loc == ("options", "horizon_nodes")
 
 
-def test_refuses_a_vehicle_that_is_not_electric(sports_ev: Vehicle) -> None:
-    import dataclasses
+def test_refuses_a_vehicle_that_is_not_electric() -> None:
+    from solvers import load_preset
 
-    class _Engine:  # any powertrain that is not an ElectricPowertrain (a conventional one, say)
-        pass
-
-    petrol = dataclasses.replace(sports_ev, powertrain=_Engine())  # type: ignore[arg-type]
-    with pytest.raises(ProblemError, match="electric powertrain") as err:
-        mpc.plan(_short_track_problem(petrol), {"mode": "path_following"})
+    diesel = load_preset("diesel-truck-40t")
+    with pytest.raises(ProblemError, match="electric vehicles only") as err:
+        mpc.plan(_short_track_problem(diesel), {"mode": "path_following"})
     assert err.value.loc == ("vehicle", "powertrain")
 
 
