@@ -21,7 +21,7 @@ bracketed root find in ``log(beta)``, from a generic bracket or from a planner's
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, Literal, TypeVar
 
@@ -32,13 +32,42 @@ from solvers.evaluate import Evaluation
 from solvers.problem import PlanningProblem
 
 __all__ = [
-    "DEFAULT_LOG_SLOPE", "TRIP_TIME_RTOL", "TripTimeGoal", "TunedTimeWeight", "trip_time_goal", "tune_time_weight",
+    "DEFAULT_LOG_SLOPE", "TRIP_TIME_RTOL", "GoalQueue", "TripTimeGoal", "TunedTimeWeight", "trip_time_goal",
+    "tune_time_weight",
 ]
 
 R = TypeVar("R")
 
 TRIP_TIME_RTOL = 0.002
 """Relative tolerance of a matched trip time: 0.2 % (the API contract)."""
+
+class GoalQueue(Generic[R]):
+    """The trip-time goals of one multi-goal request (a trade-off): ``goals`` in order, then, once,
+    the goals ``then(results so far)`` returns (the slower points, known once the fastest plan is).
+    Iterating gives ``(index, goal)``; the caller appends each goal's result to ``results``."""
+
+    def __init__(self, goals: Sequence[TripTimeGoal], then: Callable[[list[R]], Sequence[TripTimeGoal]] | None,
+                 results: list[R]) -> None:
+        self.todo = list(goals)
+        self._then = then
+        self._results = results
+
+    def __iter__(self) -> Iterator[tuple[int, TripTimeGoal]]:
+        i = 0
+        while True:
+            if i == len(self.todo):
+                if self._then is None:
+                    return
+                then, self._then = self._then, None
+                self.todo += list(then(list(self._results)))
+                continue
+            yield i, self.todo[i]
+            i += 1
+
+    def share_done(self, i: int) -> float:
+        """The share of the goals known so far that is done once goal ``i`` is (for progress)."""
+        return (i + 1) / len(self.todo)
+
 
 GoalKind = Literal["weight", "exact", "at_most"]
 GoalSource = Literal["time_weight_w", "target_trip_time_s", "max_trip_time_s", "extra_time", "reference_cycle",

@@ -23,7 +23,7 @@ from solvers.planners.analytical.signals import Crossings, choose_crossings, pla
 from solvers.planners.analytical.tuning import TimeWeightChoice, choose_time_weight
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
-from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
+from solvers.planners.trip_time import GoalQueue, TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.signals import longest_red_s
 from solvers.status import Status
@@ -85,15 +85,8 @@ def plan_goals(
     base = baseline(problem)
     run = CycleRunner.build(problem, opts, cancel)
     out: list[Plan | InfeasibleRouteError] = []
-    todo = list(goals)
-    i = 0
-    while i < len(todo) or (then is not None and i == len(todo)):
-        if i == len(todo):  # the caller's next todo, from the plans so far (a trade-off's after its fastest)
-            assert then is not None
-            todo += list(then(list(out)))
-            then = None
-            continue
-        goal = todo[i]
+    queue = GoalQueue(goals, then, out)
+    for i, goal in queue:
         solves = run.solves
         try:
             out.append(_plan_goal(run, base, goal, t_start, None, solves))
@@ -101,8 +94,7 @@ def plan_goals(
             out.append(err.with_traceback(None))
         t_start = time.perf_counter()
         if progress:
-            progress((i + 1) / len(todo))
-        i += 1
+            progress(queue.share_done(i))
     return out
 
 

@@ -30,7 +30,7 @@ from solvers.planners.dp.timed import timed_bytes, timed_solve
 from solvers.planners.dp.tuning import WeightTuner
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
-from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
+from solvers.planners.trip_time import GoalQueue, TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
@@ -225,15 +225,8 @@ def plan_goals(
     base = run.baseline()
     tuner = run.tuner(st)
     out: list[Plan | InfeasibleRouteError] = []
-    todo = list(goals)
-    i = 0
-    while i < len(todo) or (then is not None and i == len(todo)):
-        if i == len(todo):  # the caller's next todo, from the plans so far (a trade-off's after its fastest)
-            assert then is not None
-            todo += list(then(list(out)))
-            then = None
-            continue
-        goal = todo[i]
+    queue = GoalQueue(goals, then, out)
+    for i, goal in queue:
         run.check_cancel()
         if i:
             run.t_start, run.passes, run.passes_fine = time.perf_counter(), 0, 0
@@ -247,8 +240,7 @@ def plan_goals(
                 raise
             out.append(err.with_traceback(None))
         if progress is not None:
-            progress((i + 1) / len(todo))
-        i += 1
+            progress(queue.share_done(i))
     return out
 
 
