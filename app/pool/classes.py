@@ -14,9 +14,11 @@ Estimates of small requests (up to 16 kB of JSON) are cached: a repeated request
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import threading
+from collections import OrderedDict
 from collections.abc import Mapping
-from functools import lru_cache
 from typing import Any
 
 import orjson
@@ -28,7 +30,9 @@ FAST = "fast"
 SLOW = "slow"
 CLASSES = (FAST, SLOW)
 _CACHE_SIZE = 4096
-_CACHE_MAX_KEY_BYTES = 16_384  # a long trace is estimated anew each time, not kept (4096 of them would be GBs)
+_CACHE_MAX_KEY_BYTES = 16_384  # a longer request (a long trace) is estimated anew each time
+_CACHE: OrderedDict[bytes, float | None] = OrderedDict()
+_LOCK = threading.Lock()
 
 
 def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
@@ -40,20 +44,28 @@ def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
 
 
 def estimated_seconds(kind: str, payload: Mapping[str, Any]) -> float | None:
-    """The estimated run time (s) of a ``plan`` or ``compare`` task; None when a planner gives no
-    estimate; 0.0 for a request its worker will refuse (it cannot be converted)."""
+    """The estimated run time (s) of a ``plan``, ``compare`` or ``tradeoff`` task; None when a
+    planner gives no estimate; 0.0 for a request its worker will refuse (it cannot be converted)."""
     try:
         key = orjson.dumps([kind, payload.get("request"), payload.get("limits", {}),
                             payload.get("planner_modules", {})], option=orjson.OPT_SORT_KEYS)
     except TypeError:  # not plain JSON data: estimate without the cache
         return _estimate(kind, payload)
-    return _cached(key) if len(key) <= _CACHE_MAX_KEY_BYTES else _estimate(kind, payload)
-
-
-@lru_cache(maxsize=_CACHE_SIZE)
-def _cached(key: bytes) -> float | None:
-    kind, request, limits, modules = orjson.loads(key)
-    return _estimate(kind, {"request": request, "limits": limits, "planner_modules": modules})
+    if len(key) > _CACHE_MAX_KEY_BYTES:
+        return _estimate(kind, payload)
+    # Kept by a 16-byte digest, not the request itself: 4096 requests of up to 16 kB held as keys
+    # grew the API process by about 100 MB (measured), the soak's server RSS goal.
+    digest = hashlib.blake2b(key, digest_size=16).digest()
+    with _LOCK:
+        if digest in _CACHE:
+            _CACHE.move_to_end(digest)
+            return _CACHE[digest]
+    value = _estimate(kind, payload)
+    with _LOCK:
+        _CACHE[digest] = value
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return value
 
 
 def _estimate(kind: str, payload: Mapping[str, Any]) -> float | None:
