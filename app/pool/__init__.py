@@ -11,6 +11,7 @@ so cheap requests never wait behind dear ones (DP, MPC).
 from __future__ import annotations
 
 import threading
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
@@ -66,7 +67,7 @@ class Task:
             self.future.set_result(outcome)
 
 
-class Executor:
+class Executor(ABC):
     """What the job layer needs from a place to run work: the two pools' common part.
 
     :meth:`submit` classes the task (:func:`app.pool.classes.cost_class`, unless the caller gives
@@ -89,8 +90,9 @@ class Executor:
         self._lock = threading.Lock()
         self._stop = threading.Event()
 
+    @abstractmethod
     def start(self) -> None:
-        raise NotImplementedError
+        ...
 
     # The failures both pools report in the same words.
     def _time_limit_failure(self) -> TaskFailedError:
@@ -133,22 +135,28 @@ class Executor:
         self._enqueue(task, force=force)
         return task.future
 
+    @abstractmethod
     def _enqueue(self, task: Task, *, force: bool) -> None:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def cancel(self, task_id: str) -> bool:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def pending(self) -> int:
         """Tasks waiting for a worker."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def running(self) -> int:
         """Tasks a worker runs now."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def healthy(self) -> bool:
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def close(self) -> None:
-        raise NotImplementedError
+        ...
