@@ -350,13 +350,7 @@ def vehicle_to_spec(vehicle: Vehicle) -> dict[str, Any]:
             loss["efficiency"] = [list(r) for r in m.loss.efficiency_table or ()]
     out: dict[str, Any] = {
         "name": vehicle.name,
-        "mass_kg": vehicle.mass_kg,
-        "rotating_mass_kg": vehicle.rotating_mass_kg,
-        "road_load": {
-            "f0_n": vehicle.road_load.f0_n,
-            "f1_n_per_mps": vehicle.road_load.f1_n_per_mps,
-            "f2_n_per_mps2": vehicle.road_load.f2_n_per_mps2,
-        },
+        **_body_to_spec(vehicle),
         "driveline": {
             "wheel_radius_m": pt.driveline.wheel_radius_m,
             "gear_ratio": pt.driveline.gear_ratio,
@@ -386,13 +380,7 @@ def _conventional_to_spec(vehicle: Vehicle, pt: ConventionalPowertrain) -> dict[
     out: dict[str, Any] = {
         "name": vehicle.name,
         "powertrain": "conventional",
-        "mass_kg": vehicle.mass_kg,
-        "rotating_mass_kg": vehicle.rotating_mass_kg,
-        "road_load": {
-            "f0_n": vehicle.road_load.f0_n,
-            "f1_n_per_mps": vehicle.road_load.f1_n_per_mps,
-            "f2_n_per_mps2": vehicle.road_load.f2_n_per_mps2,
-        },
+        **_body_to_spec(vehicle),
         "transmission": {
             "wheel_radius_m": tr.wheel_radius_m,
             "final_drive_ratio": tr.final_drive_ratio,
@@ -427,6 +415,16 @@ def _conventional_to_spec(vehicle: Vehicle, pt: ConventionalPowertrain) -> dict[
                            "max_power_kw": pt.retarder.max_power_w / W_PER_KW}
     _chassis_to_spec(vehicle, out)
     return out
+
+
+def _body_to_spec(vehicle: Vehicle) -> dict[str, Any]:
+    """Mass and road load, the same for both powertrains."""
+    rl = vehicle.road_load
+    return {
+        "mass_kg": vehicle.mass_kg,
+        "rotating_mass_kg": vehicle.rotating_mass_kg,
+        "road_load": {"f0_n": rl.f0_n, "f1_n_per_mps": rl.f1_n_per_mps, "f2_n_per_mps2": rl.f2_n_per_mps2},
+    }
 
 
 def _chassis_to_spec(vehicle: Vehicle, out: dict[str, Any]) -> None:
