@@ -33,6 +33,7 @@ __all__ = [
     "MODES",
     "NAME",
     "PLANNER",
+    "SIGNAL_MODES",
     "CarFollowingOptions",
     "LongHorizonOptions",
     "MpcOptions",
@@ -77,6 +78,8 @@ def _split(options: Mapping[str, Any] | object | None) -> tuple[str, Mapping[str
 
 ENGINE_MODES = frozenset({"long_horizon"})
 """Modes that plan a conventional (engine) vehicle, with the fuel model of :mod:`.fuel_fit`."""
+SIGNAL_MODES = frozenset({"long_horizon"})
+"""Modes that plan through traffic signals (the others refuse a route with signals: a 422)."""
 
 
 def _check_powertrain(problem: PlanningProblem, mode: str) -> None:
@@ -96,7 +99,8 @@ def plan(
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)  # a 422 for an engine in an electric-only mode, before any work
-    refuse_signals(problem.route.signals, f"mpc ({mode})")
+    if mode not in SIGNAL_MODES:
+        refuse_signals(problem.route.signals, f"mpc ({mode})")
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -116,7 +120,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)
-    refuse_signals(problem.route.signals, f"mpc ({mode})")
+    if mode not in SIGNAL_MODES:
+        refuse_signals(problem.route.signals, f"mpc ({mode})")
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 

@@ -12,6 +12,7 @@ last converged plan in force (its next interval is driven); with none left the r
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -26,11 +27,20 @@ from solvers.planners.mpc.closed_loop import LoopResult, LoopStop, Solve, StepOu
 from solvers.planners.mpc.fuel_fit import time_costate_max_w
 from solvers.planners.mpc.long_horizon import reference as ref_mod
 from solvers.planners.mpc.long_horizon.costate import TimeCostate
-from solvers.planners.mpc.long_horizon.model import Model, Trajectory, blend, build_model, interval_time_s, splice
+from solvers.planners.mpc.long_horizon.model import (
+    Model,
+    Trajectory,
+    blend,
+    build_model,
+    interval_time_s,
+    splice,
+    trajectory_from_speeds,
+)
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.planners.mpc.long_horizon.plant import drive_interval
 from solvers.planners.mpc.long_horizon.reference import Reference, initial_guess
 from solvers.planners.mpc.long_horizon.rti_qp import QPBuilder, WindowSolution
+from solvers.planners.mpc.long_horizon.signals import SignalPlan, plan_windows, timed_guess
 from solvers.planners.mpc.reach import check_grid_reach
 from solvers.planners.options import parse_options
 from solvers.planners.trip_time import TripTimeGoal, trip_time_goal
@@ -65,6 +75,7 @@ class LongHorizonRun:
     max_trip_time_s: tuple[float, ...]
     startup: tuple[Solve, ...]
     notes: tuple[str, ...]
+    signals: SignalPlan | None = None
 
     @property
     def cancelled(self) -> bool:
@@ -79,17 +90,19 @@ class _Controller:
     """State of the loop between updates (see the module docstring)."""
 
     def __init__(self, problem: PlanningProblem, opts: LongHorizonOptions, model: Model, ref: Reference,
-                 goal: TripTimeGoal) -> None:
+                 goal: TripTimeGoal, signals: SignalPlan | None = None) -> None:
         self.problem, self.opts, self.model, self.goal = problem, opts, model, goal
         g = model.grid
         self.n_all = model.n
         self.n_win = window_intervals(model.n, float(np.mean(g.ds_m)), opts.max_horizon_m)
-        self.builder = QPBuilder(model, self.n_win, opts.qp_solver)
-        self.lin = initial_guess(problem, model, ref)
+        self.builder = QPBuilder(model, self.n_win, opts.qp_solver, None if signals is None else signals.windows)
+        self.lin = initial_guess(problem, model, ref) if signals is None else _signal_guess(problem, model, signals)
         # Heuristic interval times give each moving window its share of the allowed time (eq. 20).
         self.t_h_int = interval_time_s(model, self.lin.e_j) + g.dwell_s[:-1]
         self.t_h_int[-1] += g.dwell_s[-1]  # standing at a stop at the route's end counts too
         self.t_max = goal.trip_time_s if goal.trip_time_s is not None else ref.baseline.summary.trip_time_s
+        if signals is not None:
+            self.t_max = signals.end_s  # the goal's time, or the nearest later one the windows allow
         self.fixed_lambda = goal.time_weight_w
         self.costate = TimeCostate(opts.time_costate_max_w or time_costate_max_w(problem.vehicle, model))
         self.executed = self.lin  # nodes <= k are executed; the rest is the current plan
@@ -140,7 +153,8 @@ class _Controller:
         start = None
         if self.k == 0 and self._warm:
             start = min(self._warm, key=lambda lw: abs(math.log(max(lw[0], 1e-9) / max(lam, 1e-9))))[1]
-        sol = self.builder.solve(w0, self.lin, lam, self.k, self.k == 0, self.executed, start=start, eps=eps)
+        sol = self.builder.solve(w0, self.lin, lam, self.k, self.k == 0, self.executed, start=start, eps=eps,
+                                 time_now_s=self.t_now)
         if self.k == 0 and sol.trajectory is not None:
             self._warm.append((lam, splice(self.executed, sol.trajectory, w0)))
         return sol
@@ -198,10 +212,25 @@ def run_closed_loop(
     g = model.grid
     check_grid_reach(problem, g.s_m, g.v_max_mps, g.v_min_mps, f"options.min_speed_mps = {opts.min_speed_mps:g}")
     goal = trip_time_goal(problem, ref.baseline)
-    ctl = _Controller(problem, opts, model, ref, goal)
+    signals = None
+    if problem.route.signals:
+        end = goal.trip_time_s if goal.trip_time_s is not None else ref.baseline.summary.trip_time_s
+        signals = plan_windows(problem, g, goal, end)
+    ctl = _Controller(problem, opts, model, ref, goal, signals)
+    if signals is not None and signals.note is not None:
+        ctl.notes.append(signals.note)
     loop = closed_loop.run(ctl, cancel=cancel, progress=progress)
     return LongHorizonRun(
         s_m=g.s_m, speed_mps=model.speed_mps(ctl.executed.e_j), executed=ctl.executed, model=model, loop=loop,
         goal=goal, time_costate_w=tuple(ctl.lams), update_s_m=tuple(ctl.update_s), max_trip_time_s=tuple(ctl.tmax),
-        startup=tuple(ctl.startup), notes=tuple(ctl.notes),
+        startup=tuple(ctl.startup), notes=tuple(ctl.notes), signals=signals,
     )
+
+
+def _signal_guess(problem: PlanningProblem, model: Model, signals: SignalPlan) -> Trajectory:
+    """The first linearisation point on a route with signals: the heuristic driver of the route
+    without them (no stop at a red), held to each leg's mean speed to its chosen crossing."""
+    bare = dataclasses.replace(problem, route=dataclasses.replace(problem.route, signals=()))
+    s_h, v_h = ref_mod.heuristic_profile(bare)
+    v = np.interp(model.grid.s_m, s_h, v_h)
+    return trajectory_from_speeds(model, timed_guess(model.grid, v, signals.crossings))

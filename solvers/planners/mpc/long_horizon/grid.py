@@ -1,13 +1,13 @@
 """The distance grid of the long-horizon MPC: nodes, interval grades, node speed bounds, stops.
 
-Speed-limit changes, stops and the route's ends are always nodes; between them the pieces are cut
+Speed-limit changes, stops, traffic signals and the route's ends are always nodes; between them the pieces are cut
 into equal intervals no longer than ``length / intervals``. Interval ``i`` runs from node ``i`` to
 ``i + 1`` at constant acceleration.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -24,7 +24,7 @@ FloatArray = npt.NDArray[np.float64]
 class Grid:
     """Nodes ``s_m`` (m) and interval lengths; per interval the mean sine and cosine of the grade;
     per node the speed bounds (m/s), whether the speed is fixed (ends, stops) and the standing
-    time there (s)."""
+    time there (s); ``signal_nodes``: the node of each traffic signal (route order)."""
 
     s_m: FloatArray
     ds_m: FloatArray
@@ -34,6 +34,7 @@ class Grid:
     v_min_mps: FloatArray
     fixed: npt.NDArray[np.bool_]
     dwell_s: FloatArray
+    signal_nodes: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def _pieces(route: Route, intervals: int) -> tuple[FloatArray, npt.NDArray[np.int64]]:
@@ -41,7 +42,8 @@ def _pieces(route: Route, intervals: int) -> tuple[FloatArray, npt.NDArray[np.in
     length = route.length_m
     lim = route.effective_speed_limit_mps
     change = np.concatenate([[False], lim[1:] != lim[:-1], [False]])
-    fixed_pts = np.unique(np.concatenate([[0.0, length], route.breaks_m[change], [st.s_m for st in route.stops]]))
+    fixed_pts = np.unique(np.concatenate([[0.0, length], route.breaks_m[change], [st.s_m for st in route.stops],
+                                          [sg.s_m for sg in route.signals]]))
     fixed_pts = fixed_pts[np.concatenate([[True], np.diff(fixed_pts) > 1e-3])]
     fixed_pts[-1] = length
     step = length / intervals
@@ -84,4 +86,5 @@ def make_grid(problem: PlanningProblem, intervals: int, min_speed_mps: float) ->
         vmax[k] = 0.0
         dwell[k] += st.dwell_s
     vmin = np.where(fixed, vmax, np.minimum(min_speed_mps, vmax))
-    return Grid(s, np.diff(s), sin_g, cos_g, vmax, vmin, fixed, dwell)
+    sig = np.array([int(np.argmin(np.abs(s - sg.s_m))) for sg in route.signals], dtype=np.int64)
+    return Grid(s, np.diff(s), sin_g, cos_g, vmax, vmin, fixed, dwell, sig)

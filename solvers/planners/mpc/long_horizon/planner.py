@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from solvers.evaluate import Evaluation, evaluate
@@ -15,10 +15,12 @@ from solvers.planners.mpc.long_horizon.controller import LongHorizonRun, run_clo
 from solvers.planners.mpc.long_horizon.grid import grid_intervals
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.planners.mpc.long_horizon.rti_qp import qp_size
+from solvers.planners.mpc.long_horizon.signals import red_crossings
 from solvers.planners.options import parse_options
 from solvers.planners.trip_time import TRIP_TIME_RTOL
 from solvers.powertrain import ConventionalPowertrain
 from solvers.problem import PlanningProblem
+from solvers.status import Status
 
 __all__ = ["MODE", "OPTIMALITY", "estimate", "plan"]
 
@@ -54,6 +56,14 @@ def _extras(opts: LongHorizonOptions, run: LongHorizonRun) -> dict[str, Any]:
         },
         "max_trip_time_s": run.max_trip_time_s[-1] if run.max_trip_time_s else None,
     }
+    if run.signals is not None:
+        w = run.signals.windows
+        extras["signals"] = {
+            "crossing_choice": "choose_crossings (analytical): a DP over the green windows on each leg's cruise energy",
+            "chosen_crossing_s": run.signals.crossings.times_s.tolist(),
+            "window_lo_s": w.lo_s.tolist(), "window_hi_s": w.hi_s.tolist(),
+            "planned_for_end_s": run.signals.end_s,
+        }
     if opts.record_updates:
         extras["per_update"] = {
             "s_m": list(run.update_s_m),
@@ -71,7 +81,19 @@ def _evaluation(problem: PlanningProblem, run: LongHorizonRun) -> Evaluation:
         problem.vehicle, problem.route, run.s_m, run.speed_mps,
         initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
         max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, max_jerk_mps3=pref.max_jerk_mps3,
+        signal_margin_s=pref.signal_margin_s,
     )
+
+
+def _signal_check(problem: PlanningProblem, ev: Evaluation | None) -> Callable[[], tuple[Status, str] | None]:
+    """The plan tail's check on a route with signals: a crossing outside its window shrunk by the
+    margin (read from the evaluated profile's own times) ends ``infeasible`` with the numbers."""
+    def check() -> tuple[Status, str] | None:
+        if ev is None:
+            return None
+        misses = red_crossings(problem, ev)
+        return (Status.INFEASIBLE, "; ".join(misses)) if misses else None
+    return check
 
 
 def _arrival_warning(run: LongHorizonRun, trip_time_s: float) -> list[str]:
@@ -115,8 +137,9 @@ def plan(
     if changed and ev is not None:
         warnings += _arrival_warning(run, ev.summary.trip_time_s)
     where = f" at s_m={run.update_s_m[-1]:.1f}" if run.update_s_m else ""
+    checks = (_signal_check(problem, ev),) if problem.route.signals else ()
     return finish_run(NAME, run.loop, stats, baseline=ref.baseline, evaluation=ev,
-                      goal=None if changed else run.goal, warnings=warnings, where=where)
+                      goal=None if changed else run.goal, warnings=warnings, where=where, checks=checks)
 
 
 # The reference machine (2 shared cores), fitted to measured requests in a warm process (docs/mpc.md,
@@ -150,7 +173,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     n = grid_intervals(route, opts.intervals)
     ds = route.length_m / n
     n_win = window_intervals(n, ds, opts.max_horizon_m)
-    nv, rows = qp_size(n_win)
+    nv, rows = qp_size(n_win, bool(route.signals))
     startup = 0 if problem.preferences.time_weight_w is not None else 2 + opts.initial_costate_iterations
     solves = n + startup
     per_solve = _S_PER_SOLVE + nv * _S_PER_VAR

@@ -12,7 +12,7 @@ from solvers.evaluate import Evaluation, evaluate
 from solvers.planners.mpc.long_horizon.model import Model, Trajectory, trajectory_from_speeds
 from solvers.problem import PlanningProblem
 
-__all__ = ["Reference", "heuristic_reference", "initial_guess"]
+__all__ = ["Reference", "heuristic_profile", "heuristic_reference", "initial_guess"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -33,7 +33,8 @@ def heuristic_reference(problem: PlanningProblem) -> Reference:
         base = cycle_baseline(problem)
     else:  # what solvers.baselines.heuristic_baseline does, without driving the heuristic twice
         base = evaluate(
-            problem.vehicle, problem.route, s_h, v_h, initial_speed_mps=problem.v0, final_speed_mps=problem.vf
+            problem.vehicle, problem.route, s_h, v_h, initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
+            signal_margin_s=problem.preferences.signal_margin_s,
         )
     return Reference(s_h, v_h, base)
 

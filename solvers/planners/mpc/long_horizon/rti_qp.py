@@ -5,6 +5,12 @@ same QP (and, for the persistent OSQP, the same solver set-up) serves every upda
 interval ``i``: ``[E_i, a_i, j_i, b_i, F_i]`` (J, m/s^2, 1/s^2, N, N), then ``[E_n, a_n]``,
 scaled for the solver. Rows: E and a dynamics (2n), the force definition (n), the hyperbolic
 parts of the two force limits (2n).
+
+On a route with traffic signals (``TimeWindows``) the node times ``t_0 .. t_n`` (s) are states too
+(Hamednia et al.'s ``t``), appended after ``[E_n, a_n]``: ``n`` more rows
+``t_{i+1} = t_i + dt_i(E_i, E_{i+1}) + dwell_i`` with ``dt_i = 2 ds_i / (v_i + v_{i+1})`` linearised
+at the linearisation point (exact there), the current node's time fixed to the clock, and each
+signal node ahead bounded to its chosen green window.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from solvers.planners.mpc.long_horizon.model import STARTUP_EPS, Model, Trajecto
 from solvers.planners.mpc.qp import SparsePattern, SparseQP
 from solvers.vehicle import GRAVITY_MPS2
 
-__all__ = ["NV", "STARTUP_EPS", "V_CLAMP_MPS", "QPBuilder", "WindowSolution", "qp_size"]
+__all__ = ["NV", "STARTUP_EPS", "V_CLAMP_MPS", "QPBuilder", "TimeWindows", "WindowSolution", "qp_size"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -27,9 +33,20 @@ NV = 5  # variables per interval: E, a, j, brake, F
 V_CLAMP_MPS = 0.5  # speed below which derivatives of 1/v are taken at this value (stops, start)
 
 
-def qp_size(n: int) -> tuple[int, int]:
-    """Variables and rows of the QP of an ``n``-interval window."""
-    return NV * n + 2, 5 * n
+def qp_size(n: int, timed: bool = False) -> tuple[int, int]:
+    """Variables and rows of the QP of an ``n``-interval window (``timed``: with the time states of
+    a route with signals)."""
+    return (NV * n + 2 + (n + 1), 6 * n) if timed else (NV * n + 2, 5 * n)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TimeWindows:
+    """Time constraints on grid nodes: node ``nodes[j]`` (global index) is crossed at a time in
+    ``[lo_s[j], hi_s[j]]`` (s after departure)."""
+
+    nodes: npt.NDArray[np.int64]
+    lo_s: FloatArray
+    hi_s: FloatArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,16 +66,20 @@ class _Linearisation:
     v_hat: FloatArray
     e_hat_mean: FloatArray
     v_hat_mean: FloatArray
+    e_raw: FloatArray
 
 
 class QPBuilder:
     """Fixed-pattern QP of one window of ``n`` intervals starting at grid interval ``w0``."""
 
-    def __init__(self, model: Model, n: int, solver: str):
+    def __init__(self, model: Model, n: int, solver: str, windows: TimeWindows | None = None):
         self.model = model
         self.n = n
-        nv = NV * n + 2
+        self.windows = windows
+        self.timed = windows is not None
+        nv = qp_size(n, self.timed)[0]
         self.nv = nv
+        self.it0 = NV * n + 2  # the first time state (timed only)
         i = np.arange(n)
         ie, ia, ij, ib, i_f = NV * i, NV * i + 1, NV * i + 2, NV * i + 3, NV * i + 4
         ie1, ia1 = NV * (i + 1), NV * (i + 1) + 1
@@ -77,7 +98,11 @@ class QPBuilder:
         a_cols = np.concatenate([ie1, ie, ia, ia1, ia, ij,
                                  i_f, ib, ia, ie, ie1,
                                  i_f, ie, ie1, i_f, ie, ie1])
-        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (5 * n, nv))
+        if self.timed:  # t_{i+1} - t_i - dt_E_i E_i - dt_E_{i+1} E_{i+1} = const
+            r_t, it = 5 * n + i, self.it0 + i
+            a_rows = np.concatenate([a_rows, r_t, r_t, r_t, r_t])
+            a_cols = np.concatenate([a_cols, it + 1, it, ie, ie1])
+        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (qp_size(n, self.timed)[1], nv))
         self.qp = SparseQP(solver, self.h_pattern, self.a_pattern)
         # Variable scaling: energies by a kinetic-energy scale, forces by m_eff * 1 m/s^2.
         g = model.grid
@@ -88,6 +113,8 @@ class QPBuilder:
         sc = np.empty(nv)
         sc[ie], sc[ia], sc[ij], sc[ib], sc[i_f] = e_ref, 1.0, 1.0 / ds_ref, f_ref, f_ref
         sc[NV * n], sc[NV * n + 1] = e_ref, 1.0
+        if self.timed:
+            sc[self.it0:] = ds_ref / v_ref  # an interval's time at the top speed: the time rows' entries near 1
         self.scale = sc
         self.cost_scale = e_ref  # divide the objective by a kinetic-energy scale
 
@@ -97,7 +124,7 @@ class QPBuilder:
         e_hat = np.maximum(lin.e_j[w0 : w0 + n + 1], m.energy_j(np.array(V_CLAMP_MPS)))
         e_hat_mean = 0.5 * (e_hat[:-1] + e_hat[1:])
         return _Linearisation(m.grid.ds_m[w0 : w0 + n], e_hat, m.speed_mps(e_hat), e_hat_mean,
-                              m.speed_mps(e_hat_mean))
+                              m.speed_mps(e_hat_mean), lin.e_j[w0 : w0 + n + 1])
 
     def _cost(self, p: _Linearisation, time_costate_w: float) -> tuple[FloatArray, FloatArray]:
         """Hessian values (per unique entry of the pattern) and the linear cost (J units)."""
@@ -157,10 +184,29 @@ class QPBuilder:
         zeros = np.zeros(n)
         lba = np.concatenate([zeros, zeros, f_const, -np.inf * one, (lo.c0_n + lo.c1_nmps * inv_v0) * mg])
         uba = np.concatenate([zeros, zeros, f_const, (hi.c0_n + hi.c1_nmps * inv_v0) * mg, np.inf * one])
+        if self.timed:
+            t_vals, t_rhs = self._time_rows(w0, p)
+            a_vals = np.concatenate([a_vals, t_vals])
+            lba, uba = np.concatenate([lba, t_rhs]), np.concatenate([uba, t_rhs])
         return a_vals, lba, uba
 
+    def _time_rows(self, w0: int, p: _Linearisation) -> tuple[FloatArray, FloatArray]:
+        """The time rows' values and right-hand sides: ``dt`` exact at the linearisation point
+        (its raw energies, a stop's 0 included), its slopes at the clamped speeds."""
+        m, n, ds = self.model, self.n, p.ds
+        va, vb = p.v_hat[:-1], p.v_hat[1:]
+        ssum = va + vb
+        d_a = -2.0 * ds / (ssum**2 * m.m_eff_kg * va)  # d dt / d E_i (s/J)
+        d_b = -2.0 * ds / (ssum**2 * m.m_eff_kg * vb)
+        e_raw = p.e_raw
+        v_raw = m.speed_mps(e_raw)
+        dt = 2.0 * ds / np.maximum(v_raw[:-1] + v_raw[1:], 1e-9)
+        one = np.ones(n)
+        rhs = dt - d_a * e_raw[:-1] - d_b * e_raw[1:] + m.grid.dwell_s[w0 : w0 + n]
+        return np.concatenate([one, -one, -d_a, -d_b]), rhs
+
     def _bounds(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
-                fixed_traj: Trajectory) -> tuple[FloatArray, FloatArray]:
+                fixed_traj: Trajectory, time_now_s: float = 0.0) -> tuple[FloatArray, FloatArray]:
         """Variable bounds: node speeds, comfort and jerk limits, force caps, the fixed past."""
         m = self.model
         n, nv, g = self.n, self.nv, m.grid
@@ -190,9 +236,24 @@ class QPBuilder:
             if k_loc > 0:
                 idx_j = NV * np.arange(k_loc) + 2
                 lbx[idx_j] = ubx[idx_j] = fixed_traj.j_per_s2[w0:fix_upto]
+        if self.windows is not None:
+            self._time_bounds(lbx, ubx, w0, fix_upto, free_a0, time_now_s)
         return lbx, ubx
 
-    def _x_hat(self, w0: int, lin: Trajectory) -> FloatArray:
+    def _time_bounds(self, lbx: FloatArray, ubx: FloatArray, w0: int, fix_upto: int, free_a0: bool,
+                     time_now_s: float) -> None:
+        """The clock at node ``fix_upto``; each signal node ahead in its window. A node whose time the
+        fixed past already decides (the next one, once its acceleration is fixed) gets no bound: its
+        crossing was planned by the update before."""
+        assert self.windows is not None
+        w = self.windows
+        lbx[self.it0 + fix_upto - w0] = ubx[self.it0 + fix_upto - w0] = time_now_s
+        first = fix_upto + (1 if free_a0 else 2)
+        ahead = (w.nodes >= first) & (w.nodes <= w0 + self.n)
+        idx = self.it0 + w.nodes[ahead] - w0
+        lbx[idx], ubx[idx] = w.lo_s[ahead], w.hi_s[ahead]
+
+    def _x_hat(self, w0: int, lin: Trajectory, time_at_w0_s: float = 0.0) -> FloatArray:
         n = self.n
         sl = slice(w0, w0 + n)
         i = np.arange(n)
@@ -200,25 +261,30 @@ class QPBuilder:
         x_hat[NV * i], x_hat[NV * i + 1], x_hat[NV * i + 2] = lin.e_j[sl], lin.a_mps2[sl], lin.j_per_s2[sl]
         x_hat[NV * i + 3], x_hat[NV * i + 4] = lin.brake_n[sl], lin.force_n[sl]
         x_hat[NV * n], x_hat[NV * n + 1] = lin.e_j[w0 + n], lin.a_mps2[w0 + n]
+        if self.timed:
+            v = self.model.speed_mps(lin.e_j[w0 : w0 + n + 1])
+            dt = 2.0 * self.model.grid.ds_m[sl] / np.maximum(v[:-1] + v[1:], 1e-9) + self.model.grid.dwell_s[sl]
+            x_hat[self.it0:] = time_at_w0_s + np.concatenate([[0.0], np.cumsum(dt)])
         return x_hat
 
     def solve(
         self, w0: int, lin: Trajectory, time_costate_w: float, fix_upto: int, free_a0: bool, fixed: Trajectory,
-        start: Trajectory | None = None, eps: float | None = None,
+        start: Trajectory | None = None, eps: float | None = None, time_now_s: float = 0.0,
     ) -> WindowSolution:
         """One QP of the window ``[w0, w0 + n]`` linearised about ``lin``; nodes up to ``fix_upto``
         (global) keep the values of ``fixed`` (the executed past), ``a`` there too unless ``free_a0``.
         The solver starts from ``start`` (default ``lin``), with the duals of its last solve;
-        ``eps``: a looser tolerance for this solve (the start-up's, :data:`STARTUP_EPS`)."""
+        ``eps``: a looser tolerance for this solve (the start-up's, :data:`STARTUP_EPS`);
+        ``time_now_s``: the clock at node ``fix_upto`` (s; used with time windows)."""
         p = self._linearise(w0, lin)
         h, gvec = self._cost(p, time_costate_w)
         a, lba, uba = self._rows(w0, p)
-        lbx, ubx = self._bounds(w0, p, fix_upto, free_a0, fixed)
+        lbx, ubx = self._bounds(w0, p, fix_upto, free_a0, fixed, time_now_s)
         sc, cs = self.scale, self.cost_scale
         lbx_s, ubx_s = lbx / sc, ubx / sc  # equal bounds stay equal: the executed past stays fixed
         res = self.qp.solve(
             h * sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / cs, gvec * sc / cs, a * sc[self.a_pattern.cols],
-            lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin) / sc, lbx_s, ubx_s), eps,
+            lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin, time_now_s) / sc, lbx_s, ubx_s), eps,
         )
         record = Solve(res.success, res.status, res.iterations, res.time_ms, res.cpu_time_ms)
         if not res.success:
