@@ -173,7 +173,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     n = grid_intervals(route, opts.intervals)
     ds = route.length_m / n
     n_win = window_intervals(n, ds, opts.max_horizon_m)
-    nv, rows = qp_size(n_win, bool(route.signals))
+    nv, rows = qp_size(n_win, bool(route.signals), len(route.signals))
     startup = 0 if problem.preferences.time_weight_w is not None else 2 + opts.initial_costate_iterations
     solves = n + startup
     per_solve = _S_PER_SOLVE + nv * _S_PER_VAR

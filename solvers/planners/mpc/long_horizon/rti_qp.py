@@ -6,11 +6,12 @@ interval ``i``: ``[E_i, a_i, j_i, b_i, F_i]`` (J, m/s^2, 1/s^2, N, N), then ``[E
 scaled for the solver. Rows: E and a dynamics (2n), the force definition (n), the hyperbolic
 parts of the two force limits (2n).
 
-On a route with traffic signals (``TimeWindows``) the node times ``t_0 .. t_n`` (s) are states too
-(Hamednia et al.'s ``t``), appended after ``[E_n, a_n]``: ``n`` more rows
-``t_{i+1} = t_i + dt_i(E_i, E_{i+1}) + dwell_i`` with ``dt_i = 2 ds_i / (v_i + v_{i+1})`` linearised
-at the linearisation point (exact there), the current node's time fixed to the clock, and each
-signal node ahead bounded to its chosen green window.
+On a route with traffic signals (``TimeWindows``) the time state ``t`` (Hamednia et al.) at each
+signal's node is bounded to its chosen green window: one row per signal,
+``t_sig = t_now + sum_i (dt_i(E_i, E_{i+1}) + dwell_i)`` over the intervals from the current node to
+the signal, with ``dt_i = 2 ds_i / (v_i + v_{i+1})`` linearised at the linearisation point (exact
+there). The time state is eliminated (its dynamics summed into the row): kept as variables with one
+row per interval, OSQP needed 3 to 10 times more iterations (measured on the 5 km corridor).
 """
 
 from __future__ import annotations
@@ -33,10 +34,10 @@ NV = 5  # variables per interval: E, a, j, brake, F
 V_CLAMP_MPS = 0.5  # speed below which derivatives of 1/v are taken at this value (stops, start)
 
 
-def qp_size(n: int, timed: bool = False) -> tuple[int, int]:
-    """Variables and rows of the QP of an ``n``-interval window (``timed``: with the time states of
-    a route with signals)."""
-    return (NV * n + 2 + (n + 1), 6 * n) if timed else (NV * n + 2, 5 * n)
+def qp_size(n: int, timed: bool = False, signals: int = 0) -> tuple[int, int]:
+    """Variables and rows of the QP of an ``n``-interval window (``timed``: with one time row for
+    each of the route's ``signals``)."""
+    return NV * n + 2, 5 * n + (signals if timed else 0)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -77,9 +78,9 @@ class QPBuilder:
         self.n = n
         self.windows = windows
         self.timed = windows is not None
-        nv = qp_size(n, self.timed)[0]
+        self.n_sig = 0 if windows is None else int(windows.nodes.size)
+        nv, n_rows = qp_size(n, self.timed, self.n_sig)
         self.nv = nv
-        self.it0 = NV * n + 2  # the first time state (timed only)
         i = np.arange(n)
         ie, ia, ij, ib, i_f = NV * i, NV * i + 1, NV * i + 2, NV * i + 3, NV * i + 4
         ie1, ia1 = NV * (i + 1), NV * (i + 1) + 1
@@ -98,11 +99,11 @@ class QPBuilder:
         a_cols = np.concatenate([ie1, ie, ia, ia1, ia, ij,
                                  i_f, ib, ia, ie, ie1,
                                  i_f, ie, ie1, i_f, ie, ie1])
-        if self.timed:  # t_{i+1} - t_i - dt_E_i E_i - dt_E_{i+1} E_{i+1} = const
-            r_t, it = 5 * n + i, self.it0 + i
-            a_rows = np.concatenate([a_rows, r_t, r_t, r_t, r_t])
-            a_cols = np.concatenate([a_cols, it + 1, it, ie, ie1])
-        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (qp_size(n, self.timed)[1], nv))
+        if self.timed:  # row 5n + j: the time at signal j, over every node energy of the window
+            nodes = NV * np.arange(n + 1)
+            a_rows = np.concatenate([a_rows, np.repeat(5 * n + np.arange(self.n_sig), n + 1)])
+            a_cols = np.concatenate([a_cols, np.tile(nodes, self.n_sig)])
+        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (n_rows, nv))
         self.qp = SparseQP(solver, self.h_pattern, self.a_pattern)
         # Variable scaling: energies by a kinetic-energy scale, forces by m_eff * 1 m/s^2.
         g = model.grid
@@ -113,8 +114,6 @@ class QPBuilder:
         sc = np.empty(nv)
         sc[ie], sc[ia], sc[ij], sc[ib], sc[i_f] = e_ref, 1.0, 1.0 / ds_ref, f_ref, f_ref
         sc[NV * n], sc[NV * n + 1] = e_ref, 1.0
-        if self.timed:
-            sc[self.it0:] = ds_ref / v_ref  # an interval's time at the top speed: the time rows' entries near 1
         self.scale = sc
         self.cost_scale = e_ref  # divide the objective by a kinetic-energy scale
 
@@ -184,29 +183,44 @@ class QPBuilder:
         zeros = np.zeros(n)
         lba = np.concatenate([zeros, zeros, f_const, -np.inf * one, (lo.c0_n + lo.c1_nmps * inv_v0) * mg])
         uba = np.concatenate([zeros, zeros, f_const, (hi.c0_n + hi.c1_nmps * inv_v0) * mg, np.inf * one])
-        if self.timed:
-            t_vals, t_rhs = self._time_rows(w0, p)
-            a_vals = np.concatenate([a_vals, t_vals])
-            lba, uba = np.concatenate([lba, t_rhs]), np.concatenate([uba, t_rhs])
         return a_vals, lba, uba
 
-    def _time_rows(self, w0: int, p: _Linearisation) -> tuple[FloatArray, FloatArray]:
-        """The time rows' values and right-hand sides: ``dt`` exact at the linearisation point
-        (its raw energies, a stop's 0 included), its slopes at the clamped speeds."""
-        m, n, ds = self.model, self.n, p.ds
+    def _time_rows(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
+                   time_now_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The signal rows' values (per node energy of the window) and bounds: the linearised time
+        from node ``fix_upto`` (the clock ``time_now_s``) to each signal ahead; ``dt`` exact at the
+        linearisation point (its raw energies, a stop's 0 included), its slopes at the clamped
+        speeds. A signal behind, outside the window, or at a node whose time the fixed past already
+        decides (the next one, once its acceleration is fixed: planned by the update before) is free."""
+        assert self.windows is not None
+        m, n, ds, w = self.model, self.n, p.ds, self.windows
         va, vb = p.v_hat[:-1], p.v_hat[1:]
         ssum = va + vb
-        d_a = -2.0 * ds / (ssum**2 * m.m_eff_kg * va)  # d dt / d E_i (s/J)
-        d_b = -2.0 * ds / (ssum**2 * m.m_eff_kg * vb)
-        e_raw = p.e_raw
-        v_raw = m.speed_mps(e_raw)
+        d_a = -2.0 * ds / (ssum**2 * m.m_eff_kg * va)  # d dt_i / d E_i (s/J)
+        d_b = -2.0 * ds / (ssum**2 * m.m_eff_kg * vb)  # d dt_i / d E_{i+1}
+        v_raw = m.speed_mps(p.e_raw)
         dt = 2.0 * ds / np.maximum(v_raw[:-1] + v_raw[1:], 1e-9)
-        one = np.ones(n)
-        rhs = dt - d_a * e_raw[:-1] - d_b * e_raw[1:] + m.grid.dwell_s[w0 : w0 + n]
-        return np.concatenate([one, -one, -d_a, -d_b]), rhs
+        k0 = max(fix_upto - w0, 0)  # intervals before the current node are driven: no terms
+        const_i = dt - d_a * p.e_raw[:-1] - d_b * p.e_raw[1:] + m.grid.dwell_s[w0 : w0 + n]
+        const_i[:k0] = 0.0
+        d_a, d_b = d_a.copy(), d_b.copy()
+        d_a[:k0] = d_b[:k0] = 0.0
+        first = fix_upto + (1 if free_a0 else 2)
+        vals = np.zeros((self.n_sig, n + 1))
+        lo, hi = np.full(self.n_sig, -np.inf), np.full(self.n_sig, np.inf)
+        cum_c = np.concatenate([[0.0], np.cumsum(const_i)])
+        for j, node in enumerate(w.nodes):
+            loc = int(node) - w0
+            if node < first or loc > n:
+                continue
+            vals[j, :loc] += d_a[:loc]
+            vals[j, 1 : loc + 1] += d_b[:loc]
+            c = time_now_s + cum_c[loc]
+            lo[j], hi[j] = w.lo_s[j] - c, w.hi_s[j] - c
+        return vals.ravel(), lo, hi
 
     def _bounds(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
-                fixed_traj: Trajectory, time_now_s: float = 0.0) -> tuple[FloatArray, FloatArray]:
+                fixed_traj: Trajectory) -> tuple[FloatArray, FloatArray]:
         """Variable bounds: node speeds, comfort and jerk limits, force caps, the fixed past."""
         m = self.model
         n, nv, g = self.n, self.nv, m.grid
@@ -236,24 +250,9 @@ class QPBuilder:
             if k_loc > 0:
                 idx_j = NV * np.arange(k_loc) + 2
                 lbx[idx_j] = ubx[idx_j] = fixed_traj.j_per_s2[w0:fix_upto]
-        if self.windows is not None:
-            self._time_bounds(lbx, ubx, w0, fix_upto, free_a0, time_now_s)
         return lbx, ubx
 
-    def _time_bounds(self, lbx: FloatArray, ubx: FloatArray, w0: int, fix_upto: int, free_a0: bool,
-                     time_now_s: float) -> None:
-        """The clock at node ``fix_upto``; each signal node ahead in its window. A node whose time the
-        fixed past already decides (the next one, once its acceleration is fixed) gets no bound: its
-        crossing was planned by the update before."""
-        assert self.windows is not None
-        w = self.windows
-        lbx[self.it0 + fix_upto - w0] = ubx[self.it0 + fix_upto - w0] = time_now_s
-        first = fix_upto + (1 if free_a0 else 2)
-        ahead = (w.nodes >= first) & (w.nodes <= w0 + self.n)
-        idx = self.it0 + w.nodes[ahead] - w0
-        lbx[idx], ubx[idx] = w.lo_s[ahead], w.hi_s[ahead]
-
-    def _x_hat(self, w0: int, lin: Trajectory, time_at_w0_s: float = 0.0) -> FloatArray:
+    def _x_hat(self, w0: int, lin: Trajectory) -> FloatArray:
         n = self.n
         sl = slice(w0, w0 + n)
         i = np.arange(n)
@@ -261,10 +260,6 @@ class QPBuilder:
         x_hat[NV * i], x_hat[NV * i + 1], x_hat[NV * i + 2] = lin.e_j[sl], lin.a_mps2[sl], lin.j_per_s2[sl]
         x_hat[NV * i + 3], x_hat[NV * i + 4] = lin.brake_n[sl], lin.force_n[sl]
         x_hat[NV * n], x_hat[NV * n + 1] = lin.e_j[w0 + n], lin.a_mps2[w0 + n]
-        if self.timed:
-            v = self.model.speed_mps(lin.e_j[w0 : w0 + n + 1])
-            dt = 2.0 * self.model.grid.ds_m[sl] / np.maximum(v[:-1] + v[1:], 1e-9) + self.model.grid.dwell_s[sl]
-            x_hat[self.it0:] = time_at_w0_s + np.concatenate([[0.0], np.cumsum(dt)])
         return x_hat
 
     def solve(
@@ -279,12 +274,15 @@ class QPBuilder:
         p = self._linearise(w0, lin)
         h, gvec = self._cost(p, time_costate_w)
         a, lba, uba = self._rows(w0, p)
-        lbx, ubx = self._bounds(w0, p, fix_upto, free_a0, fixed, time_now_s)
+        lbx, ubx = self._bounds(w0, p, fix_upto, free_a0, fixed)
+        if self.timed:
+            t_vals, t_lo, t_hi = self._time_rows(w0, p, fix_upto, free_a0, time_now_s)
+            a, lba, uba = np.concatenate([a, t_vals]), np.concatenate([lba, t_lo]), np.concatenate([uba, t_hi])
         sc, cs = self.scale, self.cost_scale
         lbx_s, ubx_s = lbx / sc, ubx / sc  # equal bounds stay equal: the executed past stays fixed
         res = self.qp.solve(
             h * sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / cs, gvec * sc / cs, a * sc[self.a_pattern.cols],
-            lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin, time_now_s) / sc, lbx_s, ubx_s), eps,
+            lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin) / sc, lbx_s, ubx_s), eps,
         )
         record = Solve(res.success, res.status, res.iterations, res.time_ms, res.cpu_time_ms)
         if not res.success:
