@@ -108,10 +108,10 @@ def test_passages_wait_at_the_line_until_the_shrunk_green() -> None:
     assert waits == []
 
 
-@pytest.mark.parametrize("planner", ["mpc"])
-def test_planners_without_signals_refuse_them(compact_ev: Vehicle, planner: str) -> None:
+@pytest.mark.parametrize("mode", ["path_following"])
+def test_planners_without_signals_refuse_them(compact_ev: Vehicle, mode: str) -> None:
     p = PlanningProblem(compact_ev, _route(Signal(400, 60, 30)))
-    for call in (lambda: plan(p, planner), lambda: estimate(p, planner)):
+    for call in (lambda: plan(p, "mpc", {"mode": mode}), lambda: estimate(p, "mpc", {"mode": mode})):
         with pytest.raises(ProblemError) as err:
             call()
         assert err.value.loc == ("route", "signals") and "does not plan through traffic signals" in str(err.value)

@@ -21,9 +21,13 @@ def _solver_signals() -> list[Signal]:
     return [Signal(350, 80, 35, 50), Signal(800, green_windows_s=((0, 20), (75, 120)))]
 
 
-@pytest.mark.parametrize(("planner", "status"), [("dp", "optimal"), ("analytical", "feasible")])
-def test_plans_through_signals_report_each_crossing(client: TestClient, planner: str, status: str) -> None:
-    r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": planner,
+@pytest.mark.parametrize(("planner", "status", "vehicle"), [
+    ("dp", "optimal", "compact-ev"), ("analytical", "feasible", "compact-ev"), ("mpc", "feasible", "compact-ev"),
+    ("mpc", "feasible", "diesel-truck-40t"),
+])
+def test_plans_through_signals_report_each_crossing(client: TestClient, planner: str, status: str,
+                                                    vehicle: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": vehicle, "route": ROUTE, "planner": planner,
                                        "output_step_m": 25, "preferences": {"signal_margin_s": 1.5}})
     assert r.status_code == 200, r.text
     plan = r.json()
@@ -46,9 +50,10 @@ def test_plans_through_signals_report_each_crossing(client: TestClient, planner:
     assert base is not None and plan["summary"]["energy_kwh"] < base["energy_kwh"]
 
 
-@pytest.mark.parametrize("planner", ["mpc"])
-def test_planners_without_signal_support_refuse_with_a_422(client: TestClient, planner: str) -> None:
-    r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": planner})
+@pytest.mark.parametrize("mode", ["path_following"])
+def test_planners_without_signal_support_refuse_with_a_422(client: TestClient, mode: str) -> None:
+    r = client.post("/v1/plans", json={"vehicle": "compact-ev", "route": ROUTE, "planner": "mpc",
+                                       "options": {"mode": mode}})
     assert r.status_code == 422, r.text
     body = r.json()
     assert "does not plan through traffic signals" in body["detail"]
