@@ -913,7 +913,7 @@ def part_signals(report: Report) -> None:
             continue
         for kind in ("uncoordinated", "coordinated"):
             problem = sv.PlanningProblem(veh, corridor(kind))
-            for name in ("analytical", "dp"):
+            for name in ("analytical", "dp", "mpc"):
                 res, ms = _timed(lambda p=problem, n=name: sv.plan(p, n))
                 ev, base = res.evaluation, res.baseline
                 if ev is None or base is None:
@@ -929,15 +929,13 @@ def part_signals(report: Report) -> None:
                     plotted = True
     report.add(_table(["vehicle", "offsets", "planner", "baseline kWh", "baseline s", "baseline stops", "kWh", "s",
                        "stops", "saving %", "wall s"], rows))
-    refusals = []
-    for name in ("mpc",):
-        try:
-            sv.plan(sv.PlanningProblem(sv.load_preset("compact-ev"), corridor("uncoordinated")), name)
-            refusals.append(f"{name}: planned")
-        except sv.ProblemError as err:
-            refusals.append(f"{name}: refused ({err.msg})")
-    report.add("**Not yet through signals:** " + "; ".join(refusals) + ". The MPC's time constraints are not "
-               "built (docs/signals.md).\n")
+    margin = 1.0
+    report.add(
+        "mpc is the long-horizon mode (N = 400): the crossing windows chosen by the analytical planner's window DP, "
+        "then bounds on the time state at each signal's node in every QP (docs/signals.md); its crossings are "
+        f"checked from the evaluated profile against the windows shrunk by the margin ({margin:g} s). "
+        "Car following and path following still refuse signals.\n"
+    )
     if plotted:
         report.add("![distance-time diagram](validation/signals_corridor.png)\n")
 

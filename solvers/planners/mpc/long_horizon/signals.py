@@ -19,7 +19,6 @@ shrunk by the margin (:func:`red_crossings`); a miss is a status with the number
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,8 +111,7 @@ def red_crossings(problem: PlanningProblem, ev: Evaluation, tol_s: float = 1e-6)
     the numbers; a stop at the line that leaves on a shrunk green is not a miss."""
     margin = problem.preferences.signal_margin_s
     out: list[str] = []
-    sigs: Sequence = problem.route.signals
-    for sig, p in zip(sigs, ev.signals, strict=True):
+    for sig, p in zip(problem.route.signals, ev.signals, strict=True):
         if sig.is_green(p.departure_s, max(margin - tol_s, 0.0)):
             continue
         nxt = sig.next_green_s(p.departure_s, margin)
