@@ -93,6 +93,9 @@ def _row(ev: Any, jerk_weight: float) -> dict[str, Any]:
     }
 
 
+PAPER_EV_CASE2_RMS_JERK_MPS3 = 0.0022  # Hamednia et al., Table II, EV column (Case 1: 0.0037)
+
+
 def table_ii() -> dict[str, Any]:
     """Heuristic vs Case 1 (no jerk penalty) vs Case 2 (jerk penalty), all at the heuristic's time."""
     pb = _problem()
@@ -106,8 +109,9 @@ def table_ii() -> dict[str, Any]:
     out["heuristic_1m"] = _row(p1.baseline, 0.0) if p1.baseline else {}
     assert p1.evaluation is not None
     out["case1_no_jerk_penalty"] = _row(p1.evaluation, 0.0)
-    # Case 2: the smallest jerk weight (decades) whose RMS jerk is at most 60 % of the heuristic's.
-    target = PAPER_CV["rms_jerk_mps3"]["case2"]  # type: ignore[index]
+    # Case 2: the smallest jerk weight (decades) whose RMS jerk is at most the paper's EV Case 2 value
+    # (0.0037 -> 0.0022 m/s^3; until 15238ed: 60 % of the heuristic's, docs/validation.md part 2).
+    target = PAPER_EV_CASE2_RMS_JERK_MPS3
     case2: dict[str, Any] = {}
     sweep = []
     for w in (1e5, 1e6, 1e7, 1e8, 1e9):

@@ -226,6 +226,23 @@ def _plot_cycle(report: Report, name: str, base: Evaluation, ana: Evaluation, dp
 # --- part 2: Hamednia et al. Table II, Figs. 15-17 -----------------------------------------------
 
 
+CASE2_HISTORY = (
+    'Why Case 2 moved between the reports of 2026-12-13 and 2026-12-17 (26.36 -> 26.30 EUR, improvement c'
+    "ounted the paper's way 0.91 -> 0.62 %; issue 12): the planner did not change, the pick of Case 2's j"
+    "erk weight did. Commit 15238ed (the diesel truck's Table II bench) replaced the rule 'the smallest d"
+    "ecade of w2 whose RMS jerk is at most 60 % of the heuristic's' (0.6 x 0.002357 = 0.00141 m/s^3, firs"
+    "t met at w2 = 1e8) by 'at most the paper's Case 2 RMS jerk, 0.0022 m/s^3' (first met at w2 = 1e7). R"
+    'erunning only Case 2 on the merged tree gives both rows to every reported digit: w2 = 1e7: 26.305 EU'
+    'R, drivability 0.0116 EUR, RMS jerk 0.002086 m/s^3 (the new row); w2 = 1e8: 26.363 EUR, 0.0100 EUR, '
+    "0.000612 m/s^3 (the old row). The heuristic's drivability cost at Case 2's weight, which the paper's"
+    ' accounting adds to its total, scales with w2 (0.149 EUR at 1e8, 0.015 EUR at 1e7); hence 0.91 -> 0.'
+    "62 %. The new number is the more faithful reproduction: the paper's Case 2 is the weight that brings"
+    ' the RMS jerk from 0.0037 to 0.0022 m/s^3, and the new pick lands at 0.0021, where the old one drove'
+    " the jerk to a quarter of the paper's (0.0006) and paid 0.06 EUR of electricity for a smoothness the"
+    " paper's Case 2 does not have. Neither is the paper's weight itself, which is in other units."
+)
+
+
 def part_hamednia(report: Report) -> None:
     report.add("## 2. Hamednia et al., Table II and Figs. 15–17: long-horizon MPC on the 118 km hilly route\n")
     if "long_horizon" not in _mpc_modes():
@@ -289,6 +306,7 @@ def part_hamednia(report: Report) -> None:
         f"{pa['paper_ev']['case2_energy_cost_improvement_pct']:.2f} %; most of its 5.20 % is the heuristic's "
         "drivability cost, see docs/mpc.md).\n"
     )
+    report.add(CASE2_HISTORY + "\n")
     conv = lhb.convergence()
     report.add(
         f"Fig. 16 (SQP convergence at the final lambda_t = {conv['time_costate_w']:.0f} W): the first RTI iterate is "
