@@ -307,6 +307,9 @@ class _PersistentOSQP:
         self._d: FloatArray | None = None  # variable and row scaling of the first solve's data
         self._e: FloatArray | None = None
         self._c = 1.0
+        self._h_scale: FloatArray | None = None
+        self._a_scale: FloatArray | None = None
+        self._q_scale: FloatArray | None = None
         self._eps = float(settings.get("eps_abs", 1e-3)), float(settings.get("eps_rel", 1e-3))
         self._eps_now = self._eps
         try:
@@ -342,12 +345,15 @@ class _PersistentOSQP:
         up = np.concatenate([uba, ubx])
         if self._equilibrate and self._d is None:
             self._d, self._e, self._c = _equilibration(self._hu, self._ak, hv, av, q, self._equilibrate)
-        col_s, row_s, cost_s = self._d, self._e, self._c
-        if col_s is not None and row_s is not None:
             hu, ak = self._hu, self._ak
-            hv = cost_s * hv * col_s[hu.rows] * col_s[hu.cols]
-            av = av * row_s[ak.rows] * col_s[ak.cols]
-            q, lo, up = cost_s * q * col_s, lo * row_s, up * row_s
+            # The scaling per stored entry, once (fancy indexing on every update cost ~0.1 ms).
+            self._h_scale = self._c * self._d[hu.rows] * self._d[hu.cols]
+            self._a_scale = self._e[ak.rows] * self._d[ak.cols]
+            self._q_scale = self._c * self._d
+        col_s, row_s = self._d, self._e
+        if col_s is not None and row_s is not None:
+            hv, av = hv * self._h_scale, av * self._a_scale
+            q, lo, up = q * self._q_scale, lo * row_s, up * row_s
         px = self._hu.csc_values(hv)
         ax = self._ak.csc_values(av)
         eps = self._eps if d_eps is None else (d_eps, d_eps)
@@ -369,7 +375,7 @@ class _PersistentOSQP:
         if success_y := status_val == int(osqp.SolverStatus.OSQP_SOLVED):
             self._y = y.copy()  # in the solver's (equilibrated) units, as warm_start wants them
         if col_s is not None and row_s is not None:
-            x, y = x * col_s, y * row_s / cost_s
+            x, y = x * col_s, y * row_s / self._c
         elapsed_ms = 1e3 * (time.perf_counter() - t0)
         cpu_ms = 1e3 * (time.process_time() - c0)
         success = success_y and bool(np.all(np.isfinite(x)))

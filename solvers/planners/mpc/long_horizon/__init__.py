@@ -5,7 +5,9 @@ the battery power of eq. (40) and the force limits of eq. (42)-(43) fitted to th
 evaluation model (``solvers/planners/mpc/fit.py``); one QP per update (:mod:`.rti_qp`), one Newton
 step on the time costate (:mod:`.costate`), the evaluation model as the plant (:mod:`.plant`), the
 heuristic driver as initial guess and default allowed time (:mod:`.reference`), the loop itself in
-:mod:`.controller`; :mod:`.sqp` is the open-loop SQP that verifies the RTI.
+:mod:`.controller`; :mod:`.sqp` is the open-loop SQP that verifies the RTI. Traffic signals
+(:mod:`.signals`): a green window per signal, chosen by the analytical planner's window DP, bounds
+the time state at the signal's node in every QP.
 """
 
 from solvers.planners.mpc.long_horizon.controller import LongHorizonRun, run_closed_loop

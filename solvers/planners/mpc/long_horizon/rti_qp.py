@@ -116,6 +116,10 @@ class QPBuilder:
         sc[NV * n], sc[NV * n + 1] = e_ref, 1.0
         self.scale = sc
         self.cost_scale = e_ref  # divide the objective by a kinetic-energy scale
+        # The scalings of the solver's numbers, per Hessian and constraint entry (once, not per update).
+        self._h_sc = sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / e_ref
+        self._a_sc = sc[self.a_pattern.cols]
+        self._g_sc = sc / e_ref
 
     def _linearise(self, w0: int, lin: Trajectory) -> _Linearisation:
         m = self.model
@@ -147,12 +151,11 @@ class QPBuilder:
         gvec = np.zeros(self.nv)
         i = np.arange(self.n)
         ie, ie1 = NV * i, NV * (i + 1)
-        # Linear part of the quadratic model: g = grad - H x_hat for the E terms of time.
-        np.add.at(gvec, ie, grad_a - (h_aa * p.e_hat[:-1] + h_ab * p.e_hat[1:]))
-        np.add.at(gvec, ie1, grad_b - (h_bb * p.e_hat[1:] + h_ab * p.e_hat[:-1]))
-        # p1 v^3 dt = p1 (2 E_mean / m) ds
-        np.add.at(gvec, ie, pw.p1_w_per_mps3 * ds / mass)
-        np.add.at(gvec, ie1, pw.p1_w_per_mps3 * ds / mass)
+        # Linear part of the quadratic model: g = grad - H x_hat for the E terms of time; and
+        # p1 v^3 dt = p1 (2 E_mean / m) ds. (Each index array holds distinct entries: no np.add.at.)
+        p1 = pw.p1_w_per_mps3 * ds / mass
+        gvec[ie] += grad_a - (h_aa * p.e_hat[:-1] + h_ab * p.e_hat[1:]) + p1
+        gvec[ie1] += grad_b - (h_bb * p.e_hat[1:] + h_ab * p.e_hat[:-1]) + p1
         gvec[NV * i + 4] += pw.p2 * ds
         return h_vals, gvec
 
@@ -278,10 +281,10 @@ class QPBuilder:
         if self.timed:
             t_vals, t_lo, t_hi = self._time_rows(w0, p, fix_upto, free_a0, time_now_s)
             a, lba, uba = np.concatenate([a, t_vals]), np.concatenate([lba, t_lo]), np.concatenate([uba, t_hi])
-        sc, cs = self.scale, self.cost_scale
+        sc = self.scale
         lbx_s, ubx_s = lbx / sc, ubx / sc  # equal bounds stay equal: the executed past stays fixed
         res = self.qp.solve(
-            h * sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / cs, gvec * sc / cs, a * sc[self.a_pattern.cols],
+            h * self._h_sc, gvec * self._g_sc, a * self._a_sc,
             lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin) / sc, lbx_s, ubx_s), eps,
         )
         record = Solve(res.success, res.status, res.iterations, res.time_ms, res.cpu_time_ms)
