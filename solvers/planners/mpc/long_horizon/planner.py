@@ -150,6 +150,8 @@ _S_FIXED = 0.1  # fits, the heuristic guess, the grid, the evaluation
 _S_PER_SOLVE = 0.4e-3  # the QP's numbers, the plant and the records of one solve
 _S_PER_VAR = 1.2e-6
 _S_PER_VAR_CV_STARTUP = 2e-4  # diesel-truck-40t, 118 km, N = 400: 16 start-up QPs ~6.5 s CPU (under load)
+_S_PER_SIGNAL_ENTRY = 0.4e-6  # per entry of the dense signal rows (8 signals x 407 nodes: +1.2 ms an update,
+# measured on the 5 km corridor against WLTC's updates, both under load)
 _BYTES_FIXED = 10 * 2**20  # the solver's and the evaluation's workspace (measured peak RSS growth)
 _BYTES_PER_VAR = 1_600  # QP data and OSQP's factorisation per QP variable (measured)
 
@@ -165,8 +167,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     1.2 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
     Artemis urban requests with compact-ev at N = 400, WLTC at N = 1600 and the 118 km truck closed
     loops at N = 100, 400 and 800: within 0.9x to 1.3x. ``memory_bytes`` = 10 MB + 1.6 kB per QP
-    variable (peak RSS growth measured at N = 400 and 1600). Computed in well under a millisecond
-    (no fit, no QP).
+    variable (peak RSS growth measured at N = 400 and 1600). A route with signals adds one dense row
+    per signal to each QP: 0.4 us per entry and solve (measured on the 5 km corridor). Computed in
+    well under a millisecond (no fit, no QP).
     """
     opts = parse_options(LongHorizonOptions, options)
     route = problem.route
@@ -176,7 +179,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     nv, rows = qp_size(n_win, bool(route.signals), len(route.signals))
     startup = 0 if problem.preferences.time_weight_w is not None else 2 + opts.initial_costate_iterations
     solves = n + startup
-    per_solve = _S_PER_SOLVE + nv * _S_PER_VAR
+    signal_entries = len(route.signals) * (n_win + 1)  # one dense time row per signal (rti_qp)
+    per_solve = _S_PER_SOLVE + nv * _S_PER_VAR + signal_entries * _S_PER_SIGNAL_ENTRY
     # An engine's start-up QPs are nearly linear programs, slow for OSQP (fuel_fit.CV_STARTUP_EPS).
     per_startup = per_solve if problem.vehicle.is_electric else _S_PER_SOLVE + nv * _S_PER_VAR_CV_STARTUP
     seconds = _S_FIXED + n * per_solve + startup * per_startup
@@ -187,5 +191,6 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
         nodes=n + 1,
         details={"intervals": n, "updates": n, "window_intervals": n_win, "qp_variables": nv, "qp_rows": rows,
                  "startup_qps": startup, "qp_solves": solves, "mean_interval_m": ds,
-                 "seconds_per_qp": per_solve, "seconds_per_startup_qp": per_startup},
+                 "seconds_per_qp": per_solve, "seconds_per_startup_qp": per_startup,
+                 "signal_rows": len(route.signals)},
     )
