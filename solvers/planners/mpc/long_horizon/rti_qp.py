@@ -5,6 +5,13 @@ same QP (and, for the persistent OSQP, the same solver set-up) serves every upda
 interval ``i``: ``[E_i, a_i, j_i, b_i, F_i]`` (J, m/s^2, 1/s^2, N, N), then ``[E_n, a_n]``,
 scaled for the solver. Rows: E and a dynamics (2n), the force definition (n), the hyperbolic
 parts of the two force limits (2n).
+
+On a route with traffic signals (``TimeWindows``) the time state ``t`` (Hamednia et al.) at each
+signal's node is bounded to its chosen green window: one row per signal,
+``t_sig = t_now + sum_i (dt_i(E_i, E_{i+1}) + dwell_i)`` over the intervals from the current node to
+the signal, with ``dt_i = 2 ds_i / (v_i + v_{i+1})`` linearised at the linearisation point (exact
+there). The time state is eliminated (its dynamics summed into the row): kept as variables with one
+row per interval, OSQP needed 3 to 10 times more iterations (measured on the 5 km corridor).
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from solvers.planners.mpc.long_horizon.model import STARTUP_EPS, Model, Trajecto
 from solvers.planners.mpc.qp import SparsePattern, SparseQP
 from solvers.vehicle import GRAVITY_MPS2
 
-__all__ = ["NV", "STARTUP_EPS", "V_CLAMP_MPS", "QPBuilder", "WindowSolution", "qp_size"]
+__all__ = ["NV", "STARTUP_EPS", "V_CLAMP_MPS", "QPBuilder", "TimeWindows", "WindowSolution", "qp_size"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -27,9 +34,20 @@ NV = 5  # variables per interval: E, a, j, brake, F
 V_CLAMP_MPS = 0.5  # speed below which derivatives of 1/v are taken at this value (stops, start)
 
 
-def qp_size(n: int) -> tuple[int, int]:
-    """Variables and rows of the QP of an ``n``-interval window."""
-    return NV * n + 2, 5 * n
+def qp_size(n: int, timed: bool = False, signals: int = 0) -> tuple[int, int]:
+    """Variables and rows of the QP of an ``n``-interval window (``timed``: with one time row for
+    each of the route's ``signals``)."""
+    return NV * n + 2, 5 * n + (signals if timed else 0)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TimeWindows:
+    """Time constraints on grid nodes: node ``nodes[j]`` (global index) is crossed at a time in
+    ``[lo_s[j], hi_s[j]]`` (s after departure)."""
+
+    nodes: npt.NDArray[np.int64]
+    lo_s: FloatArray
+    hi_s: FloatArray
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,15 +67,19 @@ class _Linearisation:
     v_hat: FloatArray
     e_hat_mean: FloatArray
     v_hat_mean: FloatArray
+    e_raw: FloatArray
 
 
 class QPBuilder:
     """Fixed-pattern QP of one window of ``n`` intervals starting at grid interval ``w0``."""
 
-    def __init__(self, model: Model, n: int, solver: str):
+    def __init__(self, model: Model, n: int, solver: str, windows: TimeWindows | None = None):
         self.model = model
         self.n = n
-        nv = NV * n + 2
+        self.windows = windows
+        self.timed = windows is not None
+        self.n_sig = 0 if windows is None else int(windows.nodes.size)
+        nv, n_rows = qp_size(n, self.timed, self.n_sig)
         self.nv = nv
         i = np.arange(n)
         ie, ia, ij, ib, i_f = NV * i, NV * i + 1, NV * i + 2, NV * i + 3, NV * i + 4
@@ -77,7 +99,11 @@ class QPBuilder:
         a_cols = np.concatenate([ie1, ie, ia, ia1, ia, ij,
                                  i_f, ib, ia, ie, ie1,
                                  i_f, ie, ie1, i_f, ie, ie1])
-        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (5 * n, nv))
+        if self.timed:  # row 5n + j: the time at signal j, over every node energy of the window
+            nodes = NV * np.arange(n + 1)
+            a_rows = np.concatenate([a_rows, np.repeat(5 * n + np.arange(self.n_sig), n + 1)])
+            a_cols = np.concatenate([a_cols, np.tile(nodes, self.n_sig)])
+        self.a_pattern = SparsePattern.from_triplets(a_rows, a_cols, (n_rows, nv))
         self.qp = SparseQP(solver, self.h_pattern, self.a_pattern)
         # Variable scaling: energies by a kinetic-energy scale, forces by m_eff * 1 m/s^2.
         g = model.grid
@@ -90,6 +116,10 @@ class QPBuilder:
         sc[NV * n], sc[NV * n + 1] = e_ref, 1.0
         self.scale = sc
         self.cost_scale = e_ref  # divide the objective by a kinetic-energy scale
+        # The scalings of the solver's numbers, per Hessian and constraint entry (once, not per update).
+        self._h_sc = sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / e_ref
+        self._a_sc = sc[self.a_pattern.cols]
+        self._g_sc = sc / e_ref
 
     def _linearise(self, w0: int, lin: Trajectory) -> _Linearisation:
         m = self.model
@@ -97,7 +127,7 @@ class QPBuilder:
         e_hat = np.maximum(lin.e_j[w0 : w0 + n + 1], m.energy_j(np.array(V_CLAMP_MPS)))
         e_hat_mean = 0.5 * (e_hat[:-1] + e_hat[1:])
         return _Linearisation(m.grid.ds_m[w0 : w0 + n], e_hat, m.speed_mps(e_hat), e_hat_mean,
-                              m.speed_mps(e_hat_mean))
+                              m.speed_mps(e_hat_mean), lin.e_j[w0 : w0 + n + 1])
 
     def _cost(self, p: _Linearisation, time_costate_w: float) -> tuple[FloatArray, FloatArray]:
         """Hessian values (per unique entry of the pattern) and the linear cost (J units)."""
@@ -121,12 +151,11 @@ class QPBuilder:
         gvec = np.zeros(self.nv)
         i = np.arange(self.n)
         ie, ie1 = NV * i, NV * (i + 1)
-        # Linear part of the quadratic model: g = grad - H x_hat for the E terms of time.
-        np.add.at(gvec, ie, grad_a - (h_aa * p.e_hat[:-1] + h_ab * p.e_hat[1:]))
-        np.add.at(gvec, ie1, grad_b - (h_bb * p.e_hat[1:] + h_ab * p.e_hat[:-1]))
-        # p1 v^3 dt = p1 (2 E_mean / m) ds
-        np.add.at(gvec, ie, pw.p1_w_per_mps3 * ds / mass)
-        np.add.at(gvec, ie1, pw.p1_w_per_mps3 * ds / mass)
+        # Linear part of the quadratic model: g = grad - H x_hat for the E terms of time; and
+        # p1 v^3 dt = p1 (2 E_mean / m) ds. (Each index array holds distinct entries: no np.add.at.)
+        p1 = pw.p1_w_per_mps3 * ds / mass
+        gvec[ie] += grad_a - (h_aa * p.e_hat[:-1] + h_ab * p.e_hat[1:]) + p1
+        gvec[ie1] += grad_b - (h_bb * p.e_hat[1:] + h_ab * p.e_hat[:-1]) + p1
         gvec[NV * i + 4] += pw.p2 * ds
         return h_vals, gvec
 
@@ -158,6 +187,40 @@ class QPBuilder:
         lba = np.concatenate([zeros, zeros, f_const, -np.inf * one, (lo.c0_n + lo.c1_nmps * inv_v0) * mg])
         uba = np.concatenate([zeros, zeros, f_const, (hi.c0_n + hi.c1_nmps * inv_v0) * mg, np.inf * one])
         return a_vals, lba, uba
+
+    def _time_rows(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
+                   time_now_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The signal rows' values (per node energy of the window) and bounds: the linearised time
+        from node ``fix_upto`` (the clock ``time_now_s``) to each signal ahead; ``dt`` exact at the
+        linearisation point (its raw energies, a stop's 0 included), its slopes at the clamped
+        speeds. A signal behind, outside the window, or at a node whose time the fixed past already
+        decides (the next one, once its acceleration is fixed: planned by the update before) is free."""
+        assert self.windows is not None
+        m, n, ds, w = self.model, self.n, p.ds, self.windows
+        va, vb = p.v_hat[:-1], p.v_hat[1:]
+        ssum = va + vb
+        d_a = -2.0 * ds / (ssum**2 * m.m_eff_kg * va)  # d dt_i / d E_i (s/J)
+        d_b = -2.0 * ds / (ssum**2 * m.m_eff_kg * vb)  # d dt_i / d E_{i+1}
+        v_raw = m.speed_mps(p.e_raw)
+        dt = 2.0 * ds / np.maximum(v_raw[:-1] + v_raw[1:], 1e-9)
+        k0 = max(fix_upto - w0, 0)  # intervals before the current node are driven: no terms
+        const_i = dt - d_a * p.e_raw[:-1] - d_b * p.e_raw[1:] + m.grid.dwell_s[w0 : w0 + n]
+        const_i[:k0] = 0.0
+        d_a, d_b = d_a.copy(), d_b.copy()
+        d_a[:k0] = d_b[:k0] = 0.0
+        first = fix_upto + (1 if free_a0 else 2)
+        vals = np.zeros((self.n_sig, n + 1))
+        lo, hi = np.full(self.n_sig, -np.inf), np.full(self.n_sig, np.inf)
+        cum_c = np.concatenate([[0.0], np.cumsum(const_i)])
+        for j, node in enumerate(w.nodes):
+            loc = int(node) - w0
+            if node < first or loc > n:
+                continue
+            vals[j, :loc] += d_a[:loc]
+            vals[j, 1 : loc + 1] += d_b[:loc]
+            c = time_now_s + cum_c[loc]
+            lo[j], hi[j] = w.lo_s[j] - c, w.hi_s[j] - c
+        return vals.ravel(), lo, hi
 
     def _bounds(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
                 fixed_traj: Trajectory) -> tuple[FloatArray, FloatArray]:
@@ -204,20 +267,24 @@ class QPBuilder:
 
     def solve(
         self, w0: int, lin: Trajectory, time_costate_w: float, fix_upto: int, free_a0: bool, fixed: Trajectory,
-        start: Trajectory | None = None, eps: float | None = None,
+        start: Trajectory | None = None, eps: float | None = None, time_now_s: float = 0.0,
     ) -> WindowSolution:
         """One QP of the window ``[w0, w0 + n]`` linearised about ``lin``; nodes up to ``fix_upto``
         (global) keep the values of ``fixed`` (the executed past), ``a`` there too unless ``free_a0``.
         The solver starts from ``start`` (default ``lin``), with the duals of its last solve;
-        ``eps``: a looser tolerance for this solve (the start-up's, :data:`STARTUP_EPS`)."""
+        ``eps``: a looser tolerance for this solve (the start-up's, :data:`STARTUP_EPS`);
+        ``time_now_s``: the clock at node ``fix_upto`` (s; used with time windows)."""
         p = self._linearise(w0, lin)
         h, gvec = self._cost(p, time_costate_w)
         a, lba, uba = self._rows(w0, p)
         lbx, ubx = self._bounds(w0, p, fix_upto, free_a0, fixed)
-        sc, cs = self.scale, self.cost_scale
+        if self.timed:
+            t_vals, t_lo, t_hi = self._time_rows(w0, p, fix_upto, free_a0, time_now_s)
+            a, lba, uba = np.concatenate([a, t_vals]), np.concatenate([lba, t_lo]), np.concatenate([uba, t_hi])
+        sc = self.scale
         lbx_s, ubx_s = lbx / sc, ubx / sc  # equal bounds stay equal: the executed past stays fixed
         res = self.qp.solve(
-            h * sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / cs, gvec * sc / cs, a * sc[self.a_pattern.cols],
+            h * self._h_sc, gvec * self._g_sc, a * self._a_sc,
             lba, uba, lbx_s, ubx_s, np.clip(self._x_hat(w0, start or lin) / sc, lbx_s, ubx_s), eps,
         )
         record = Solve(res.success, res.status, res.iterations, res.time_ms, res.cpu_time_ms)
