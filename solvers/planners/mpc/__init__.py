@@ -75,7 +75,7 @@ def _split(options: Mapping[str, Any] | object | None) -> tuple[str, Mapping[str
     return chosen.mode, rest
 
 
-ENGINE_MODES = frozenset({"long_horizon"})
+ENGINE_MODES = frozenset({"long_horizon", "car_following"})
 """Modes that plan a conventional (engine) vehicle, with the fuel model of :mod:`.fuel_fit`."""
 
 

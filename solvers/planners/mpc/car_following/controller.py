@@ -29,7 +29,6 @@ from solvers.planners.mpc.car_following.options import CarFollowingOptions
 from solvers.planners.mpc.car_following.step_dp import StepDP, StepDPModel
 from solvers.planners.mpc.car_following.step_qp import (
     FORCE_MARGIN,
-    SLACK_WEIGHT,
     V_CLAMP_MPS,
     Ego,
     StepArgs,
@@ -44,7 +43,9 @@ from solvers.planners.mpc.car_following.target import (
 )
 from solvers.planners.mpc.car_following.traffic import LeadMotion, Traffic
 from solvers.planners.mpc.closed_loop import LoopResult, PlantMiss, Solve, StepOutcome
+from solvers.planners.mpc.car_following.weights import step_weights
 from solvers.planners.mpc.fit import fit_vehicle
+from solvers.planners.mpc.fuel_fit import fit_conventional
 from solvers.planners.mpc.reach import check_route_time
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
@@ -56,26 +57,33 @@ FloatArray = npt.NDArray[np.float64]
 _JERK_MARGIN = 0.98  # the jerk limit is planned at 98 %: the solvers meet constraints to a tolerance
 _EMERGENCY_GAP_M = 0.05  # predicted intrusion into the minimum gap (m) that calls for emergency braking
 _FIT_MIN_SPEED_MPS = 2.0
+_HOLD_ROOM_M = 0.1  # standing, with less room than this to the minimum gap over the horizon: hold
+_HOLD_SPEED_MPS = 1e-3  # "standing" for the hold: the QP's plans creep at its tolerance (1e-8 m/s)
 
 
 def make_ego(problem: PlanningProblem) -> Ego:
-    """The ego with the eq. (40) fit and force limits over the route's speeds."""
+    """The ego with its planning models over the route's speeds: for a battery the eq. (40) fit and
+    force limits, for an engine the eq. (37) fuel power over the optimal-gear rule, the eq. (39)
+    traction limit and ``F >= 0`` (Hamednia Sec. V-A, :mod:`~solvers.planners.mpc.fuel_fit`; the
+    brake is then engine brake, retarder and service brake, split by the evaluation model)."""
     veh = problem.vehicle
     v_top = float(problem.route.effective_speed_limit_mps.max())
-    return Ego(veh, veh.effective_mass_kg, fit_vehicle(veh, _FIT_MIN_SPEED_MPS, v_top), problem.preferences)
+    fitter = fit_vehicle if veh.is_electric else fit_conventional
+    return Ego(veh, veh.effective_mass_kg, fitter(veh, _FIT_MIN_SPEED_MPS, v_top), problem.preferences)
 
 
 def step_dp(ego: Ego, opts: CarFollowingOptions) -> StepDP:
     """The DP of the same step problem (same vehicle fit, limits, weights)."""
     veh, pw, hi, lo = ego.vehicle, ego.fit.power, ego.fit.force_hi, ego.fit.force_lo
     rl = veh.road_load
+    w = step_weights(opts, ego.fit, ego.m_eff_kg)
     return StepDP(StepDPModel(
         m_eff_kg=ego.m_eff_kg, mass_kg=veh.mass_kg, f0_n=rl.f0_n, f1_n_per_mps=rl.f1_n_per_mps,
         f2_n_per_mps2=rl.f2_n_per_mps2, p0_w=pw.p0_w, p1_w_per_mps3=pw.p1_w_per_mps3, p2=pw.p2, p3_per_n=pw.p3_per_n,
         hi_cap_n=hi.cap_n, hi_c0_n=hi.c0_n, hi_c1_nmps=hi.c1_nmps, lo_cap_n=lo.cap_n, lo_c0_n=lo.c0_n,
         lo_c1_nmps=lo.c1_nmps, force_margin=FORCE_MARGIN, max_accel_mps2=ego.pref.max_accel_mps2,
         tiv_min_s=opts.tiv_min_s, ttc_min_s=opts.ttc_min_s, min_gap_m=opts.min_gap_m, step_s=opts.step_s,
-        target_weight=opts.target_weight, jerk_weight=opts.jerk_weight, slack_weight=SLACK_WEIGHT,
+        target_weight=w.target, jerk_weight=w.jerk, slack_weight=w.slack,
         accel_step_mps2=opts.dp_accel_step_mps2, v_clamp_mps=V_CLAMP_MPS,
     ))
 
@@ -100,7 +108,8 @@ def intrusion_m(s_next: FloatArray, lead_rel_m: FloatArray, min_gap_m: float) ->
 class CarFollowingRun:
     """Closed-loop time traces (s, m, m/s, m/s^2, N) of the ego and the vehicle ahead, the step log,
     and the safety chain's records: steps planned without the jerk limit, with emergency braking,
-    and the failures that fell back further (descriptions)."""
+    and the failures that fell back further (descriptions); the steps held at a standstill behind
+    the vehicle ahead without a solve."""
 
     t_s: FloatArray
     s_m: FloatArray
@@ -116,6 +125,7 @@ class CarFollowingRun:
     fallbacks: tuple[str, ...] = ()
     emergency_t_s: tuple[float, ...] = ()
     jerk_relaxed_t_s: tuple[float, ...] = ()
+    hold_steps: int = 0
 
     @property
     def cancelled(self) -> bool:
@@ -170,6 +180,7 @@ class _Controller:
         self.jerk_relaxed: list[float] = []
         self.emergencies: list[float] = []
         self.fallbacks: list[str] = []
+        self.holds = 0
 
     @property
     def finished(self) -> bool:
@@ -265,9 +276,24 @@ class _Controller:
         for key, val in (("t", self.t), ("s", s), ("v", v), ("a", a), ("b", b), ("lead_s", l_s), ("lead_v", l_v)):
             tr[key].append(val)
 
+    def _hold(self, a: StepArgs) -> StepSolution | None:
+        """Standing with the vehicle ahead at the minimum gap all over the horizon, the one plan
+        without slack is to stand: the brake holds the ego (no solve). The QP of that step has a
+        feasible set of one point; PIQP needed more than 1000 iterations for it (a diesel truck
+        behind the WLTC, 43 unconverged steps, each down the safety chain)."""
+        if self.v_e > _HOLD_SPEED_MPS or float(np.max(a.lead_s)) - self.opts.min_gap_m > _HOLD_ROOM_M:
+            return None
+        zeros = np.zeros(self.opts.horizon_steps)
+        acc = zeros.copy()
+        acc[0] = -self.v_e / self.opts.step_s  # the creep (at most 1 mm/s) braked to rest
+        self.holds += 1
+        return StepSolution(acc, zeros, zeros, zeros, zeros, zeros)
+
     def step(self) -> StepOutcome:
         t0, s0, s_goal = self.t, self.s_e, self._goal()
-        sol, solves, fallback = self._chain(self._args())
+        args = self._args()
+        held = self._hold(args)
+        sol, solves, fallback = (held, [], False) if held is not None else self._chain(args)
         a0, s_next, v_next, misses = self._plant(float(sol.accel_mps2[0]))
         step_dt = self.opts.step_s
         at_stop = False
@@ -306,7 +332,7 @@ class _Controller:
             accel_mps2=np.asarray(self.trace["a"]), brake_n=np.asarray(self.trace["b"]), lead_s_m=lead_s,
             lead_speed_mps=lead_v, gap_m=lead_s - s_all, loop=loop, target_source=source, reached_end=self.reached,
             fallbacks=tuple(self.fallbacks), emergency_t_s=tuple(self.emergencies),
-            jerk_relaxed_t_s=tuple(self.jerk_relaxed),
+            jerk_relaxed_t_s=tuple(self.jerk_relaxed), hold_steps=self.holds,
         )
 
 

@@ -85,8 +85,11 @@ class CarFollowingOptions:
     target: str = option("analytical", "Long-term target: the analytical planner's plan of the route without the "
                                        "lead (falls back to speed_reduction when it fails), or (1 - tau) V_limit "
                                        "(eq. 17).", choices=("analytical", "speed_reduction"))
-    target_weight: float = option(200.0, "Pull of the speed to the target: J per (m/s)^2 per s.", ge=0)
-    jerk_weight: float = option(50.0, "J s per (m/s^2)^2 on the change of acceleration between steps.", ge=0)
+    target_weight: float | None = option(None, "Pull of the speed to the target: J per (m/s)^2 per s; null = 0.12 /s "
+                                               "x p2 m_eff, scaled to the vehicle's energy (196 for compact-ev, "
+                                               "11 100 for diesel-truck-40t).", ge=0)
+    jerk_weight: float | None = option(None, "J s per (m/s^2)^2 on the change of acceleration between steps; null = "
+                                             "0.03 s^3 x p2 m_eff (49 for compact-ev).", ge=0)
     short_term_solver: str = option("qp", "How each step's problem is solved: a sparse QP (qp_solver), or dynamic "
                                           "programming on a speed lattice (the paper's DP idea).",
                                     choices=("qp", "dp"))

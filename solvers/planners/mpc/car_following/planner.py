@@ -18,6 +18,8 @@ from solvers.planners.mpc.car_following.controller import CarFollowingRun, run_c
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
 from solvers.planners.mpc.car_following.target import inner_stops
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
+from solvers.planners.mpc.fuel_fit import conventional_extras
+from solvers.powertrain import ConventionalPowertrain
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
 from solvers.status import Status
@@ -51,6 +53,9 @@ def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation)
     grade at the lead's distance driven, i.e. shifted by the initial gap; per-metre energy compares)."""
     keep = _keep(run)
     lead = evaluate_trace(problem.vehicle, run.t_s[keep], run.lead_speed_mps[keep], route=problem.route)
+    # A lead that drives beyond the ego's envelope (a 40 t truck behind a car on the WLTC): its
+    # energy is what the ego's model gives within the envelope, and the comparison says so.
+    lead_miss = any(v.constraint in ("torque_envelope", "engine_speed") for v in lead.violations)
     ego_jpm = ev.summary.energy_j / ev.summary.distance_m if ev.summary.distance_m > 0 else math.nan
     lead_jpm = lead.summary.energy_j / lead.summary.distance_m if lead.summary.distance_m > 0 else math.nan
     return {
@@ -58,6 +63,7 @@ def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation)
         "lead_energy_j_per_m": lead_jpm,
         "energy_j_per_m": ego_jpm,
         "savings_vs_lead": 1.0 - ego_jpm / lead_jpm if lead_jpm > 0 else None,
+        "lead_beyond_envelope": lead_miss,
     }
 
 
@@ -76,6 +82,7 @@ def _extras(opts: CarFollowingOptions, run: CarFollowingRun) -> dict[str, Any]:
         "jerk_limit_relaxed_steps": len(run.jerk_relaxed_t_s),
         "qp_fallbacks": len(run.fallbacks),
         "emergency_steps": len(run.emergency_t_s),
+        "hold_steps": run.hold_steps,
         "target": run.target_source,
         "min_gap_m": float(run.gap_m.min()),
         "min_tiv_s": min(tiv) if tiv else None,
@@ -143,6 +150,11 @@ def plan(
     if run.loop.completed and run.t_s.size > 1:
         ev = _evaluation(problem, run)
         extras.update(_lead_extras(problem, run, ev))
+    pt = problem.vehicle.powertrain
+    if isinstance(pt, ConventionalPowertrain):
+        extras["fuel_model"] = "eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 (Hamednia Sec. V-A)"
+        if ev is not None:
+            extras.update(conventional_extras(ev, pt.gear_count))
     how = f"QP, {opts.qp_solver}" if opts.short_term_solver == "qp" else f"DP, da={opts.dp_accel_step_mps2:g} m/s^2"
     stats = SolverStats(f"{NAME}/{MODE} (EcoSafe {how})", 1e3 * (time.perf_counter() - t0), solve_count(run.loop.log),
                         extras)

@@ -18,18 +18,18 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
+from solvers.planners.mpc.car_following.weights import step_weights
 from solvers.planners.mpc.closed_loop import Solve
 from solvers.planners.mpc.fit import VehicleFit
 from solvers.planners.mpc.qp import SparsePattern, SparseQP
 from solvers.problem import Preferences
 from solvers.vehicle import GRAVITY_MPS2, Vehicle
 
-__all__ = ["FORCE_MARGIN", "SLACK_WEIGHT", "V_CLAMP_MPS", "Ego", "StepArgs", "StepQP", "StepSolution"]
+__all__ = ["FORCE_MARGIN", "V_CLAMP_MPS", "Ego", "StepArgs", "StepQP", "StepSolution"]
 
 FloatArray = npt.NDArray[np.float64]
 
 _NV = 6  # variables per step: a, brake, F, slack, s_next, v_next
-SLACK_WEIGHT = 1e6  # J per m^2 of TIV/TTC shortfall: far above any energy at stake
 V_CLAMP_MPS = 0.5  # 1/v is linearised at no lower speed
 FORCE_MARGIN = 0.99  # the fitted force limits are used at 99 % (a safety factor on the fit)
 _NO_JERK_LIMIT_MPS2 = 100.0  # change of acceleration per step (m/s^2) that stands for "no limit"
@@ -86,6 +86,7 @@ class StepQP:
 
     def __init__(self, ego: Ego, opts: CarFollowingOptions):
         self.ego, self.opts = ego, opts
+        self.weights = step_weights(opts, ego.fit, ego.m_eff_kg)
         p = opts.horizon_steps
         self.p = p
         nv = _NV * p
@@ -123,17 +124,17 @@ class StepQP:
         """Hessian values and linear cost (J): the energy dt (p0 + p1 v^3 + p2 v F + p3 v F^2) of
         eq. (40), the pull to the target, the change of acceleration, the slack."""
         opts, p, m = self.opts, self.p, self.ego.m_eff_kg
-        dt, pw = opts.step_s, self.ego.fit.power
-        wj = opts.jerk_weight / dt
+        dt, pw, w = opts.step_s, self.ego.fit.power, self.weights
+        wj = w.jerk / dt
         count = np.full(p, 2.0)
         count[-1] = 1.0  # the last step's acceleration has no successor
         h_off = np.full(p - 1, -2.0 * wj)
         # A tiny curvature on brake force and position keeps the KKT system regular (1e-6 of the
         # scaled units: far below anything the energy can tell apart).
-        h_reg = np.full(p, _REGULARISATION * m)
-        h = np.concatenate([2.0 * wj * count, 2.0 * pw.p3_per_n * vb * dt, np.full(p, 2.0 * SLACK_WEIGHT),
-                            2.0 * opts.target_weight * dt + 6.0 * pw.p1_w_per_mps3 * vb * dt, h_off, h_off,
-                            h_reg * m, h_reg])
+        h_reg = np.full(p, _REGULARISATION * m)  # position (m): 1e-6 once scaled (the cost over m)
+        h = np.concatenate([2.0 * wj * count, 2.0 * pw.p3_per_n * vb * dt, np.full(p, 2.0 * w.slack),
+                            2.0 * w.target * dt + 6.0 * pw.p1_w_per_mps3 * vb * dt, h_off, h_off,
+                            h_reg / m**2, h_reg])  # brake (N, scaled by m): 1e-6 once scaled
         ia, _ib, i_f, isl, _is1, iv1 = self.idx
         g = np.zeros(self.nv)
         g[ia[0]] -= 2.0 * wj * a.a_prev
@@ -142,8 +143,8 @@ class StepQP:
         g[iv1] += pw.p2 * a.f_hat * dt
         g[ia] -= pw.p2 * a.f_hat * dt * dt / 2.0
         g[iv1] += -3.0 * pw.p1_w_per_mps3 * vb**2 * dt  # p1 v^3 about v_hat (with the Hessian above)
-        g[iv1] += -2.0 * opts.target_weight * dt * a.v_target
-        g[isl] += SLACK_WEIGHT
+        g[iv1] += -2.0 * w.target * dt * a.v_target
+        g[isl] += w.slack
         return h, g
 
     def _rows(self, a: StepArgs, vb: FloatArray, max_jerk_mps3: float | None) -> tuple[FloatArray, ...]:
@@ -207,8 +208,15 @@ class StepQP:
         vals, lba, uba = self._rows(args, vb, max_jerk_mps3)
         lbx, ubx = self._bounds(args, decel_mps2)
         sc, cs = self.scale, self.ego.m_eff_kg  # variables x = sc * y; the cost over m_eff
-        res = self.qp.solve(h * sc[self._h_rows] * sc[self._h_cols] / cs, g * sc / cs, vals * sc[self._a_cols],
-                            lba, uba, lbx / sc, ubx / sc)
+        a_vals = vals * sc[self._a_cols]
+        # Each row over its largest coefficient: the linearised traction row carries c1 / v^2 (a
+        # 40 t truck's 296 kW at 0.5 m/s: 1.2e6 per m/s) beside the O(1) kinematic rows, and PIQP
+        # ran out of its 250 iterations on such steps (docs/mpc.md, "A diesel truck behind a lead").
+        row_max = np.zeros(self.a_pattern.shape[0])
+        np.maximum.at(row_max, self._a_rows, np.abs(a_vals))
+        r = 1.0 / np.maximum(row_max, 1e-12)
+        res = self.qp.solve(h * sc[self._h_rows] * sc[self._h_cols] / cs, g * sc / cs, a_vals * r[self._a_rows],
+                            lba * r, uba * r, lbx / sc, ubx / sc)
         record = Solve(res.success, res.status, res.iterations, res.time_ms, res.cpu_time_ms)
         if not res.success:
             return None, record
