@@ -85,7 +85,7 @@ def test_unknown_preset_and_bad_override_are_422(client: TestClient) -> None:
     assert r.status_code == 422 and "fuel_map" in r.text and "1957 rpm" in r.text
 
 
-@pytest.mark.parametrize("mode", ["car_following", "path_following"])
+@pytest.mark.parametrize("mode", ["path_following"])
 def test_mpc_modes_without_an_engine_model_refuse_with_422(client: TestClient, mode: str) -> None:
     r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": "mpc", "options": {"mode": mode},
                                        "route": {"segments": [{"length_m": 2000, "speed_limit_kmh": 70}]}})
@@ -124,3 +124,22 @@ def test_overrides_meet_the_inline_schema_bounds(client: TestClient) -> None:
     r = client.post("/v1/simulate", json={"vehicle": {"preset": "compact-ev", "motor": {"loss": 5}},
                                           "route": {"trace": SHORT_TRACE}})
     assert r.status_code == 422, r.text
+
+
+def test_the_truck_follows_a_cycle_lead_through_http(client: TestClient) -> None:
+    # Issue 15.3: car following with the fitted fuel model; the lead drives the ECE-15 (km/h in the API).
+    cyc = load_cycle("ece15")
+    lead = {"trace": {"time_s": cyc.time_s.tolist(), "speed_kmh": (cyc.speed_mps * 3.6).tolist()},
+            "initial_gap_m": 20.0}
+    length = float(cyc.distance_m[-1]) - 25.0
+    r = client.post("/v1/plans", json={"vehicle": "diesel-truck-40t", "planner": "mpc",
+                                       "options": {"mode": "car_following", "lead_vehicle": lead},
+                                       "route": {"segments": [{"length_m": length, "speed_limit_kmh": 90}]}})
+    assert r.status_code == 200, r.text[:500]
+    body = r.json()
+    assert body["status"] == "feasible", body.get("message")
+    assert body["summary"]["fuel_l"] > 0 and body["summary"]["final_soc"] is None
+    gaps = [g for g in body["profile"]["gap_m"] if g is not None]
+    assert gaps and min(gaps) >= 5.0 - 1e-3
+    assert all(g is None or 0 <= g <= 12 for g in body["profile"]["gear"])
+    # "feasible" means no violation (the service refuses a success with one): none above full load.

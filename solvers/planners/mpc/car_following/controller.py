@@ -42,8 +42,8 @@ from solvers.planners.mpc.car_following.target import (
     target_profile,
 )
 from solvers.planners.mpc.car_following.traffic import LeadMotion, Traffic
-from solvers.planners.mpc.closed_loop import LoopResult, PlantMiss, Solve, StepOutcome
 from solvers.planners.mpc.car_following.weights import step_weights
+from solvers.planners.mpc.closed_loop import LoopResult, PlantMiss, Solve, StepOutcome
 from solvers.planners.mpc.fit import fit_vehicle
 from solvers.planners.mpc.fuel_fit import fit_conventional
 from solvers.planners.mpc.reach import check_route_time

@@ -19,8 +19,8 @@ from solvers.planners.mpc.car_following.options import CarFollowingOptions
 from solvers.planners.mpc.car_following.target import inner_stops
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
 from solvers.planners.mpc.fuel_fit import conventional_extras
-from solvers.powertrain import ConventionalPowertrain
 from solvers.planners.options import parse_options
+from solvers.powertrain import ConventionalPowertrain
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
@@ -152,7 +152,8 @@ def plan(
         extras.update(_lead_extras(problem, run, ev))
     pt = problem.vehicle.powertrain
     if isinstance(pt, ConventionalPowertrain):
-        extras["fuel_model"] = "eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 (Hamednia Sec. V-A)"
+        extras["fuel_model"] = ("eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 "
+                                "(Hamednia Sec. V-A)")
         if ev is not None:
             extras.update(conventional_extras(ev, pt.gear_count))
     how = f"QP, {opts.qp_solver}" if opts.short_term_solver == "qp" else f"DP, da={opts.dp_accel_step_mps2:g} m/s^2"
