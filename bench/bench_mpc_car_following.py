@@ -6,7 +6,8 @@ vehicle's own energy on the same vehicle model (their 5 %
 headline), the time per MPC step (goal: mean <= 10 ms; paper 64 ms in MATLAB), the QP solvers
 and the short-term DP (closed loop, and the same step problem solved both ways), the jerk limit
 as a constraint, the speed-reduction sweep (their Table 2 shape) and the safety scenarios (a lead braking at
-6 m/s^2 from 80 km/h, a cut-in): minimum gap, TIV and TTC.
+6 m/s^2 from 80 km/h, a cut-in): minimum gap, TIV and TTC. ``diesel_truck()``: the diesel
+truck (issue 15.3) behind a standard cycle, fuel against the heuristic and the DP at its trip time.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from solvers import PlanningProblem, Preferences, Route, Segment, load_preset, plan
+from solvers import PlanningProblem, Preferences, Route, Segment, load_cycle, load_preset, plan
 from solvers.planners import estimate
 from solvers.planners.mpc import car_following as cf
 from solvers.planners.mpc.car_following.controller import step_dp
@@ -219,6 +220,45 @@ def _safety_row(run: cf.CarFollowingRun) -> dict[str, Any]:
     }
 
 
+def diesel_truck(cycles: tuple[str, ...] = ("ece15", "eudc", "wltc_class3b"), dp_up_to_m: float = 8000.0
+                 ) -> list[dict[str, Any]]:
+    """diesel-truck-40t behind a lead driving each cycle, 20 m ahead at rest, on a flat road at
+    90 km/h ending 25 m short of the lead's last stop: fuel (l), trip time, the gap rules, step
+    failures, CPU per step; the heuristic at its own (free-road) time, and the DP at the follower's
+    trip time on the same road without the lead (a lower bound: it need not stop behind anyone;
+    run on roads up to ``dp_up_to_m``)."""
+    veh = load_preset("diesel-truck-40t")
+    rows = []
+    for name in cycles:
+        cyc = load_cycle(name)
+        route = Route.from_segments([Segment(float(cyc.distance_m[-1]) - 25.0, 90 * KMH)])
+        pb = PlanningProblem(veh, route, Preferences())
+        lead = {"trace": {"time_s": cyc.time_s.tolist(), "speed_mps": cyc.speed_mps.tolist()}, "initial_gap_m": 20.0}
+        c0 = time.process_time()
+        p = plan(pb, "mpc", {"mode": "car_following", "lead_vehicle": lead})
+        cpu = time.process_time() - c0
+        ex, ev = p.solver.extras, p.evaluation
+        row: dict[str, Any] = {
+            "cycle": name, "status": p.status.value, "request_cpu_s": cpu, "steps": ex["steps"],
+            "step_cpu_time_ms_mean": ex["step_cpu_time_ms_mean"], "unconverged_steps": ex["unconverged_steps"],
+            "qp_fallbacks": ex["qp_fallbacks"], "emergency_steps": ex["emergency_steps"],
+            "hold_steps": ex["hold_steps"], "min_gap_m": ex["min_gap_m"], "min_tiv_s": ex["min_tiv_s"],
+            "violations": [v.constraint for v in ev.violations] if ev else None,
+            "fuel_l": ev.summary.fuel_l if ev else None, "trip_time_s": ev.summary.trip_time_s if ev else None,
+            "service_brake_mj": ex.get("braking", {}).get("service_brake_j", math.nan) / 1e6,
+            "lead_beyond_envelope": ex.get("lead_beyond_envelope"),
+            "baseline_fuel_l": p.baseline.summary.fuel_l if p.baseline else None,
+            "baseline_trip_time_s": p.baseline.summary.trip_time_s if p.baseline else None,
+        }
+        if ev is not None and route.length_m <= dp_up_to_m:
+            dp = plan(PlanningProblem(veh, route, Preferences(target_trip_time_s=ev.summary.trip_time_s)), "dp")
+            if dp.evaluation is not None:
+                row["dp_fuel_l"] = dp.evaluation.summary.fuel_l
+                row["dp_trip_time_s"] = dp.evaluation.summary.trip_time_s
+        rows.append(row)
+    return rows
+
+
 def run() -> dict[str, Any]:
     from solvers.planners import mpc
 
@@ -230,6 +270,7 @@ def run() -> dict[str, Any]:
     res["table_2_tau_sweep"] = [scenario("piqp", tau) for tau in (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)]
     res["safety"] = safety()
     res["safety_dp"] = safety("dp")
+    res["diesel_truck"] = diesel_truck()
     res["goal_mean_ms"] = GOAL_MEAN_MS
     res["goal_met"] = bool(res["solvers"][0]["step_time_ms_mean"] <= GOAL_MEAN_MS)
     res["request_within_2x_solves"] = bool(res["solvers"][0]["request_over_solves_cpu"] <= 2.0)
