@@ -85,6 +85,23 @@ def _check_powertrain(problem: PlanningProblem, mode: str) -> None:
         problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")
 
 
+SIGNAL_MODES = frozenset({"car_following"})
+"""Modes that plan through traffic signals (``route.signals``); the others refuse them with a 422."""
+
+
+def _check_signals(problem: PlanningProblem, mode: str, rest: Mapping[str, Any] | object) -> None:
+    """A :class:`ProblemError` (422) at ``route.signals`` for a mode that does not plan them, and at
+    ``options.short_term_solver`` for car following's step DP (its lattice has no position bounds)."""
+    if not problem.route.signals:
+        return
+    if mode not in SIGNAL_MODES:
+        refuse_signals(problem.route.signals, f"mpc ({mode})")
+    solver = rest.get("short_term_solver") if isinstance(rest, Mapping) else getattr(rest, "short_term_solver", None)
+    if solver == "dp":
+        raise ProblemError("car following through traffic signals needs the QP step solver ('qp'); the step DP "
+                           "has no per-step position bounds", ("options", "short_term_solver"))
+
+
 def plan(
     problem: PlanningProblem,
     options: Mapping[str, Any] | None = None,
@@ -96,7 +113,7 @@ def plan(
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)  # a 422 for an engine in an electric-only mode, before any work
-    refuse_signals(problem.route.signals, f"mpc ({mode})")
+    _check_signals(problem, mode, rest)
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -116,7 +133,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)
-    refuse_signals(problem.route.signals, f"mpc ({mode})")
+    _check_signals(problem, mode, rest)
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 

@@ -14,9 +14,10 @@ correction), the ego stands for the dwell, and the next leg starts from rest.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,7 @@ from solvers.errors import PlannerError
 from solvers.plan import CancelCheck, ProgressCallback
 from solvers.planners.mpc import closed_loop
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
+from solvers.planners.mpc.car_following.signals import SignalBounds, signal_bounds
 from solvers.planners.mpc.car_following.step_dp import StepDP, StepDPModel
 from solvers.planners.mpc.car_following.step_qp import (
     FORCE_MARGIN,
@@ -59,6 +61,8 @@ _EMERGENCY_GAP_M = 0.05  # predicted intrusion into the minimum gap (m) that cal
 _FIT_MIN_SPEED_MPS = 2.0
 _HOLD_ROOM_M = 0.1  # standing, with less room than this to the minimum gap over the horizon: hold
 _HOLD_SPEED_MPS = 1e-3  # "standing" for the hold: the QP's plans creep at its tolerance (1e-8 m/s)
+_GO_SLACK_M = 0.01  # a plan through a green that needs more TIV/TTC slack than this is refused (the lead in the way)
+_WINDOW_TRIES = 3  # the nearest signal's windows tried per step: the first that has not ended, then the next two
 
 
 def make_ego(problem: PlanningProblem) -> Ego:
@@ -126,6 +130,7 @@ class CarFollowingRun:
     emergency_t_s: tuple[float, ...] = ()
     jerk_relaxed_t_s: tuple[float, ...] = ()
     hold_steps: int = 0
+    signal_skips: int = 0
 
     @property
     def cancelled(self) -> bool:
@@ -181,6 +186,8 @@ class _Controller:
         self.emergencies: list[float] = []
         self.fallbacks: list[str] = []
         self.holds = 0
+        self.signals = route.signals
+        self.signal_skips = 0  # steps that gave up the nearest signal's first window (stopped for the red)
 
     @property
     def finished(self) -> bool:
@@ -276,12 +283,71 @@ class _Controller:
         for key, val in (("t", self.t), ("s", s), ("v", v), ("a", a), ("b", b), ("lead_s", l_s), ("lead_v", l_v)):
             tr[key].append(val)
 
+    def _signal_bounds(self, a: StepArgs, skip: int) -> SignalBounds:
+        opts = self.opts
+        reach = float(np.max(a.v_cap)) * opts.step_s * opts.horizon_steps + 1.0
+        return signal_bounds(self.signals, self.s_e, self.t, opts.step_s, opts.horizon_steps, reach,
+                             self.problem.preferences.signal_margin_s, skip)
+
+    def _with_signals(self, a: StepArgs, skip: int) -> tuple[StepArgs, bool]:
+        """``a`` with the signals' position bounds (:mod:`.signals`), the nearest signal's
+        ``skip``-th window; and whether that window forces a crossing inside the horizon."""
+        b = self._signal_bounds(a, skip)
+        forced = bool(np.any(np.isfinite(b.s_lo)))
+        return replace(a, s_hi=b.s_hi, s_lo=b.s_lo if forced else None), forced
+
+    def _can_cross(self, a: StepArgs) -> bool:
+        """Whether the forced crossing (``a.s_lo``) can be met at all: at the comfort acceleration
+        up to the speed cap, and with the vehicle ahead predicted past the line by the minimum gap
+        (else the QP has no solution without slack, and proving that costs PIQP its iterations)."""
+        assert a.s_lo is not None
+        k = int(np.flatnonzero(np.isfinite(a.s_lo))[0])
+        need = float(a.s_lo[k])
+        if float(a.lead_s[k]) - self.opts.min_gap_m < need:
+            return False
+        t_k = self.opts.step_s * (k + 1)
+        acc, v_top = self.problem.preferences.max_accel_mps2, max(float(np.max(a.v_cap)), self.v_e)
+        t_acc = min(t_k, max(v_top - self.v_e, 0.0) / acc)
+        reach = self.v_e * t_acc + 0.5 * acc * t_acc**2 + v_top * (t_k - t_acc)
+        return reach >= need
+
+    def _signal_chain(self, a: StepArgs) -> tuple[StepSolution, list[Solve], bool]:
+        """The safety chain under the signals: through the nearest signal's first green window
+        when that plan is found without slack (one solve), else the next windows (stopping at the
+        line for the red between), each by the whole chain."""
+        solves: list[Solve] = []
+        pref = self.problem.preferences
+        for skip in range(_WINDOW_TRIES):
+            args, forced = self._with_signals(a, skip)
+            if forced and skip < _WINDOW_TRIES - 1 and not self._can_cross(args):
+                if skip == 0:
+                    self.signal_skips += 1
+                continue
+            if forced and skip < _WINDOW_TRIES - 1:
+                jerk = None if pref.max_jerk_mps3 is None else _JERK_MARGIN * pref.max_jerk_mps3
+                sol, rec = self._solve(args, pref.max_decel_mps2, jerk)
+                solves.append(rec)
+                if (sol is not None and float(np.max(sol.slack_m)) <= _GO_SLACK_M
+                        and intrusion_m(sol.s_next_m, args.lead_s, self.opts.min_gap_m) <= _EMERGENCY_GAP_M):
+                    return sol, solves, False
+                if skip == 0:
+                    self.signal_skips += 1
+                continue
+            sol, more, fallback = self._chain(args)
+            return sol, solves + more, fallback
+        raise AssertionError("unreachable: the last window is solved by the chain")
+
     def _hold(self, a: StepArgs) -> StepSolution | None:
         """Standing with the vehicle ahead at the minimum gap all over the horizon, the one plan
         without slack is to stand: the brake holds the ego (no solve). The QP of that step has a
         feasible set of one point; PIQP needed more than 1000 iterations for it (a diesel truck
         behind the WLTC, 43 unconverged steps, each down the safety chain)."""
-        if self.v_e > _HOLD_SPEED_MPS or float(np.max(a.lead_s)) - self.opts.min_gap_m > _HOLD_ROOM_M:
+        if self.v_e > _HOLD_SPEED_MPS:
+            return None
+        gap_room = float(np.max(a.lead_s)) - self.opts.min_gap_m
+        # Standing at a red's line until beyond the horizon is the same one-point problem.
+        line_room = float(np.max(self._signal_bounds(a, 0).s_hi)) if self.signals else math.inf
+        if min(gap_room, line_room) > _HOLD_ROOM_M:
             return None
         zeros = np.zeros(self.opts.horizon_steps)
         acc = zeros.copy()
@@ -293,7 +359,13 @@ class _Controller:
         t0, s0, s_goal = self.t, self.s_e, self._goal()
         args = self._args()
         held = self._hold(args)
-        sol, solves, fallback = (held, [], False) if held is not None else self._chain(args)
+        solves: list[Solve]
+        if held is not None:
+            sol, solves, fallback = held, [], False
+        elif self.signals:
+            sol, solves, fallback = self._signal_chain(args)
+        else:
+            sol, solves, fallback = self._chain(args)
         a0, s_next, v_next, misses = self._plant(float(sol.accel_mps2[0]))
         step_dt = self.opts.step_s
         at_stop = False
@@ -333,6 +405,7 @@ class _Controller:
             lead_speed_mps=lead_v, gap_m=lead_s - s_all, loop=loop, target_source=source, reached_end=self.reached,
             fallbacks=tuple(self.fallbacks), emergency_t_s=tuple(self.emergencies),
             jerk_relaxed_t_s=tuple(self.jerk_relaxed), hold_steps=self.holds,
+            signal_skips=self.signal_skips,
         )
 
 

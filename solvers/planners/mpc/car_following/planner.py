@@ -16,6 +16,7 @@ from solvers.evaluate import Evaluation, evaluate_trace
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats, WorkEstimate
 from solvers.planners.mpc.car_following.controller import CarFollowingRun, run_closed_loop, stops_served
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
+from solvers.planners.mpc.car_following.signals import red_crossings, trace_passages
 from solvers.planners.mpc.car_following.target import inner_stops
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
 from solvers.planners.mpc.fuel_fit import conventional_extras
@@ -42,10 +43,13 @@ def _keep(run: CarFollowingRun) -> np.ndarray:
 
 def _evaluation(problem: PlanningProblem, run: CarFollowingRun) -> Evaluation:
     pref, keep = problem.preferences, _keep(run)
-    return evaluate_trace(
+    ev = evaluate_trace(
         problem.vehicle, run.t_s[keep], run.speed_mps[keep], route=problem.route,
         max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, max_jerk_mps3=pref.max_jerk_mps3,
     )
+    if problem.route.signals:  # the time trace's own crossings (evaluate_trace has no signal nodes)
+        ev = replace(ev, signals=tuple(trace_passages(problem.route.signals, run.t_s, run.s_m, run.speed_mps)))
+    return ev
 
 
 def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation) -> dict[str, Any]:
@@ -83,6 +87,7 @@ def _extras(opts: CarFollowingOptions, run: CarFollowingRun) -> dict[str, Any]:
         "qp_fallbacks": len(run.fallbacks),
         "emergency_steps": len(run.emergency_t_s),
         "hold_steps": run.hold_steps,
+        "signal_window_skips": run.signal_skips,
         "target": run.target_source,
         "min_gap_m": float(run.gap_m.min()),
         "min_tiv_s": min(tiv) if tiv else None,
@@ -130,7 +135,15 @@ def _checks(problem: PlanningProblem, run: CarFollowingRun) -> list[Any]:
         missed = stops_served(run, inner_stops(problem))
         return (Status.INFEASIBLE, missed) if missed else None
 
-    return [collision, end, stops]
+    def signals() -> tuple[Status, str] | None:
+        sigs = problem.route.signals
+        if not sigs:
+            return None
+        red = red_crossings(sigs, trace_passages(sigs, run.t_s, run.s_m, run.speed_mps),
+                            problem.preferences.signal_margin_s)
+        return (Status.INFEASIBLE, "; ".join(red)) if red else None
+
+    return [collision, signals, end, stops]
 
 
 def plan(

@@ -67,6 +67,8 @@ class StepArgs:
     s_cap: float
     sin_g: FloatArray
     cos_g: FloatArray
+    s_hi: FloatArray | None = None  # per-step position bounds (m, relative; traffic signals), None = free
+    s_lo: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -194,7 +196,9 @@ class StepQP:
         lbx[ib] = 0.0
         lbx[i_f], ubx[i_f] = FORCE_MARGIN * fit.force_lo.cap_n, FORCE_MARGIN * fit.force_hi.cap_n
         lbx[isl] = 0.0
-        ubx[is1] = a.s_cap
+        ubx[is1] = a.s_cap if a.s_hi is None else np.minimum(a.s_cap, a.s_hi)
+        if a.s_lo is not None:
+            lbx[is1] = a.s_lo
         lbx[iv1], ubx[iv1] = 0.0, a.v_cap
         return lbx, ubx
 

@@ -87,7 +87,8 @@ def test_default_weights_scale_with_the_energy(compact_ev: Vehicle, diesel_truck
     given = parse_options(CarFollowingOptions, {"lead_vehicle": {"speed_mps": 10.0, "initial_gap_m": 30.0},
                                                 "target_weight": 5.0, "jerk_weight": 7.0})
     ego = make_ego(PlanningProblem(diesel_truck, route))
-    assert (step_weights(given, ego.fit, ego.m_eff_kg).target, step_weights(given, ego.fit, ego.m_eff_kg).jerk) == (5, 7)
+    chosen = step_weights(given, ego.fit, ego.m_eff_kg)
+    assert (chosen.target, chosen.jerk) == (5.0, 7.0)
 
 
 def test_the_truck_brakes_for_a_standing_lead_instead_of_entering_the_gap(diesel_truck: Vehicle) -> None:
