@@ -110,12 +110,33 @@ def _warnings(problem: PlanningProblem, opts: CarFollowingOptions, run: CarFollo
     what = f"QP ({opts.qp_solver})" if opts.short_term_solver == "qp" else "step DP"
     out += run.loop.log.warnings(what, "each went on down the safety chain (without the jerk limit, with "
                                        "emergency braking, braking as hard as allowed)")
+    out += _signal_warnings(problem, run)
     tiv = [x for x in run.tiv_s if x is not None]
     ttc = [x for x in run.ttc_s if x is not None]
     if tiv and min(tiv) < opts.tiv_min_s * (1 - _SAFETY_RTOL):
         out.append(f"TIV fell to {min(tiv):.2f} s (minimum {opts.tiv_min_s:g} s)")
     if ttc and min(ttc) < opts.ttc_min_s * (1 - _SAFETY_RTOL):
         out.append(f"TTC fell to {min(ttc):.2f} s (minimum {opts.ttc_min_s:g} s)")
+    return out
+
+
+def _signal_warnings(problem: PlanningProblem, run: CarFollowingRun) -> list[str]:
+    """A signal the ego never crossed: why, with the numbers (a forecast with no green left, or the
+    simulated time over)."""
+    out, margin = [], problem.preferences.signal_margin_s
+    for sig in problem.route.signals:
+        if float(run.s_m[-1]) >= sig.s_m:
+            continue
+        near = np.flatnonzero(run.s_m >= sig.s_m - 1.0)
+        at = f"; the ego reached its line at t={run.t_s[near[0]]:.1f} s" if near.size else ""
+        last = sig.last_green_end_s(margin)
+        if last < float(run.t_s[-1]):
+            out.append(f"the signal at s_m={sig.s_m:g} has no green window left: its last, shrunk by "
+                       f"signal_margin_s={margin:g} s, ended at {last:.1f} s{at}; the ego waited there (never on red)")
+        else:
+            out.append(f"the ego had not crossed the signal at s_m={sig.s_m:g} when the simulated time ended at "
+                       f"t={run.t_s[-1]:.1f} s{at}")
+        break  # the signals beyond were never approached
     return out
 
 
@@ -156,8 +177,9 @@ def plan(
     """Follow the lead vehicle along the route; every reported number comes from the evaluation model."""
     opts = parse_options(CarFollowingOptions, options)
     t0 = time.perf_counter()
-    run = run_closed_loop(problem, opts, progress=progress, cancel=cancel)
+    # The baseline first: a route it cannot drive (a signal with no green left) is refused before the run.
     base = baseline(problem)
+    run = run_closed_loop(problem, opts, progress=progress, cancel=cancel)
     extras = _extras(opts, run)
     ev = None
     if run.loop.completed and run.t_s.size > 1:
