@@ -84,7 +84,7 @@ def test_truck_plan_uses_engine_braking_on_the_descent(truck_plan) -> None:  # t
     assert ev.summary.friction_brake_j < p.baseline.summary.friction_brake_j
 
 
-@pytest.mark.parametrize("mode", ["path_following", "car_following"])
+@pytest.mark.parametrize("mode", ["path_following"])  # car following plans an engine (issue 15.3)
 def test_electric_only_modes_refuse_the_truck(truck_hills: PlanningProblem, mode: str) -> None:
     with pytest.raises(ProblemError) as err:
         plan(truck_hills, "mpc", {"mode": mode})
