@@ -62,10 +62,11 @@ def test_never_crosses_on_red_behind_a_lead_that_ignores_the_lights(compact_ev: 
 
 def test_stops_behind_a_lead_that_stops_at_red(compact_ev: Vehicle) -> None:
     # The lead is the stop-at-red driver of the same lights (its stop lines GAP0_M ahead of the
-    # ego's, as its positions are): both stop, the ego at the minimum gap behind it, never on red.
+    # ego's, as its positions are) and stops at all three. The ego keeps the gap and the windows
+    # (measured: it hangs back and glides through each on green, 28.6 m minimum gap).
     lead_route = _route(tuple(Signal(s.s_m - GAP0_M, s.cycle_s, s.green_s, s.offset_s) for s in SIGNALS))
     lead = baseline(PlanningProblem(compact_ev, lead_route, Preferences(signal_margin_s=MARGIN_S)))
-    assert any(ps.stopped for ps in lead.signals)
+    assert all(ps.stopped for ps in lead.signals)
     trace = {"time_s": lead.t_s.tolist(), "speed_mps": lead.speed_mps.tolist()}
     pb = PlanningProblem(compact_ev, _route(), Preferences(signal_margin_s=MARGIN_S))
     p = plan(pb, "mpc", {"mode": "car_following", "lead_vehicle": {"trace": trace, "initial_gap_m": GAP0_M}})
