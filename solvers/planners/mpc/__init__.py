@@ -76,16 +76,31 @@ def _split(options: Mapping[str, Any] | object | None) -> tuple[str, Mapping[str
     return chosen.mode, rest
 
 
-ENGINE_MODES = frozenset({"long_horizon"})
+ENGINE_MODES = frozenset({"long_horizon", "car_following"})
 """Modes that plan a conventional (engine) vehicle, with the fuel model of :mod:`.fuel_fit`."""
-SIGNAL_MODES = frozenset({"long_horizon"})
-"""Modes that plan through traffic signals (the others refuse a route with signals: a 422)."""
 
 
 def _check_powertrain(problem: PlanningProblem, mode: str) -> None:
     """A :class:`ProblemError` (422) at ``vehicle.powertrain`` for an engine in a mode fitted to a battery only."""
     if mode not in ENGINE_MODES:
         problem.vehicle.electric(f"planner 'mpc' (mode {mode!r})")
+
+
+SIGNAL_MODES = frozenset({"long_horizon", "car_following"})
+"""Modes that plan through traffic signals (``route.signals``); the others refuse them with a 422."""
+
+
+def _check_signals(problem: PlanningProblem, mode: str, rest: Mapping[str, Any] | object) -> None:
+    """A :class:`ProblemError` (422) at ``route.signals`` for a mode that does not plan them, and at
+    ``options.short_term_solver`` for car following's step DP (its lattice has no position bounds)."""
+    if not problem.route.signals:
+        return
+    if mode not in SIGNAL_MODES:
+        refuse_signals(problem.route.signals, f"mpc ({mode})")
+    solver = rest.get("short_term_solver") if isinstance(rest, Mapping) else getattr(rest, "short_term_solver", None)
+    if mode == "car_following" and solver == "dp":
+        raise ProblemError("car following through traffic signals needs the QP step solver ('qp'); the step DP "
+                           "has no per-step position bounds", ("options", "short_term_solver"))
 
 
 def plan(
@@ -99,8 +114,7 @@ def plan(
     mode is a :class:`ProblemError` at ``options.mode`` listing the modes."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)  # a 422 for an engine in an electric-only mode, before any work
-    if mode not in SIGNAL_MODES:
-        refuse_signals(problem.route.signals, f"mpc ({mode})")
+    _check_signals(problem, mode, rest)
     result: Plan = _MODULES[mode].plan(problem, rest, progress=progress, cancel=cancel)
     return result
 
@@ -120,8 +134,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | None = None)
     validates the options as :func:`plan` does."""
     mode, rest = _split(options)
     _check_powertrain(problem, mode)
-    if mode not in SIGNAL_MODES:
-        refuse_signals(problem.route.signals, f"mpc ({mode})")
+    _check_signals(problem, mode, rest)
     result: WorkEstimate = _MODULES[mode].estimate(problem, rest)
     return result
 

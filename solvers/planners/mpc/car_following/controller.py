@@ -14,9 +14,10 @@ correction), the ego stands for the dwell, and the next leg starts from rest.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,10 +27,10 @@ from solvers.errors import PlannerError
 from solvers.plan import CancelCheck, ProgressCallback
 from solvers.planners.mpc import closed_loop
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
+from solvers.planners.mpc.car_following.signals import SignalBounds, signal_bounds
 from solvers.planners.mpc.car_following.step_dp import StepDP, StepDPModel
 from solvers.planners.mpc.car_following.step_qp import (
     FORCE_MARGIN,
-    SLACK_WEIGHT,
     V_CLAMP_MPS,
     Ego,
     StepArgs,
@@ -43,8 +44,10 @@ from solvers.planners.mpc.car_following.target import (
     target_profile,
 )
 from solvers.planners.mpc.car_following.traffic import LeadMotion, Traffic
+from solvers.planners.mpc.car_following.weights import step_weights
 from solvers.planners.mpc.closed_loop import LoopResult, PlantMiss, Solve, StepOutcome
 from solvers.planners.mpc.fit import fit_vehicle
+from solvers.planners.mpc.fuel_fit import fit_conventional
 from solvers.planners.mpc.reach import check_route_time
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
@@ -56,26 +59,35 @@ FloatArray = npt.NDArray[np.float64]
 _JERK_MARGIN = 0.98  # the jerk limit is planned at 98 %: the solvers meet constraints to a tolerance
 _EMERGENCY_GAP_M = 0.05  # predicted intrusion into the minimum gap (m) that calls for emergency braking
 _FIT_MIN_SPEED_MPS = 2.0
+_HOLD_ROOM_M = 0.1  # standing, with less room than this to the minimum gap over the horizon: hold
+_HOLD_SPEED_MPS = 1e-3  # "standing" for the hold: the QP's plans creep at its tolerance (1e-8 m/s)
+_GO_SLACK_M = 0.01  # a plan through a green that needs more TIV/TTC slack than this is refused (the lead in the way)
+_WINDOW_TRIES = 3  # the nearest signal's windows tried per step: the first that has not ended, then the next two
 
 
 def make_ego(problem: PlanningProblem) -> Ego:
-    """The ego with the eq. (40) fit and force limits over the route's speeds."""
+    """The ego with its planning models over the route's speeds: for a battery the eq. (40) fit and
+    force limits, for an engine the eq. (37) fuel power over the optimal-gear rule, the eq. (39)
+    traction limit and ``F >= 0`` (Hamednia Sec. V-A, :mod:`~solvers.planners.mpc.fuel_fit`; the
+    brake is then engine brake, retarder and service brake, split by the evaluation model)."""
     veh = problem.vehicle
     v_top = float(problem.route.effective_speed_limit_mps.max())
-    return Ego(veh, veh.effective_mass_kg, fit_vehicle(veh, _FIT_MIN_SPEED_MPS, v_top), problem.preferences)
+    fitter = fit_vehicle if veh.is_electric else fit_conventional
+    return Ego(veh, veh.effective_mass_kg, fitter(veh, _FIT_MIN_SPEED_MPS, v_top), problem.preferences)
 
 
 def step_dp(ego: Ego, opts: CarFollowingOptions) -> StepDP:
     """The DP of the same step problem (same vehicle fit, limits, weights)."""
     veh, pw, hi, lo = ego.vehicle, ego.fit.power, ego.fit.force_hi, ego.fit.force_lo
     rl = veh.road_load
+    w = step_weights(opts, ego.fit, ego.m_eff_kg)
     return StepDP(StepDPModel(
         m_eff_kg=ego.m_eff_kg, mass_kg=veh.mass_kg, f0_n=rl.f0_n, f1_n_per_mps=rl.f1_n_per_mps,
         f2_n_per_mps2=rl.f2_n_per_mps2, p0_w=pw.p0_w, p1_w_per_mps3=pw.p1_w_per_mps3, p2=pw.p2, p3_per_n=pw.p3_per_n,
         hi_cap_n=hi.cap_n, hi_c0_n=hi.c0_n, hi_c1_nmps=hi.c1_nmps, lo_cap_n=lo.cap_n, lo_c0_n=lo.c0_n,
         lo_c1_nmps=lo.c1_nmps, force_margin=FORCE_MARGIN, max_accel_mps2=ego.pref.max_accel_mps2,
         tiv_min_s=opts.tiv_min_s, ttc_min_s=opts.ttc_min_s, min_gap_m=opts.min_gap_m, step_s=opts.step_s,
-        target_weight=opts.target_weight, jerk_weight=opts.jerk_weight, slack_weight=SLACK_WEIGHT,
+        target_weight=w.target, jerk_weight=w.jerk, slack_weight=w.slack,
         accel_step_mps2=opts.dp_accel_step_mps2, v_clamp_mps=V_CLAMP_MPS,
     ))
 
@@ -100,7 +112,8 @@ def intrusion_m(s_next: FloatArray, lead_rel_m: FloatArray, min_gap_m: float) ->
 class CarFollowingRun:
     """Closed-loop time traces (s, m, m/s, m/s^2, N) of the ego and the vehicle ahead, the step log,
     and the safety chain's records: steps planned without the jerk limit, with emergency braking,
-    and the failures that fell back further (descriptions)."""
+    and the failures that fell back further (descriptions); the steps held at a standstill behind
+    the vehicle ahead without a solve."""
 
     t_s: FloatArray
     s_m: FloatArray
@@ -116,6 +129,8 @@ class CarFollowingRun:
     fallbacks: tuple[str, ...] = ()
     emergency_t_s: tuple[float, ...] = ()
     jerk_relaxed_t_s: tuple[float, ...] = ()
+    hold_steps: int = 0
+    signal_skips: int = 0
 
     @property
     def cancelled(self) -> bool:
@@ -170,6 +185,9 @@ class _Controller:
         self.jerk_relaxed: list[float] = []
         self.emergencies: list[float] = []
         self.fallbacks: list[str] = []
+        self.holds = 0
+        self.signals = route.signals
+        self.signal_skips = 0  # steps that gave up the nearest signal's first window (stopped for the red)
 
     @property
     def finished(self) -> bool:
@@ -265,9 +283,89 @@ class _Controller:
         for key, val in (("t", self.t), ("s", s), ("v", v), ("a", a), ("b", b), ("lead_s", l_s), ("lead_v", l_v)):
             tr[key].append(val)
 
+    def _signal_bounds(self, a: StepArgs, skip: int) -> SignalBounds:
+        opts = self.opts
+        reach = float(np.max(a.v_cap)) * opts.step_s * opts.horizon_steps + 1.0
+        return signal_bounds(self.signals, self.s_e, self.t, opts.step_s, opts.horizon_steps, reach,
+                             self.problem.preferences.signal_margin_s, skip)
+
+    def _with_signals(self, a: StepArgs, skip: int) -> tuple[StepArgs, bool]:
+        """``a`` with the signals' position bounds (:mod:`.signals`), the nearest signal's
+        ``skip``-th window; and whether that window forces a crossing inside the horizon."""
+        b = self._signal_bounds(a, skip)
+        forced = bool(np.any(np.isfinite(b.s_lo)))
+        return replace(a, s_hi=b.s_hi, s_lo=b.s_lo if forced else None), forced
+
+    def _can_cross(self, a: StepArgs) -> bool:
+        """Whether the forced crossing (``a.s_lo``) can be met at all: at the comfort acceleration
+        up to the speed cap, and with the vehicle ahead predicted past the line by the minimum gap
+        (else the QP has no solution without slack, and proving that costs PIQP its iterations)."""
+        assert a.s_lo is not None
+        k = int(np.flatnonzero(np.isfinite(a.s_lo))[0])
+        need = float(a.s_lo[k])
+        if float(a.lead_s[k]) - self.opts.min_gap_m < need:
+            return False
+        t_k = self.opts.step_s * (k + 1)
+        acc, v_top = self.problem.preferences.max_accel_mps2, max(float(np.max(a.v_cap)), self.v_e)
+        t_acc = min(t_k, max(v_top - self.v_e, 0.0) / acc)
+        reach = self.v_e * t_acc + 0.5 * acc * t_acc**2 + v_top * (t_k - t_acc)
+        return reach >= need
+
+    def _signal_chain(self, a: StepArgs) -> tuple[StepSolution, list[Solve], bool]:
+        """The safety chain under the signals: through the nearest signal's first green window
+        when that plan is found without slack (one solve), else the next windows (stopping at the
+        line for the red between), each by the whole chain."""
+        solves: list[Solve] = []
+        pref = self.problem.preferences
+        for skip in range(_WINDOW_TRIES):
+            args, forced = self._with_signals(a, skip)
+            if forced and skip < _WINDOW_TRIES - 1 and not self._can_cross(args):
+                if skip == 0:
+                    self.signal_skips += 1
+                continue
+            if forced and skip < _WINDOW_TRIES - 1:
+                jerk = None if pref.max_jerk_mps3 is None else _JERK_MARGIN * pref.max_jerk_mps3
+                sol, rec = self._solve(args, pref.max_decel_mps2, jerk)
+                solves.append(rec)
+                if (sol is not None and float(np.max(sol.slack_m)) <= _GO_SLACK_M
+                        and intrusion_m(sol.s_next_m, args.lead_s, self.opts.min_gap_m) <= _EMERGENCY_GAP_M):
+                    return sol, solves, False
+                if skip == 0:
+                    self.signal_skips += 1
+                continue
+            sol, more, fallback = self._chain(args)
+            return sol, solves + more, fallback
+        raise AssertionError("unreachable: the last window is solved by the chain")
+
+    def _hold(self, a: StepArgs) -> StepSolution | None:
+        """Standing with the vehicle ahead at the minimum gap all over the horizon, the one plan
+        without slack is to stand: the brake holds the ego (no solve). The QP of that step has a
+        feasible set of one point; PIQP needed more than 1000 iterations for it (a diesel truck
+        behind the WLTC, 43 unconverged steps, each down the safety chain)."""
+        if self.v_e > _HOLD_SPEED_MPS:
+            return None
+        gap_room = float(np.max(a.lead_s)) - self.opts.min_gap_m
+        # Standing at a red's line until beyond the horizon is the same one-point problem.
+        line_room = float(np.max(self._signal_bounds(a, 0).s_hi)) if self.signals else math.inf
+        if min(gap_room, line_room) > _HOLD_ROOM_M:
+            return None
+        zeros = np.zeros(self.opts.horizon_steps)
+        acc = zeros.copy()
+        acc[0] = -self.v_e / self.opts.step_s  # the creep (at most 1 mm/s) braked to rest
+        self.holds += 1
+        return StepSolution(acc, zeros, zeros, zeros, zeros, zeros)
+
     def step(self) -> StepOutcome:
         t0, s0, s_goal = self.t, self.s_e, self._goal()
-        sol, solves, fallback = self._chain(self._args())
+        args = self._args()
+        held = self._hold(args)
+        solves: list[Solve]
+        if held is not None:
+            sol, solves, fallback = held, [], False
+        elif self.signals:
+            sol, solves, fallback = self._signal_chain(args)
+        else:
+            sol, solves, fallback = self._chain(args)
         a0, s_next, v_next, misses = self._plant(float(sol.accel_mps2[0]))
         step_dt = self.opts.step_s
         at_stop = False
@@ -306,7 +404,8 @@ class _Controller:
             accel_mps2=np.asarray(self.trace["a"]), brake_n=np.asarray(self.trace["b"]), lead_s_m=lead_s,
             lead_speed_mps=lead_v, gap_m=lead_s - s_all, loop=loop, target_source=source, reached_end=self.reached,
             fallbacks=tuple(self.fallbacks), emergency_t_s=tuple(self.emergencies),
-            jerk_relaxed_t_s=tuple(self.jerk_relaxed),
+            jerk_relaxed_t_s=tuple(self.jerk_relaxed), hold_steps=self.holds,
+            signal_skips=self.signal_skips,
         )
 
 

@@ -16,9 +16,12 @@ from solvers.evaluate import Evaluation, evaluate_trace
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats, WorkEstimate
 from solvers.planners.mpc.car_following.controller import CarFollowingRun, run_closed_loop, stops_served
 from solvers.planners.mpc.car_following.options import CarFollowingOptions
+from solvers.planners.mpc.car_following.signals import red_crossings, trace_passages
 from solvers.planners.mpc.car_following.target import inner_stops
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
+from solvers.planners.mpc.fuel_fit import conventional_extras
 from solvers.planners.options import parse_options
+from solvers.powertrain import ConventionalPowertrain
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
@@ -40,10 +43,13 @@ def _keep(run: CarFollowingRun) -> np.ndarray:
 
 def _evaluation(problem: PlanningProblem, run: CarFollowingRun) -> Evaluation:
     pref, keep = problem.preferences, _keep(run)
-    return evaluate_trace(
+    ev = evaluate_trace(
         problem.vehicle, run.t_s[keep], run.speed_mps[keep], route=problem.route,
         max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, max_jerk_mps3=pref.max_jerk_mps3,
     )
+    if problem.route.signals:  # the time trace's own crossings (evaluate_trace has no signal nodes)
+        ev = replace(ev, signals=tuple(trace_passages(problem.route.signals, run.t_s, run.s_m, run.speed_mps)))
+    return ev
 
 
 def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation) -> dict[str, Any]:
@@ -51,6 +57,9 @@ def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation)
     grade at the lead's distance driven, i.e. shifted by the initial gap; per-metre energy compares)."""
     keep = _keep(run)
     lead = evaluate_trace(problem.vehicle, run.t_s[keep], run.lead_speed_mps[keep], route=problem.route)
+    # A lead that drives beyond the ego's envelope (a 40 t truck behind a car on the WLTC): its
+    # energy is what the ego's model gives within the envelope, and the comparison says so.
+    lead_miss = any(v.constraint in ("torque_envelope", "engine_speed") for v in lead.violations)
     ego_jpm = ev.summary.energy_j / ev.summary.distance_m if ev.summary.distance_m > 0 else math.nan
     lead_jpm = lead.summary.energy_j / lead.summary.distance_m if lead.summary.distance_m > 0 else math.nan
     return {
@@ -58,6 +67,7 @@ def _lead_extras(problem: PlanningProblem, run: CarFollowingRun, ev: Evaluation)
         "lead_energy_j_per_m": lead_jpm,
         "energy_j_per_m": ego_jpm,
         "savings_vs_lead": 1.0 - ego_jpm / lead_jpm if lead_jpm > 0 else None,
+        "lead_beyond_envelope": lead_miss,
     }
 
 
@@ -76,6 +86,8 @@ def _extras(opts: CarFollowingOptions, run: CarFollowingRun) -> dict[str, Any]:
         "jerk_limit_relaxed_steps": len(run.jerk_relaxed_t_s),
         "qp_fallbacks": len(run.fallbacks),
         "emergency_steps": len(run.emergency_t_s),
+        "hold_steps": run.hold_steps,
+        "signal_window_skips": run.signal_skips,
         "target": run.target_source,
         "min_gap_m": float(run.gap_m.min()),
         "min_tiv_s": min(tiv) if tiv else None,
@@ -98,12 +110,33 @@ def _warnings(problem: PlanningProblem, opts: CarFollowingOptions, run: CarFollo
     what = f"QP ({opts.qp_solver})" if opts.short_term_solver == "qp" else "step DP"
     out += run.loop.log.warnings(what, "each went on down the safety chain (without the jerk limit, with "
                                        "emergency braking, braking as hard as allowed)")
+    out += _signal_warnings(problem, run)
     tiv = [x for x in run.tiv_s if x is not None]
     ttc = [x for x in run.ttc_s if x is not None]
     if tiv and min(tiv) < opts.tiv_min_s * (1 - _SAFETY_RTOL):
         out.append(f"TIV fell to {min(tiv):.2f} s (minimum {opts.tiv_min_s:g} s)")
     if ttc and min(ttc) < opts.ttc_min_s * (1 - _SAFETY_RTOL):
         out.append(f"TTC fell to {min(ttc):.2f} s (minimum {opts.ttc_min_s:g} s)")
+    return out
+
+
+def _signal_warnings(problem: PlanningProblem, run: CarFollowingRun) -> list[str]:
+    """A signal the ego never crossed: why, with the numbers (a forecast with no green left, or the
+    simulated time over)."""
+    out, margin = [], problem.preferences.signal_margin_s
+    for sig in problem.route.signals:
+        if float(run.s_m[-1]) >= sig.s_m:
+            continue
+        near = np.flatnonzero(run.s_m >= sig.s_m - 1.0)
+        at = f"; the ego reached its line at t={run.t_s[near[0]]:.1f} s" if near.size else ""
+        last = sig.last_green_end_s(margin)
+        if last < float(run.t_s[-1]):
+            out.append(f"the signal at s_m={sig.s_m:g} has no green window left: its last, shrunk by "
+                       f"signal_margin_s={margin:g} s, ended at {last:.1f} s{at}; the ego waited there (never on red)")
+        else:
+            out.append(f"the ego had not crossed the signal at s_m={sig.s_m:g} when the simulated time ended at "
+                       f"t={run.t_s[-1]:.1f} s{at}")
+        break  # the signals beyond were never approached
     return out
 
 
@@ -123,7 +156,15 @@ def _checks(problem: PlanningProblem, run: CarFollowingRun) -> list[Any]:
         missed = stops_served(run, inner_stops(problem))
         return (Status.INFEASIBLE, missed) if missed else None
 
-    return [collision, end, stops]
+    def signals() -> tuple[Status, str] | None:
+        sigs = problem.route.signals
+        if not sigs:
+            return None
+        red = red_crossings(sigs, trace_passages(sigs, run.t_s, run.s_m, run.speed_mps),
+                            problem.preferences.signal_margin_s)
+        return (Status.INFEASIBLE, "; ".join(red)) if red else None
+
+    return [collision, signals, end, stops]
 
 
 def plan(
@@ -136,13 +177,20 @@ def plan(
     """Follow the lead vehicle along the route; every reported number comes from the evaluation model."""
     opts = parse_options(CarFollowingOptions, options)
     t0 = time.perf_counter()
-    run = run_closed_loop(problem, opts, progress=progress, cancel=cancel)
+    # The baseline first: a route it cannot drive (a signal with no green left) is refused before the run.
     base = baseline(problem)
+    run = run_closed_loop(problem, opts, progress=progress, cancel=cancel)
     extras = _extras(opts, run)
     ev = None
     if run.loop.completed and run.t_s.size > 1:
         ev = _evaluation(problem, run)
         extras.update(_lead_extras(problem, run, ev))
+    pt = problem.vehicle.powertrain
+    if isinstance(pt, ConventionalPowertrain):
+        extras["fuel_model"] = ("eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 "
+                                "(Hamednia Sec. V-A)")
+        if ev is not None:
+            extras.update(conventional_extras(ev, pt.gear_count))
     how = f"QP, {opts.qp_solver}" if opts.short_term_solver == "qp" else f"DP, da={opts.dp_accel_step_mps2:g} m/s^2"
     stats = SolverStats(f"{NAME}/{MODE} (EcoSafe {how})", 1e3 * (time.perf_counter() - t0), solve_count(run.loop.log),
                         extras)
