@@ -11,7 +11,7 @@ import numpy as np
 from solvers.errors import InfeasibleRouteError
 from solvers.planners.analytical.climbs import ClimbArc, climb_arc
 from solvers.planners.analytical.fit import SimplifiedModel
-from solvers.planners.analytical.legs import Leg, boundary_speeds
+from solvers.planners.analytical.legs import Leg, boundary_speeds, boundary_speeds_array, leg_arrays
 from solvers.planners.analytical.modes import (
     FP_MODE,
     MODES,
@@ -77,6 +77,9 @@ def solve_eco_cycle(
     caps = list(caps)
     caps[0] = max(caps[0], problem.v0)
     caps[-1] = max(caps[-1], problem.vf)
+    arr = leg_arrays(legs)
+    if not arr.has_climbs:  # the common case: arrays end to end, no Python loop over the legs
+        return _solve_plain(problem, legs, model, betas, caps, cruise_speed_mps)
     veh, decel, accel = problem.vehicle, problem.preferences.max_decel_mps2, problem.preferences.max_accel_mps2
     free_arcs: dict[tuple[int, float], ClimbArc] = {}
 
@@ -113,7 +116,32 @@ def solve_eco_cycle(
     total = problem.route.initial_dwell_s
     for t_leg, leg in zip(table.scalars[:, 0].tolist(), legs, strict=True):
         total += t_leg + leg.dwell_s
-    return EcoCycle(tuple(legs), table, tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total, climbs)
+    legs_t = legs if isinstance(legs, tuple) else tuple(legs)
+    return EcoCycle(legs_t, table, tuple(b), tuple(caps), tuple(betas), cruise_speed_mps, total, climbs)
+
+
+def _solve_plain(
+    problem: PlanningProblem, legs: Sequence[Leg], model: SimplifiedModel, betas: list[float], caps: list[float],
+    cruise_speed_mps: float | None,
+) -> EcoCycle:
+    """:func:`solve_eco_cycle` for legs without climbs: the compiled boundary pass and closed forms
+    on the legs' arrays (the same operations as the general path, so the same cycle)."""
+    arr = leg_arrays(legs)
+    cap_a = np.array(caps, dtype=float)
+    b = boundary_speeds_array(problem, legs, cap_a)
+    c0 = arr.c0_mps2
+    ks = np.maximum(np.array(betas) / model.b3 + c0 * c0, 1e-9)
+    try:
+        table = solve_subtrips_table(arr.length_m, b[:-1], b[1:], cap_a, arr.accel_mps2, arr.decel_mps2, ks)
+    except SubTripInfeasibleError:
+        b_l, ks_l = b.tolist(), ks.tolist()
+        _raise_for_the_leg(legs, b_l, caps, ks_l)
+        raise
+    total = problem.route.initial_dwell_s
+    for t_leg, dwell in zip(table.scalars[:, 0].tolist(), arr.dwell_s, strict=True):
+        total += t_leg + dwell
+    legs_t = legs if isinstance(legs, tuple) else tuple(legs)
+    return EcoCycle(legs_t, table, tuple(b.tolist()), tuple(caps), tuple(betas), cruise_speed_mps, total, {})
 
 
 def _with_climbs(
@@ -157,29 +185,34 @@ def mode_report(cycle: EcoCycle) -> list[dict[str, Any]]:
     cap (m/s) and input limits (m/s^2): ``solver.extras["mode_sequences"]``. Read from the table's
     arrays (the same numbers as :attr:`EcoCycle.solutions`' objects, without making them)."""
     t = cycle.table
-    modes_l, arcs_l, cnt_l, sc_l = t.modes.tolist(), t.arcs.tolist(), t.n_arcs.tolist(), t.scalars.tolist()
+    # Switching times: running sums of the arc durations (left to right, as a loop would add them).
+    dur = np.where(np.arange(t.arcs.shape[1]) < t.n_arcs[:, None], t.arcs[:, :, 0], 0.0)  # unused rows: 0
+    modes_l, sw_l, cnt_l = t.modes.tolist(), np.cumsum(dur, axis=1).tolist(), t.n_arcs.tolist()
+    sc_l = t.scalars[:, 0].tolist()
+    arr = leg_arrays(cycle.legs)
+    seqs: dict[tuple[int, ...], str] = {}  # a WLTC has 77 legs but a handful of mode sequences
     out = []
-    for i, (leg, v0, vf, cap) in enumerate(zip(
-        cycle.legs, cycle.boundary_speed_mps[:-1], cycle.boundary_speed_mps[1:], cycle.cap_mps, strict=True,
+    for i, (a, e, v0, vf, cap, acc, dec) in enumerate(zip(
+        arr.start_m.tolist(), arr.end_m.tolist(), cycle.boundary_speed_mps[:-1], cycle.boundary_speed_mps[1:],
+        cycle.cap_mps, arr.accel_mps2.tolist(), arr.decel_mps2.tolist(), strict=True,
     )):
         n = cnt_l[i]
-        switching: list[float] = []
-        s = 0.0
-        for row in arcs_l[i][: n - 1]:
-            s += row[0]
-            switching.append(s)
+        key = tuple(modes_l[i][:n])
+        seq = seqs.get(key)
+        if seq is None:
+            seq = seqs[key] = "-".join(MODES[m] for m in key)
         out.append(
             {
-                "start_m": leg.start_m,
-                "end_m": leg.end_m,
-                "sequence": "-".join(MODES[m] for m in modes_l[i][:n]),
-                "switching_times_s": switching,
-                "trip_time_s": sc_l[i][0],
+                "start_m": a,
+                "end_m": e,
+                "sequence": seq,
+                "switching_times_s": sw_l[i][: n - 1],
+                "trip_time_s": sc_l[i],
                 "initial_speed_mps": v0,
                 "final_speed_mps": vf,
                 "max_speed_mps": cap,
-                "accel_limit_mps2": leg.accel_mps2,
-                "decel_limit_mps2": leg.decel_mps2,
+                "accel_limit_mps2": acc,
+                "decel_limit_mps2": dec,
             }
         )
     return out

@@ -8,10 +8,12 @@ limits (what the motors give on its steepest grade, one acceleration limit per s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -22,7 +24,10 @@ from solvers.problem import PlanningProblem
 from solvers.route import SubTrip
 from solvers.vehicle import GRAVITY_MPS2, Vehicle
 
-__all__ = ["MIN_MOTOR_ACCEL_MPS2", "REACH_SHARE", "Leg", "boundary_speeds", "prepare_legs"]
+__all__ = [
+    "MIN_MOTOR_ACCEL_MPS2", "REACH_SHARE", "Leg", "LegArrays", "Legs", "boundary_speeds", "boundary_speeds_array",
+    "leg_arrays", "prepare_legs",
+]
 
 FloatArray = npt.NDArray[np.float64]
 # Boundary speeds are made reachable over this share of a sub-trip, so that no sub-trip sits at
@@ -49,6 +54,51 @@ class Leg:
     @property
     def length_m(self) -> float:
         return self.end_m - self.start_m
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LegArrays:
+    """The legs' fields as arrays (m, m/s, m/s^2, s), built once per request: every eco-cycle solve
+    of a tuning reads them instead of the :class:`Leg` objects."""
+
+    start_m: FloatArray
+    end_m: FloatArray
+    length_m: FloatArray
+    limit_mps: FloatArray
+    accel_mps2: FloatArray
+    decel_mps2: FloatArray
+    c0_mps2: FloatArray
+    ends_at_stop: npt.NDArray[np.bool_]
+    dwell_s: tuple[float, ...]
+    has_climbs: bool
+
+    @classmethod
+    def of(cls, legs: Sequence[Leg]) -> LegArrays:
+        """The arrays of ``legs`` (``length_m`` is ``end_m - start_m``, as :attr:`Leg.length_m`)."""
+        start = np.array([leg.start_m for leg in legs], dtype=float)
+        end = np.array([leg.end_m for leg in legs], dtype=float)
+        return cls(
+            start, end, end - start, np.array([leg.limit_mps for leg in legs], dtype=float),
+            np.array([leg.accel_mps2 for leg in legs], dtype=float),
+            np.array([leg.decel_mps2 for leg in legs], dtype=float),
+            np.array([leg.c0_mps2 for leg in legs], dtype=float),
+            np.array([leg.ends_at_stop for leg in legs], dtype=np.bool_),
+            tuple(leg.dwell_s for leg in legs), any(leg.climb is not None for leg in legs),
+        )
+
+
+class Legs(tuple[Leg, ...]):
+    """:func:`prepare_legs`' legs: a tuple of :class:`Leg`, with :attr:`arrays` made on first use."""
+
+    @functools.cached_property
+    def arrays(self) -> LegArrays:
+        """The legs' fields as arrays (:class:`LegArrays`)."""
+        return LegArrays.of(self)
+
+
+def leg_arrays(legs: Sequence[Leg]) -> LegArrays:
+    """:class:`LegArrays` of ``legs``: kept on a :class:`Legs`, made afresh for another sequence."""
+    return legs.arrays if isinstance(legs, Legs) else LegArrays.of(legs)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -145,7 +195,7 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
     keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
     normal_keys = [k for k, p in zip(keys, pieces, strict=True) if p[3] is None]
-    motor_acc = _MotorReach.build_all(veh, list(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
+    motor_acc = _motor_reach(veh, tuple(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
     m_eff = veh.effective_mass_kg
     legs: list[Leg] = []
     n_pieces = len(pieces)
@@ -170,7 +220,27 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
                 climb=track,
             )
         )
-    return tuple(legs)
+    return Legs(legs)
+
+
+def _motor_reach(
+    veh: Vehicle, keys: tuple[tuple[float, float], ...], traction_margin: float, max_accel_mps2: float
+) -> dict[tuple[float, float], _MotorReach]:
+    """:meth:`_MotorReach.build_all`, memoised for hashable vehicles (it depends on the vehicle and
+    the keys alone; ~0.2 ms a request, most of it the powertrain's envelope)."""
+    args = (veh, keys, float(traction_margin), float(max_accel_mps2))
+    try:
+        hash(args)
+    except TypeError:
+        return _MotorReach.build_all(veh, keys, traction_margin, max_accel_mps2)
+    return _motor_reach_memo(*args)
+
+
+@functools.lru_cache(maxsize=256)
+def _motor_reach_memo(
+    veh: Vehicle, keys: tuple[tuple[float, float], ...], traction_margin: float, max_accel_mps2: float
+) -> dict[tuple[float, float], _MotorReach]:
+    return _MotorReach.build_all(veh, keys, traction_margin, max_accel_mps2)
 
 
 def boundary_speeds(
@@ -199,6 +269,56 @@ def boundary_speeds(
     if climb_exit is not None and any(leg.climb is not None for leg in legs):
         _forward(legs, b, fixed, climb_exit)  # a climb entered slower leaves slower
     return b
+
+
+def boundary_speeds_array(problem: PlanningProblem, legs: Sequence[Leg], caps: FloatArray) -> FloatArray:
+    """:func:`boundary_speeds` of legs without a ``climb`` in one compiled pass (the same
+    operations in the same order, so the same speeds); raises what :func:`boundary_speeds` raises."""
+    arr = leg_arrays(legs)
+    if arr.has_climbs:
+        raise ValueError("a climb leg needs boundary_speeds with climb_exit")
+    b = np.empty(arr.length_m.size + 1)
+    bad = _boundary_kernel(arr.length_m, arr.accel_mps2, arr.decel_mps2, arr.ends_at_stop,
+                           np.ascontiguousarray(caps, dtype=float), float(problem.v0), float(problem.vf), b)
+    if bad >= 0:  # raise exactly what the Python passes raise
+        boundary_speeds(problem, legs, [float(c) for c in caps])
+        raise AssertionError("the compiled and the Python boundary passes disagree")
+    return b
+
+
+@numba.njit(cache=True, nogil=True)
+def _boundary_kernel(
+    length: FloatArray, accel: FloatArray, decel: FloatArray, stop: npt.NDArray[np.bool_], caps: FloatArray,
+    v0: float, vf: float, b: FloatArray,
+) -> int:  # pragma: no cover - compiled; the leg tests compare it with boundary_speeds
+    """Eq. (20), then :func:`_forward` and :func:`_backward` into ``b``; the leg whose fixed end
+    speed cannot be reached, or -1."""
+    n = length.size
+    fixed = np.zeros(n + 1, dtype=np.bool_)
+    b[0] = v0
+    fixed[0] = True
+    for i in range(n):
+        if i == n - 1:
+            b[i + 1] = 0.0 if stop[i] else vf
+            fixed[i + 1] = True
+        elif stop[i]:
+            b[i + 1] = 0.0
+            fixed[i + 1] = True
+        else:
+            b[i + 1] = min(caps[i], caps[i + 1])
+    for i in range(n):
+        reach = math.sqrt(b[i] * b[i] + 2.0 * accel[i] * length[i] * REACH_SHARE)
+        if b[i + 1] > reach:
+            if fixed[i + 1]:
+                return i
+            b[i + 1] = reach
+    for i in range(n - 1, -1, -1):
+        reach = math.sqrt(b[i + 1] * b[i + 1] + 2.0 * decel[i] * length[i] * REACH_SHARE)
+        if b[i] > reach:
+            if fixed[i]:
+                return i
+            b[i] = reach
+    return -1
 
 
 def _forward(

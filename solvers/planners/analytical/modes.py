@@ -213,13 +213,13 @@ class SubTripTable:
 
 
 def solve_subtrips_table(
-    length_m: Sequence[float],
-    v_start_mps: Sequence[float],
-    v_end_mps: Sequence[float],
-    vmax_mps: Sequence[float],
-    accel_mps2: Sequence[float],
-    decel_mps2: Sequence[float],
-    k_mps4: Sequence[float],
+    length_m: Sequence[float] | FloatArray,
+    v_start_mps: Sequence[float] | FloatArray,
+    v_end_mps: Sequence[float] | FloatArray,
+    vmax_mps: Sequence[float] | FloatArray,
+    accel_mps2: Sequence[float] | FloatArray,
+    decel_mps2: Sequence[float] | FloatArray,
+    k_mps4: Sequence[float] | FloatArray,
 ) -> SubTripTable:
     """:func:`solve_subtrip` for each sub-trip (same units, one value per sub-trip) in one compiled
     pass, as arrays (no Python objects per arc: a time-weight tuning needs only the trip times;

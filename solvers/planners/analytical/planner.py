@@ -30,6 +30,8 @@ from solvers.status import Status
 
 __all__ = ["NAME", "OPTIMALITY", "plan", "plan_goals"]
 
+_DEFAULTS = AnalyticalOptions()  # what parse_options gives for no options (it reads the type hints: 0.2 ms)
+
 NAME = "analytical"
 # Widenings of a default trip-time goal the signal legs cannot meet (one red each).
 _SIGNAL_TRIES = 4
@@ -55,7 +57,8 @@ def plan(
     violations otherwise), ``cancelled`` when ``cancel()`` returned True; the baseline is attached
     on every branch. ``solver.iterations`` counts the eco-cycle solves.
     """
-    opts = parse_options(AnalyticalOptions, options)
+    opts = _DEFAULTS if options is None or (isinstance(options, Mapping) and not options) else \
+        parse_options(AnalyticalOptions, options)
     if problem.route.signals:
         return _plan_signals(problem, opts)
     t_start = time.perf_counter()

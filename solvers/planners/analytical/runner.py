@@ -3,6 +3,7 @@ eco-cycle solves (counted, with the caller's cancel check) and the sampled profi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,10 +26,26 @@ from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
 from solvers.problem import PlanningProblem
+from solvers.vehicle import Vehicle
 
 __all__ = ["CancelledError", "CycleRunner", "Profile"]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def _cruise_table(vehicle: Vehicle, v_hi_mps: float) -> CruiseTable:
+    """``CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)``, memoised for hashable vehicles as the fit
+    is (it depends on the vehicle and the top speed alone; ~0.15 ms a request: 4,700 cruise points)."""
+    try:
+        hash(vehicle)
+    except TypeError:
+        return CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)
+    return _cruise_table_memo(vehicle, float(v_hi_mps))
+
+
+@functools.lru_cache(maxsize=64)
+def _cruise_table_memo(vehicle: Vehicle, v_hi_mps: float) -> CruiseTable:
+    return CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)
 
 
 class CancelledError(Exception):
@@ -79,7 +96,7 @@ class CycleRunner:
                 veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2,
                 n_speed=opts.fit_speed_points, n_accel=opts.fit_accel_points,
             )
-            table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
+            table = _cruise_table(veh, max(v_top, 2.0))
         legs = prepare_legs(problem, model, opts.traction_margin)
         if not veh.is_electric:  # idempotent: the fitted model's smooth cruise fuel power
             table = smooth_cruise_table(veh, model, table)

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.analytical.cycle import EcoCycle
+from solvers.planners.analytical.legs import leg_arrays
 from solvers.planners.analytical.modes import Arc
 from solvers.problem import PlanningProblem
 
@@ -127,16 +128,17 @@ def _arcs_from_table(
 def sample_profile(cycle: EcoCycle, ds_m: float) -> tuple[FloatArray, FloatArray]:
     """Nodes ``(s_m, speed_mps)`` of the closed-form trajectories: each arc is sampled uniformly
     in time with at least one node per ``ds_m`` of its distance; leg ends are exact nodes."""
+    legs = leg_arrays(cycle.legs)
     dur_a, v0_a, a0_a, j_a, cnt_a, start_a, scale_a, cap_a, end_a = _arcs_from_table(
-        cycle.table.arcs, cycle.table.n_arcs, np.array([leg.start_m for leg in cycle.legs]),
-        np.array([leg.length_m for leg in cycle.legs]), np.array(cycle.cap_mps, dtype=float), float(ds_m),
+        cycle.table.arcs, cycle.table.n_arcs, legs.start_m, legs.length_m, np.array(cycle.cap_mps, dtype=float),
+        float(ds_m),
     )
     n_tot = int(cnt_a.sum()) + 1
     s_out = np.empty(n_tot)
     v_out = np.empty(n_tot)
     n = _expand_arcs(
         dur_a, v0_a, a0_a, j_a, cnt_a, start_a, scale_a, cap_a, end_a,
-        np.array([leg.end_m for leg in cycle.legs]), np.array(cycle.boundary_speed_mps[1:], dtype=float),
+        legs.end_m, np.array(cycle.boundary_speed_mps[1:], dtype=float),
         float(cycle.boundary_speed_mps[0]), s_out, v_out,
     )
     if cycle.climbs:
@@ -204,4 +206,4 @@ def sampled_trip_time(problem: PlanningProblem, cycle: EcoCycle, s: FloatArray, 
     """Trip time (s) of the sampled profile as the evaluation model computes it."""
     ds = np.diff(s)
     moving = float(np.sum(2.0 * ds / (v[:-1] + v[1:])))
-    return moving + problem.route.initial_dwell_s + sum(leg.dwell_s for leg in cycle.legs)
+    return moving + problem.route.initial_dwell_s + sum(leg_arrays(cycle.legs).dwell_s)

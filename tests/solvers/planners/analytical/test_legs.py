@@ -7,9 +7,26 @@ import math
 import numpy as np
 import pytest
 
-from solvers import InfeasibleRouteError, PlanningProblem, Preferences, Route, Segment, Status, Stop, Vehicle, plan
+from solvers import (
+    InfeasibleRouteError,
+    PlanningProblem,
+    Preferences,
+    Route,
+    Segment,
+    Status,
+    Stop,
+    Vehicle,
+    load_cycle,
+    plan,
+)
 from solvers.planners.analytical.fit import fit_simplified_model
-from solvers.planners.analytical.legs import REACH_SHARE, boundary_speeds, prepare_legs
+from solvers.planners.analytical.legs import (
+    REACH_SHARE,
+    boundary_speeds,
+    boundary_speeds_array,
+    leg_arrays,
+    prepare_legs,
+)
 from tests.conftest import KMH
 
 
@@ -56,3 +73,28 @@ def test_a_final_speed_out_of_reach_names_the_place(compact_ev: Vehicle) -> None
     with pytest.raises(InfeasibleRouteError) as info:
         plan(PlanningProblem(compact_ev, route, Preferences(time_weight_w=1000.0)), "analytical")
     assert info.value.constraint == "final_speed" and info.value.s_m == pytest.approx(30.0)
+
+
+def test_the_compiled_boundary_pass_is_the_python_one(compact_ev: Vehicle) -> None:
+    """boundary_speeds_array (the solves' fast path) gives boundary_speeds' speeds bit for bit on
+    the WLTC at caps that bind in both passes, and raises what it raises for a fixed speed out of
+    reach; the legs' arrays are the legs' fields."""
+    problem = PlanningProblem.from_cycle(load_cycle("wltc_class3b"), compact_ev)
+    pref = problem.preferences
+    model = fit_simplified_model(compact_ev, 131 * KMH, pref.max_accel_mps2, pref.max_decel_mps2)
+    legs = prepare_legs(problem, model)
+    arr = leg_arrays(legs)
+    assert arr is leg_arrays(legs)  # made once per legs
+    assert arr.length_m.tolist() == [leg.length_m for leg in legs]
+    assert arr.dwell_s == tuple(leg.dwell_s for leg in legs) and not arr.has_climbs
+    for caps in ([leg.limit_mps for leg in legs], [min(leg.limit_mps, 14.0) for leg in legs]):
+        assert boundary_speeds_array(problem, legs, np.array(caps)).tolist() == boundary_speeds(problem, legs, caps)
+    route = Route.from_segments([Segment(30.0, 100 * KMH)], final_speed_mps=90 * KMH)
+    short = PlanningProblem(compact_ev, route)
+    short_legs = prepare_legs(short, model)
+    caps = [leg.limit_mps for leg in short_legs]
+    with pytest.raises(InfeasibleRouteError) as fast:
+        boundary_speeds_array(short, short_legs, np.array(caps))
+    with pytest.raises(InfeasibleRouteError) as slow:
+        boundary_speeds(short, short_legs, caps)
+    assert fast.value.msg == slow.value.msg and fast.value.constraint == "final_speed"
