@@ -157,6 +157,19 @@ class _MotorReach:
         n = int(np.argmin(t_min))
         return float(vc[n]), float(ac[n])
 
+    def caps_and_accels(self, lengths_m: Sequence[float]) -> list[tuple[float, float]]:
+        """:meth:`cap_and_accel` with no speed to reach, for sub-trips of ``lengths_m`` (m) at once
+        (the same elementwise operations, row by row)."""
+        if not self.any_ok:
+            raise ValueError("no speed with acceleration in hand: cap_and_accel names the sub-trip")
+        if self.comfort_binds:
+            return [(self.v_top, self.a_top)] * len(lengths_m)
+        vc, ac = self.v[self.ok], self.acc[self.ok]
+        length = np.asarray(lengths_m, dtype=float)[:, None]
+        t_min = np.where(vc * vc / (2 * ac) <= length, vc / (2 * ac) + length / vc, np.sqrt(2 * length / ac))
+        n = np.argmin(t_min, axis=1)
+        return list(zip(vc[n].tolist(), ac[n].tolist(), strict=True))
+
     def _cannot(self, sub: SubTrip, need: float) -> InfeasibleRouteError:
         if need > 0 and self.any_ok:
             k_need = min(int(np.searchsorted(self.v, need - 1e-9)), self.acc.size - 1)
@@ -193,33 +206,43 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     seg_a_l, seg_b_l, sin_mean_l = seg_a.tolist(), seg_b.tolist(), sin_mean.tolist()
     # Per (limit, steepest grade): the envelope and what does not depend on the sub-trip's length
     # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
-    keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
+    if route.grade_rad.any():
+        keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
+    else:  # a flat route: every steepest grade is sin(0) = 0
+        keys = [(p[2].speed_limit_mps, 0.0) for p in pieces]
     normal_keys = [k for k, p in zip(keys, pieces, strict=True) if p[3] is None]
     motor_acc = _motor_reach(veh, tuple(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
     m_eff = veh.effective_mass_kg
-    legs: list[Leg] = []
+    c0_l = (model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean / m_eff).tolist()
     n_pieces = len(pieces)
+    # The legs that need no speed (all but the first and the last) take their key's cap and
+    # acceleration in one vectorised pass per key (row by row what cap_and_accel gives).
+    caps: list[tuple[float, float] | None] = [None] * n_pieces
+    by_key: dict[tuple[float, float], list[int]] = {}
+    for i in range(1, n_pieces - 1):
+        if pieces[i][3] is None:
+            by_key.setdefault(keys[i], []).append(i)
+    for key, idx in by_key.items():
+        if not motor_acc[key].any_ok:
+            continue  # cap_and_accel below raises, naming the sub-trip
+        lengths = [pieces[i][1] - pieces[i][0] for i in idx]
+        for i, va in zip(idx, motor_acc[key].caps_and_accels(lengths), strict=True):
+            caps[i] = va
+    decel = pref.max_decel_mps2
+    legs: list[Leg] = []
     for i, (a, b, sub, track, last) in enumerate(pieces):
-        if track is None:
+        va = caps[i]
+        if va is not None:
+            v_cap, a_cap = va
+        elif track is None:
             # Speeds the sub-trip must reach (a fixed start or end speed) bound its cap from below.
             need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == n_pieces - 1 else 0.0)
             piece = sub if (a, b) == (sub.start_m, sub.end_m) else dataclasses.replace(sub, start_m=a, end_m=b)
             v_cap, a_cap = motor_acc[keys[i]].cap_and_accel(piece, need)
         else:
             v_cap, a_cap = sub.speed_limit_mps, pref.max_accel_mps2  # the arc's own envelope applies
-        legs.append(
-            Leg(
-                start_m=a,
-                end_m=b,
-                limit_mps=v_cap,
-                accel_mps2=a_cap,
-                decel_mps2=pref.max_decel_mps2,
-                c0_mps2=model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean_l[i] / m_eff,
-                ends_at_stop=sub.ends_at_stop and last,
-                dwell_s=sub.dwell_s if last else 0.0,
-                climb=track,
-            )
-        )
+        legs.append(Leg(a, b, v_cap, a_cap, decel, c0_l[i], sub.ends_at_stop and last, sub.dwell_s if last else 0.0,
+                        track))
     return Legs(legs)
 
 

@@ -15,6 +15,7 @@ particular to this planner:
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,7 +29,7 @@ from solvers.planners.trip_time import TRIP_TIME_RTOL, TripTimeGoal, TunedTimeWe
 from solvers.problem import PlanningProblem
 
 __all__ = [
-    "RETUNE_ROUNDS", "RETUNE_SHARE", "TimeWeightChoice", "choose_time_weight",
+    "RETUNE_ROUNDS", "RETUNE_RTOL_SHARE", "RETUNE_SHARE", "TimeWeightChoice", "choose_time_weight",
     "reference_mean_speed_mps",
 ]
 
@@ -38,6 +39,10 @@ RETUNE_SHARE = 0.5
 # Corrections of that kind at most; Dehkordi braking (time-blind, psi = 0) moves the sampled time
 # furthest from the closed form's, and takes up to about four.
 RETUNE_ROUNDS = 6
+# A corrected aim is tuned to this share of the goal's tolerance (the first aim to all of it): a
+# retune stopping anywhere in the full band around the corrected aim could land outside the check
+# again (a signal leg went round six times between +0.18 % and -0.2 %).
+RETUNE_RTOL_SHARE = 0.25
 # Names of the goal's source in ``solver.extras["time_weight_source"]``.
 _SOURCE_NAMES = {"baseline": "baseline_trip_time"}
 
@@ -107,18 +112,24 @@ def _tuned(run: CycleRunner, goal: TripTimeGoal, extras: dict[str, Any]) -> Time
         return solved[beta].trip_time_s, solved[beta]
 
     aim_s, cycle, rounds = target, None, 0
+    beta_prev: float | None = None
     for _ in range(RETUNE_ROUNDS):
+        aim_goal = dataclasses.replace(goal, trip_time_s=aim_s)
         try:
-            tuned = tune_time_weight(
-                solve, dataclasses.replace(goal, trip_time_s=aim_s), beta_lo_w=beta_guess / 3.0,
-                beta_hi_w=beta_guess * 3.0, nearest_on_miss=None if cycle is None else False,
-            )
+            if beta_prev is None:
+                tuned = tune_time_weight(solve, aim_goal, beta_lo_w=beta_guess / 3.0, beta_hi_w=beta_guess * 3.0)
+            else:
+                # A corrected aim: from the last beta along the local slope of the solves so far (a
+                # solve or two), and well inside the band, so the next check does not overshoot.
+                tuned = tune_time_weight(solve, aim_goal, nearest_on_miss=False, beta_start_w=beta_prev,
+                                         log_slope=_log_slope(solved, beta_prev), rtol=RETUNE_RTOL_SHARE * goal.rtol)
         except InfeasibleRouteError:
             if cycle is None:
                 raise
             break  # a corrected aim just out of reach: keep the last plan
         rounds += 1
         cycle = tuned.result
+        beta_prev = tuned.time_weight_w
         if tuned.warning is not None:  # a default goal out of reach: the nearest plan, said so
             fastest = tuned.trip_time_s > target
             return TimeWeightChoice(cycle, source, None, _nearest_note(tuned, fastest), rounds,
@@ -131,6 +142,17 @@ def _tuned(run: CycleRunner, goal: TripTimeGoal, extras: dict[str, Any]) -> Time
     if cycle is None:
         raise PlannerError("the analytical planner produced no plan")
     return TimeWeightChoice(cycle, source, goal, None, rounds, extras)
+
+
+def _log_slope(solved: dict[float, EcoCycle], beta_w: float) -> float | None:
+    """``d ln T / d ln beta`` at ``beta_w`` from the two solves nearest it in ln beta (None when
+    there are fewer, or the secant does not fall)."""
+    near = sorted(solved, key=lambda b: abs(math.log(b / beta_w)))[:2]
+    if len(near) < 2:
+        return None
+    (b1, b2), (t1, t2) = near, (solved[near[0]].trip_time_s, solved[near[1]].trip_time_s)
+    slope = math.log(t2 / t1) / math.log(b2 / b1) if b1 != b2 and t1 > 0 and t2 > 0 else math.nan
+    return slope if math.isfinite(slope) and slope < 0 else None
 
 
 def _nearest_note(tuned: TunedTimeWeight[EcoCycle], fastest: bool) -> str:
