@@ -223,6 +223,15 @@ def plan_legs(problem: PlanningProblem, crossings: Crossings, plan_leg: LegPlann
         s_out.append(s_leg)
         v_out.append(v_leg)
         t_now += t_leg
+        if t_now - targets[i] > max(TRIP_TIME_RTOL * targets[i], 1.0):
+            # Late: the closed forms' fastest leg is slower than the window choice assumed (an
+            # engine's coasting decelerations lengthen the sampled time past the closed forms'
+            # fastest); its time is a floor for the next choice, as for a leg out of reach.
+            raise InfeasibleRouteError(
+                f"the leg {b[i]:.1f}..{b[i + 1]:.1f} m takes {t_leg:.1f} s, not the {targets[i] - t_now + t_leg:.1f} s "
+                f"to its crossing time {targets[i]:.1f} s", s_m=float(b[i]), constraint="leg_time",
+                needed=float(targets[i] - t_now + t_leg), limit=float(t_leg), leg=i,
+            )
         if abs(t_now - targets[i]) > max(TRIP_TIME_RTOL * targets[i], 1.0):
             raise InfeasibleRouteError(
                 f"the leg ending at {b[i + 1]:.1f} m arrives at {t_now:.1f} s, not at its crossing time "

@@ -67,3 +67,18 @@ def test_leg_route_cuts_segments_and_moves_stops() -> None:
     leg = leg_route(route, 800.0, 1300.0)
     assert leg.length_m == pytest.approx(500.0) and leg.breaks_m.tolist() == pytest.approx([0, 100, 500])
     assert [(st.s_m, st.dwell_s) for st in leg.stops] == [(pytest.approx(200.0), 5.0)]
+
+
+def test_a_late_leg_floors_its_time_instead_of_widening_the_end(diesel_truck: Vehicle) -> None:
+    """The coordinated corridor with the diesel truck: a leg whose coasting decelerations make it
+    slower than its crossing time floors that leg's time and the crossings are chosen again at the
+    same end (it used to widen the end time in 0.25 % steps: 424 s against the baseline's 406 s)."""
+    from bench.bench_signals import corridor
+
+    problem = PlanningProblem(diesel_truck, corridor("coordinated"))
+    res = plan(problem, "analytical")
+    ev, base = res.evaluation, res.baseline
+    assert res.status == "feasible" and ev is not None and base is not None
+    assert all(p.green and not p.stopped for p in ev.signals)
+    assert ev.summary.trip_time_s == pytest.approx(base.summary.trip_time_s, rel=TRIP_TIME_RTOL)
+    assert not any("nearest" in w for w in res.warnings)
