@@ -203,7 +203,7 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     seg_a = route.segment_at(starts)
     seg_b = route.segment_at(np.maximum(ends - 1e-6, starts))
     sin_seg = np.sin(route.grade_rad).tolist()
-    seg_a_l, seg_b_l, sin_mean_l = seg_a.tolist(), seg_b.tolist(), sin_mean.tolist()
+    seg_a_l, seg_b_l = seg_a.tolist(), seg_b.tolist()
     # Per (limit, steepest grade): the envelope and what does not depend on the sub-trip's length
     # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
     if route.grade_rad.any():
