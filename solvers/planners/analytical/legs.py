@@ -226,8 +226,8 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
         if not motor_acc[key].any_ok:
             continue  # cap_and_accel below raises, naming the sub-trip
         lengths = [pieces[i][1] - pieces[i][0] for i in idx]
-        for i, va in zip(idx, motor_acc[key].caps_and_accels(lengths), strict=True):
-            caps[i] = va
+        for i, got in zip(idx, motor_acc[key].caps_and_accels(lengths), strict=True):
+            caps[i] = got
     decel = pref.max_decel_mps2
     legs: list[Leg] = []
     for i, (a, b, sub, track, last) in enumerate(pieces):
