@@ -32,6 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -51,6 +52,7 @@ __all__ = [
     "coast_end_speed_mps",
     "coast_force_n",
     "coast_then_brake",
+    "let_descents_run",
     "smooth_cruise_table",
 ]
 
@@ -262,3 +264,77 @@ def smooth_cruise_table(vehicle: Vehicle, model: SimplifiedModel, table: CruiseT
     v = table.speed_mps
     c = np.asarray(vehicle.resistance_force_n(v), dtype=float) / vehicle.effective_mass_kg
     return CruiseTable(v, np.asarray(model.power_w(c, v), dtype=float))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _let_run(
+    s: FloatArray, v: FloatArray, sin_g: FloatArray, cos_g: FloatArray, lim: FloatArray, ceil: FloatArray,
+    f0: float, f1: float, f2: float, mg: float, m_eff: float, aux_cut: float, amax: float,
+) -> FloatArray:  # pragma: no cover - compiled; the fuel-model tests cover it
+    """The forward pass of :func:`let_descents_run` (nodes ``s``, plan speeds ``v``, per interval
+    ``sin``/``cos``, per node the limit and the braking ceiling)."""
+    n = s.size
+    out = v.copy()
+    for k in range(n - 1):
+        ds = s[k + 1] - s[k]
+        if ds <= 0.0:
+            continue
+        vk = out[k]
+        above = vk > v[k] + 1e-9
+        if not above and v[k + 1] < v[k] - 1e-9:
+            continue  # the plan slows down here (a coast or a braking it chose): keep it
+        # Coasting at cut-off on the grade, at the interval's mean speed (two fixed-point steps).
+        vn = vk
+        for _ in range(2):
+            vm = max(0.5 * (vk + vn), 0.5)
+            f = -aux_cut / vm - 1.0 - (f0 * cos_g[k] + vm * (f1 + f2 * vm) + mg * sin_g[k])
+            e = vk * vk + 2.0 * min(f / m_eff, amax) * ds
+            vn = math.sqrt(e) if e > 0.0 else 0.0
+        if above or vn > v[k + 1] + 1e-9:  # never below the plan: back on it, the engine pulls
+            out[k + 1] = max(v[k + 1], min(vn, lim[k + 1], ceil[k + 1]))
+    return out
+
+
+def let_descents_run(problem: PlanningProblem, s: FloatArray, v: FloatArray) -> FloatArray:
+    """Speeds (m/s) at the nodes ``s`` where a descent is let run: wherever the plan ``v`` holds or
+    raises its speed but coasting at cut-off would be faster (gravity beats the road load: the plan
+    brakes there, burning nothing), the vehicle coasts instead, up to the limit and no faster than
+    it can brake at ``max_decel_mps2`` back to the plan's speed where that is lower ahead; above the
+    plan it goes on coasting until it is back on it. No fuel anywhere the speeds differ (cut-off),
+    less braking, and the time saved lets the tuning cruise slower elsewhere. Without recuperation
+    this is what DP does on a descent (docs/analytical.md Sec. 12)."""
+    route, veh, pref = problem.route, problem.vehicle, problem.preferences
+    if s.size < 3 or not (route.grade_rad < 0).any():
+        return v
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
+    lim_seg = route.effective_speed_limit_mps * (1.0 - pref.speed_reduction)
+    a = route.segment_at(np.maximum(s - 1e-6, 0.0))
+    b = route.segment_at(np.minimum(s + 1e-6, route.length_m - 1e-9))
+    lim = np.minimum(lim_seg[a], lim_seg[b])
+    lim = np.maximum(lim, v)  # never below the plan (its own caps already sit under the limits)
+    # The braking ceiling: back to the plan's speed wherever it is lower ahead, at 90 % of D.
+    ds = np.diff(s)
+    ceil = np.asarray(_ceiling(v, ds, 0.9 * pref.max_decel_mps2), dtype=float)
+    pt = veh.powertrain
+    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
+    tr = getattr(pt, "transmission", None)
+    eta = float(tr.efficiency) if tr is not None else 1.0
+    r = veh.road_load
+    return np.asarray(_let_run(
+        s, v, np.ascontiguousarray(sin_g), np.ascontiguousarray(cos_g), np.ascontiguousarray(lim), ceil,
+        r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg,
+        _CUT_MARGIN * aux / eta, pref.max_accel_mps2 * (1.0 - 1e-3),
+    ), dtype=float)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ceiling(v: FloatArray, ds: FloatArray, decel: float) -> FloatArray:  # pragma: no cover - compiled
+    """Per node the highest speed from which braking at ``decel`` gets back to ``v`` everywhere ahead."""
+    n = v.size
+    c = np.empty(n)
+    c[n - 1] = v[n - 1]
+    for k in range(n - 2, -1, -1):
+        c[k] = max(v[k], min(math.sqrt(c[k + 1] * c[k + 1] + 2.0 * decel * ds[k]), 1e9))
+        if v[k] <= 1e-9:  # a stop
+            c[k] = 0.0
+    return c

@@ -21,7 +21,12 @@ from solvers.planners.analytical.fit import (
     fit_simplified_model,
     optimal_cruise_speed_mps,
 )
-from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps, smooth_cruise_table
+from solvers.planners.analytical.fuel_model import (
+    apply_fuel_cut_decelerations,
+    coast_caps,
+    let_descents_run,
+    smooth_cruise_table,
+)
 from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
@@ -136,6 +141,7 @@ class CycleRunner:
         if not self.problem.vehicle.is_electric:
             # No recuperation: decelerations coast at fuel cut-off, then brake (fuel_model.py).
             s, v, report = apply_fuel_cut_decelerations(self.problem, cycle, self.table, s, v, self.opts.ds_m)
+            v = let_descents_run(self.problem, s, v)
         elif self.opts.braking == "dehkordi":
             s, v, report = apply_dehkordi_braking(self.problem, cycle, self.model, s, v)
         out = Profile(s, v, report)

@@ -12,8 +12,18 @@ from scipy.optimize import minimize_scalar
 
 from solvers import PlanningProblem, Preferences, Route, Segment, Stop, plan
 from solvers.errors import ProblemError
+from solvers.evaluate import evaluate
 from solvers.planners.analytical.fit import fit_simplified_model
-from solvers.planners.analytical.fuel_model import coast_end_speed_mps, coast_force_n, coast_then_brake
+from solvers.planners.analytical.fuel_model import (
+    apply_fuel_cut_decelerations,
+    coast_end_speed_mps,
+    coast_force_n,
+    coast_then_brake,
+    let_descents_run,
+)
+from solvers.planners.analytical.options import AnalyticalOptions
+from solvers.planners.analytical.runner import CycleRunner
+from solvers.planners.analytical.sampling import sample_profile
 from solvers.vehicle_spec import load_preset
 from tests.conftest import KMH
 from tests.solvers.planners.analytical import cycle_problem
@@ -122,3 +132,47 @@ def test_diesel_trip_time_targets_are_met_across_gear_changes() -> None:
         assert ev.summary.trip_time_s == pytest.approx(target, rel=2e-3)
         fuel.append(ev.summary.fuel_kg)
     assert fuel == sorted(fuel, reverse=True)  # slower, less fuel
+
+
+def test_a_descent_is_let_run_on_no_fuel() -> None:
+    """A 4 % descent between flats: where the closed forms hold the cruise cap (braking on the
+    slope), let_descents_run coasts at cut-off up to the limit and back down to the plan; it never
+    goes below the plan or above the limit, adds no fuel, brakes less and arrives sooner."""
+    veh = load_preset("diesel-truck-40t")
+    route = Route.from_segments([Segment(2000.0, 80 * KMH), Segment(1500.0, 80 * KMH, grade_rad=-math.atan(0.04)),
+                                 Segment(2500.0, 80 * KMH)])
+    problem = PlanningProblem(veh, route, Preferences(time_weight_w=2e4))
+    run = CycleRunner.build(problem, AnalyticalOptions())
+    cycle = run.solve(2e4)
+    s, v = sample_profile(cycle, 1.0)
+    s, v, _ = apply_fuel_cut_decelerations(problem, cycle, run.table, s, v, 1.0)
+    w = let_descents_run(problem, s, v)
+    assert np.all(w >= v - 1e-12) and np.all(w <= 80 * KMH + 1e-9)
+    on_slope = (s > 2000.0) & (s < 3500.0)
+    assert float(np.max(w[on_slope])) > float(np.max(v[on_slope])) + 1.0  # it ran, > 3.6 km/h faster
+    assert w[-1] == v[-1] == 0.0
+    a, b = (evaluate(veh, route, s, x, initial_speed_mps=0.0, final_speed_mps=0.0) for x in (v, w))
+    assert a.summary.fuel_kg is not None and b.summary.fuel_kg is not None
+    assert b.summary.fuel_kg <= a.summary.fuel_kg * (1 + 1e-9)
+    assert b.summary.trip_time_s < a.summary.trip_time_s - 1.0
+    assert b.summary.friction_brake_j < a.summary.friction_brake_j
+
+
+# DP's fuel (kg) on the 50 km climb route (bench/bench_analytical.py, climb_route) at its defaults,
+# tuned to the same trip time (measured 2026-12-17: 19.805 kg at 2700 s, 19.065 kg at 2800 s); the
+# analytical plans came to +2.8 % and +5.2 % once descents are let run (+6.0 % and +11.1 % before).
+CLIMB_GAP = {2700.0: 0.04, 2800.0: 0.065}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", sorted(CLIMB_GAP))
+def test_diesel_plan_against_dp_on_the_climb_route(target: float) -> None:
+    from bench.bench_analytical import climb_route
+
+    problem = PlanningProblem(load_preset("diesel-truck-40t"), climb_route(), Preferences(target_trip_time_s=target))
+    a, d = plan(problem, "analytical"), plan(problem, "dp")
+    assert a.evaluation is not None and d.evaluation is not None and a.status.value == "feasible"
+    fa, fd = a.evaluation.summary.fuel_kg, d.evaluation.summary.fuel_kg
+    assert fa is not None and fd is not None
+    assert a.evaluation.summary.trip_time_s == pytest.approx(d.evaluation.summary.trip_time_s, rel=0.01)
+    assert fd < fa <= (1 + CLIMB_GAP[target]) * fd, (fa, fd)
