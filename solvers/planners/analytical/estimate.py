@@ -18,12 +18,13 @@ from solvers.route import SubTrip
 __all__ = ["estimate"]
 
 # Calibration: CPU seconds per item, measured on the reference machine (estimate's docstring).
-_FIXED_S = 0.8e-3  # fit (memoised), cruise table, leg envelopes, evaluation set-up, Python overhead
+_FIXED_S = 0.8e-3  # fit, cruise table and leg envelopes (memoised), evaluation set-up, Python overhead
 _HEURISTIC_NODE_S = 0.3e-6  # the heuristic baseline (profile and its evaluation), per node of its grid
 _TRACE_SAMPLE_S = 0.25e-6  # the cycle baseline (the reference driven as recorded), per sample
-_SUBTRIP_S = 20e-6  # the leg envelopes, climb detection and boundary work, per sub-trip
+_SUBTRIP_S = 5e-6  # cutting the legs (climb detection, caps, Leg objects), per sub-trip
 _SOLVE_S = 30e-6  # one eco-cycle solve: eq. (22), boundary speeds, one compiled pass ...
-_SUBTRIP_SOLVE_S = 6e-6  # ... and per sub-trip (the climb-aware boundary pass and the leg lists)
+_SUBTRIP_SOLVE_S = 0.7e-6  # ... and per sub-trip (compiled boundary pass and closed forms on the legs' arrays)
+_CLIMB_SUBTRIP_SOLVE_S = 6e-6  # ... per sub-trip on a route with climb legs (the boundary pass in Python)
 _PROFILE_NODE_S = 10e-9  # sampling and the sampled trip time, per node and profile
 _EVAL_NODE_S = 85e-9  # the final evaluation, per node
 _CLIMB_M_S = 30e-9  # a full-power climb arc (compiled RK4), per metre of climb and ds_m of 1 m, per solve
@@ -36,7 +37,8 @@ _DECEL_NODES = 800  # nodes of one Dehkordi deceleration (a 200-node entry line 
 # of plan() ~ 0.5 MB + 190 B per node of both; compiled temporaries on top).
 _FIXED_BYTES = 1_000_000
 _NODE_BYTES = 220
-_TUNED_SOLVES = 6  # eco-cycle solves per tuning round: the bracket (2) and Brent's steps (measured 4 to 6)
+_TUNED_SOLVES = 6  # eco-cycle solves of the first tuning round: the bracket (2) and Brent's steps (measured 4 to 6)
+_RETUNE_SOLVES = 2  # per later round: from the last beta along the local slope (measured 1 to 3)
 _ROUNDS = {"closed_form": 1, "dehkordi": 2}  # tuning rounds: the first, and the sampled-time corrections
 
 
@@ -85,10 +87,16 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     its reference (compact-ev; measured 5.4 ms, estimated 5.1 ms), a 6 km four-segment route
     with a stop (3.9 / 3.5 ms), a 50 km hilly route (ev-truck-40t, 26 / 21 ms), NEDC with
     Dehkordi braking (125 / 137 ms) and a 100 km route with 40 stops (49 / 42 ms): within a
-    factor 1.5. One exception is known: a Dehkordi deceleration whose blended-braking grid search
-    runs through all its entry points takes up to ~40 ms instead of 3 (100 -> 0 km/h in 187 m
-    alone: 42 ms, estimated 4). ``memory_bytes``: the evaluation arrays of the plan and the
-    baseline (``tracemalloc`` peak of ``plan``: ~0.5 MB + 190 B per node of both).
+    factor 1.5. Recalibrated after the solves moved onto the legs' arrays (issue 14, 2026-12-17;
+    CPU minimum of 5 at load 6 to 15, so the measured side is inflated): WLTC 4.1 to 7.4 / 4.4 ms,
+    EUDC 3.9 / 1.9, the 6 km route 4.7 to 7.3 / 3.4, NEDC with Dehkordi braking 133 / 137, 100 km
+    with 40 stops 28 / 41, WLTC with diesel-truck-40t at 2400 s 120 / 147, the signal corridor
+    23 / 38 (diesel 59 / 72); the 50 km hilly route with ev-truck-40t 48 to 53 / 23 (as before
+    these changes: its heuristic baseline and evaluation at 1 m under the load). One exception is
+    known: a Dehkordi deceleration whose blended-braking grid search runs through all its entry
+    points takes up to ~40 ms instead of 3 (100 -> 0 km/h in 187 m alone: 42 ms, estimated 4).
+    ``memory_bytes``: the evaluation arrays of the plan and the baseline (``tracemalloc`` peak
+    of ``plan``: ~0.5 MB + 190 B per node of both).
     """
     opts = parse_options(AnalyticalOptions, options)
     if problem.route.signals:
@@ -109,12 +117,13 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     # An engine's coasting moves the sampled trip time off the closed form's, as Dehkordi braking does.
     rounds = min(_ENGINE_ROUNDS if engine else _ROUNDS[opts.braking], RETUNE_ROUNDS) if _tuned(problem, opts) else 0
     node_factor = _ENGINE_NODE_FACTOR if engine else 1.0
-    solves = _TUNED_SOLVES * rounds if rounds else 1
+    solves = _TUNED_SOLVES + _RETUNE_SOLVES * (rounds - 1) if rounds else 1
+    per_subtrip_solve = _CLIMB_SUBTRIP_SOLVE_S if climb_m > 0 else _SUBTRIP_SOLVE_S
     profiles = max(rounds, 1)  # one sampling per round; the final evaluation re-uses the last
     decels = per_profile * profiles
     seconds = (
         _FIXED_S + node_factor * base_node_s * base_nodes + _SUBTRIP_S * n_sub
-        + solves * (_SOLVE_S + _SUBTRIP_SOLVE_S * n_sub + _CLIMB_M_S * climb_m / opts.ds_m)
+        + solves * (_SOLVE_S + per_subtrip_solve * n_sub + _CLIMB_M_S * climb_m / opts.ds_m)
         + _PROFILE_NODE_S * profiles * nodes + node_factor * _EVAL_NODE_S * nodes + _DECEL_S * decels
         + _COAST_S * coasts * profiles
     )
@@ -128,9 +137,10 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | AnalyticalOp
     )
 
 
-# A leg's plan costs more than its estimate says (its own fit and baseline on a short route): measured
-# 61 ms CPU for the 9 legs of the 5 km signal corridor (bench/bench_signals.py) against 13 ms estimated.
-_SIGNAL_LEG_S = 5e-3
+# A leg's plan costs more than its estimate says (its own route, problem and legs; the window DP):
+# measured 23 ms CPU for the 5 km signal corridor (bench/bench_signals.py, 9 legs, load ~6) against
+# 21 ms estimated without this term.
+_SIGNAL_LEG_S = 1.5e-3
 
 
 def _signals_estimate(problem: PlanningProblem, opts: AnalyticalOptions) -> WorkEstimate:

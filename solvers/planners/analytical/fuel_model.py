@@ -314,7 +314,7 @@ def let_descents_run(problem: PlanningProblem, s: FloatArray, v: FloatArray) -> 
     lim = np.maximum(lim, v)  # never below the plan (its own caps already sit under the limits)
     # The braking ceiling: back to the plan's speed wherever it is lower ahead, at 90 % of D.
     ds = np.diff(s)
-    ceil = np.asarray(_ceiling(v, ds, 0.9 * pref.max_decel_mps2), dtype=float)
+    ceil = np.asarray(_ceiling(v, lim, ds, 0.9 * pref.max_decel_mps2), dtype=float)
     pt = veh.powertrain
     aux = float(getattr(pt, "auxiliary_power_w", 0.0))
     tr = getattr(pt, "transmission", None)
@@ -328,13 +328,14 @@ def let_descents_run(problem: PlanningProblem, s: FloatArray, v: FloatArray) -> 
 
 
 @numba.njit(cache=True, nogil=True)
-def _ceiling(v: FloatArray, ds: FloatArray, decel: float) -> FloatArray:  # pragma: no cover - compiled
-    """Per node the highest speed from which braking at ``decel`` gets back to ``v`` everywhere ahead."""
+def _ceiling(v: FloatArray, lim: FloatArray, ds: FloatArray, decel: float) -> FloatArray:  # pragma: no cover
+    """Per node the highest speed from which braking at ``decel`` keeps under the limits ``lim``
+    everywhere ahead and gets back to ``v`` at the stops and the end (never below ``v``)."""
     n = v.size
     c = np.empty(n)
     c[n - 1] = v[n - 1]
     for k in range(n - 2, -1, -1):
-        c[k] = max(v[k], min(math.sqrt(c[k + 1] * c[k + 1] + 2.0 * decel * ds[k]), 1e9))
+        c[k] = max(v[k], min(lim[k], math.sqrt(c[k + 1] * c[k + 1] + 2.0 * decel * ds[k])))
         if v[k] <= 1e-9:  # a stop
             c[k] = 0.0
     return c

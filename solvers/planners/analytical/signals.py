@@ -62,11 +62,9 @@ class Crossings:
 def _leg_limits(route: Route, bounds: FloatArray) -> FloatArray:
     """Lowest effective limit of each leg (m/s)."""
     lim = route.effective_speed_limit_mps
-    out = np.empty(bounds.size - 1)
-    for i in range(bounds.size - 1):
-        a, b = route.segment_at(bounds[i]), route.segment_at(max(bounds[i + 1] - _POS_TOL_M, bounds[i]))
-        out[i] = float(lim[int(a) : int(b) + 1].min())
-    return out
+    seg_a = route.segment_at(bounds[:-1]).tolist()
+    seg_b = route.segment_at(np.maximum(bounds[1:] - _POS_TOL_M, bounds[:-1])).tolist()
+    return np.array([float(lim[int(a) : int(b) + 1].min()) for a, b in zip(seg_a, seg_b, strict=True)])
 
 
 def _start_loss_s(problem: PlanningProblem, v_top_mps: float) -> float:
@@ -96,7 +94,8 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: Flo
     dwell = np.array([sum(st.dwell_s for st in route.stops if bounds[i] < st.s_m <= bounds[i + 1] or
                           (i == 0 and st.s_m <= _POS_TOL_M)) for i in range(lengths.size)])
     # Time a start from rest and a stop lose against cruising at the cap (s), and one per stop.
-    start = np.array([_start_loss_s(problem, float(v)) for v in v_cap])
+    losses = {v: _start_loss_s(problem, v) for v in dict.fromkeys(v_cap.tolist())}  # a few distinct limits
+    start = np.array([losses[v] for v in v_cap.tolist()])
     halt = 0.5 * v_cap / pref.max_decel_mps2
     n_stops = np.array([sum(bounds[i] < st.s_m < bounds[i + 1] for st in route.stops) for i in range(lengths.size)])
     t_min = _T_MIN_FACTOR * lengths / v_cap + dwell + n_stops * (start + halt)
