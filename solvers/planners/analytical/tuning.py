@@ -9,7 +9,9 @@ particular to this planner:
 - with ``speed_reduction`` tau alone (default goal, no reference), Dehkordi et al.'s eq. (17)
   psi per sub-trip for the preferred speed ``(1 - tau) V``: no tuning;
 - tuning runs on the closed-form trip time; the sampled profile's trip time is then checked and
-  the aim corrected (:data:`RETUNE_ROUNDS` at most) so the evaluated trip time meets the goal.
+  the aim corrected (:data:`RETUNE_ROUNDS` at most) so the evaluated trip time meets the goal;
+  a corrected aim is tuned from the last beta along the local slope of the solves so far, to
+  :data:`RETUNE_RTOL_SHARE` of the tolerance (a solve or two a round).
 """
 
 from __future__ import annotations
