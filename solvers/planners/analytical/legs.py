@@ -8,10 +8,12 @@ limits (what the motors give on its steepest grade, one acceleration limit per s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -22,7 +24,10 @@ from solvers.problem import PlanningProblem
 from solvers.route import SubTrip
 from solvers.vehicle import GRAVITY_MPS2, Vehicle
 
-__all__ = ["MIN_MOTOR_ACCEL_MPS2", "REACH_SHARE", "Leg", "boundary_speeds", "prepare_legs"]
+__all__ = [
+    "MIN_MOTOR_ACCEL_MPS2", "REACH_SHARE", "Leg", "LegArrays", "Legs", "boundary_speeds", "boundary_speeds_array",
+    "leg_arrays", "prepare_legs",
+]
 
 FloatArray = npt.NDArray[np.float64]
 # Boundary speeds are made reachable over this share of a sub-trip, so that no sub-trip sits at
@@ -49,6 +54,51 @@ class Leg:
     @property
     def length_m(self) -> float:
         return self.end_m - self.start_m
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LegArrays:
+    """The legs' fields as arrays (m, m/s, m/s^2, s), built once per request: every eco-cycle solve
+    of a tuning reads them instead of the :class:`Leg` objects."""
+
+    start_m: FloatArray
+    end_m: FloatArray
+    length_m: FloatArray
+    limit_mps: FloatArray
+    accel_mps2: FloatArray
+    decel_mps2: FloatArray
+    c0_mps2: FloatArray
+    ends_at_stop: npt.NDArray[np.bool_]
+    dwell_s: tuple[float, ...]
+    has_climbs: bool
+
+    @classmethod
+    def of(cls, legs: Sequence[Leg]) -> LegArrays:
+        """The arrays of ``legs`` (``length_m`` is ``end_m - start_m``, as :attr:`Leg.length_m`)."""
+        start = np.array([leg.start_m for leg in legs], dtype=float)
+        end = np.array([leg.end_m for leg in legs], dtype=float)
+        return cls(
+            start, end, end - start, np.array([leg.limit_mps for leg in legs], dtype=float),
+            np.array([leg.accel_mps2 for leg in legs], dtype=float),
+            np.array([leg.decel_mps2 for leg in legs], dtype=float),
+            np.array([leg.c0_mps2 for leg in legs], dtype=float),
+            np.array([leg.ends_at_stop for leg in legs], dtype=np.bool_),
+            tuple(leg.dwell_s for leg in legs), any(leg.climb is not None for leg in legs),
+        )
+
+
+class Legs(tuple[Leg, ...]):
+    """:func:`prepare_legs`' legs: a tuple of :class:`Leg`, with :attr:`arrays` made on first use."""
+
+    @functools.cached_property
+    def arrays(self) -> LegArrays:
+        """The legs' fields as arrays (:class:`LegArrays`)."""
+        return LegArrays.of(self)
+
+
+def leg_arrays(legs: Sequence[Leg]) -> LegArrays:
+    """:class:`LegArrays` of ``legs``: kept on a :class:`Legs`, made afresh for another sequence."""
+    return legs.arrays if isinstance(legs, Legs) else LegArrays.of(legs)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -107,6 +157,19 @@ class _MotorReach:
         n = int(np.argmin(t_min))
         return float(vc[n]), float(ac[n])
 
+    def caps_and_accels(self, lengths_m: Sequence[float]) -> list[tuple[float, float]]:
+        """:meth:`cap_and_accel` with no speed to reach, for sub-trips of ``lengths_m`` (m) at once
+        (the same elementwise operations, row by row)."""
+        if not self.any_ok:
+            raise ValueError("no speed with acceleration in hand: cap_and_accel names the sub-trip")
+        if self.comfort_binds:
+            return [(self.v_top, self.a_top)] * len(lengths_m)
+        vc, ac = self.v[self.ok], self.acc[self.ok]
+        length = np.asarray(lengths_m, dtype=float)[:, None]
+        t_min = np.where(vc * vc / (2 * ac) <= length, vc / (2 * ac) + length / vc, np.sqrt(2 * length / ac))
+        n = np.argmin(t_min, axis=1)
+        return list(zip(vc[n].tolist(), ac[n].tolist(), strict=True))
+
     def _cannot(self, sub: SubTrip, need: float) -> InfeasibleRouteError:
         if need > 0 and self.any_ok:
             k_need = min(int(np.searchsorted(self.v, need - 1e-9)), self.acc.size - 1)
@@ -140,37 +203,67 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     seg_a = route.segment_at(starts)
     seg_b = route.segment_at(np.maximum(ends - 1e-6, starts))
     sin_seg = np.sin(route.grade_rad).tolist()
-    seg_a_l, seg_b_l, sin_mean_l = seg_a.tolist(), seg_b.tolist(), sin_mean.tolist()
+    seg_a_l, seg_b_l = seg_a.tolist(), seg_b.tolist()
     # Per (limit, steepest grade): the envelope and what does not depend on the sub-trip's length
     # (a WLTC has 77 sub-trips but 5 such keys; the per-sub-trip work is then a few float ops).
-    keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
+    if route.grade_rad.any():
+        keys = [(p[2].speed_limit_mps, max(sin_seg[seg_a_l[i] : seg_b_l[i] + 1])) for i, p in enumerate(pieces)]
+    else:  # a flat route: every steepest grade is sin(0) = 0
+        keys = [(p[2].speed_limit_mps, 0.0) for p in pieces]
     normal_keys = [k for k, p in zip(keys, pieces, strict=True) if p[3] is None]
-    motor_acc = _MotorReach.build_all(veh, list(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
+    motor_acc = _motor_reach(veh, tuple(dict.fromkeys(normal_keys)), traction_margin, pref.max_accel_mps2)
     m_eff = veh.effective_mass_kg
-    legs: list[Leg] = []
+    c0_l = (model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean / m_eff).tolist()
     n_pieces = len(pieces)
+    # The legs that need no speed (all but the first and the last) take their key's cap and
+    # acceleration in one vectorised pass per key (row by row what cap_and_accel gives).
+    caps: list[tuple[float, float] | None] = [None] * n_pieces
+    by_key: dict[tuple[float, float], list[int]] = {}
+    for i in range(1, n_pieces - 1):
+        if pieces[i][3] is None:
+            by_key.setdefault(keys[i], []).append(i)
+    for key, idx in by_key.items():
+        if not motor_acc[key].any_ok:
+            continue  # cap_and_accel below raises, naming the sub-trip
+        lengths = [pieces[i][1] - pieces[i][0] for i in idx]
+        for i, got in zip(idx, motor_acc[key].caps_and_accels(lengths), strict=True):
+            caps[i] = got
+    decel = pref.max_decel_mps2
+    legs: list[Leg] = []
     for i, (a, b, sub, track, last) in enumerate(pieces):
-        if track is None:
+        va = caps[i]
+        if va is not None:
+            v_cap, a_cap = va
+        elif track is None:
             # Speeds the sub-trip must reach (a fixed start or end speed) bound its cap from below.
             need = max(problem.v0 if i == 0 else 0.0, problem.vf if i == n_pieces - 1 else 0.0)
             piece = sub if (a, b) == (sub.start_m, sub.end_m) else dataclasses.replace(sub, start_m=a, end_m=b)
             v_cap, a_cap = motor_acc[keys[i]].cap_and_accel(piece, need)
         else:
             v_cap, a_cap = sub.speed_limit_mps, pref.max_accel_mps2  # the arc's own envelope applies
-        legs.append(
-            Leg(
-                start_m=a,
-                end_m=b,
-                limit_mps=v_cap,
-                accel_mps2=a_cap,
-                decel_mps2=pref.max_decel_mps2,
-                c0_mps2=model.c0_mps2 + GRAVITY_MPS2 * veh.mass_kg * sin_mean_l[i] / m_eff,
-                ends_at_stop=sub.ends_at_stop and last,
-                dwell_s=sub.dwell_s if last else 0.0,
-                climb=track,
-            )
-        )
-    return tuple(legs)
+        legs.append(Leg(a, b, v_cap, a_cap, decel, c0_l[i], sub.ends_at_stop and last, sub.dwell_s if last else 0.0,
+                        track))
+    return Legs(legs)
+
+
+def _motor_reach(
+    veh: Vehicle, keys: tuple[tuple[float, float], ...], traction_margin: float, max_accel_mps2: float
+) -> dict[tuple[float, float], _MotorReach]:
+    """:meth:`_MotorReach.build_all`, memoised for hashable vehicles (it depends on the vehicle and
+    the keys alone; ~0.2 ms a request, most of it the powertrain's envelope)."""
+    args = (veh, keys, float(traction_margin), float(max_accel_mps2))
+    try:
+        hash(args)
+    except TypeError:
+        return _MotorReach.build_all(veh, keys, traction_margin, max_accel_mps2)
+    return _motor_reach_memo(*args)
+
+
+@functools.lru_cache(maxsize=256)
+def _motor_reach_memo(
+    veh: Vehicle, keys: tuple[tuple[float, float], ...], traction_margin: float, max_accel_mps2: float
+) -> dict[tuple[float, float], _MotorReach]:
+    return _MotorReach.build_all(veh, keys, traction_margin, max_accel_mps2)
 
 
 def boundary_speeds(
@@ -199,6 +292,56 @@ def boundary_speeds(
     if climb_exit is not None and any(leg.climb is not None for leg in legs):
         _forward(legs, b, fixed, climb_exit)  # a climb entered slower leaves slower
     return b
+
+
+def boundary_speeds_array(problem: PlanningProblem, legs: Sequence[Leg], caps: FloatArray) -> FloatArray:
+    """:func:`boundary_speeds` of legs without a ``climb`` in one compiled pass (the same
+    operations in the same order, so the same speeds); raises what :func:`boundary_speeds` raises."""
+    arr = leg_arrays(legs)
+    if arr.has_climbs:
+        raise ValueError("a climb leg needs boundary_speeds with climb_exit")
+    b = np.empty(arr.length_m.size + 1)
+    bad = _boundary_kernel(arr.length_m, arr.accel_mps2, arr.decel_mps2, arr.ends_at_stop,
+                           np.ascontiguousarray(caps, dtype=float), float(problem.v0), float(problem.vf), b)
+    if bad >= 0:  # raise exactly what the Python passes raise
+        boundary_speeds(problem, legs, [float(c) for c in caps])
+        raise AssertionError("the compiled and the Python boundary passes disagree")
+    return b
+
+
+@numba.njit(cache=True, nogil=True)
+def _boundary_kernel(
+    length: FloatArray, accel: FloatArray, decel: FloatArray, stop: npt.NDArray[np.bool_], caps: FloatArray,
+    v0: float, vf: float, b: FloatArray,
+) -> int:  # pragma: no cover - compiled; the leg tests compare it with boundary_speeds
+    """Eq. (20), then :func:`_forward` and :func:`_backward` into ``b``; the leg whose fixed end
+    speed cannot be reached, or -1."""
+    n = length.size
+    fixed = np.zeros(n + 1, dtype=np.bool_)
+    b[0] = v0
+    fixed[0] = True
+    for i in range(n):
+        if i == n - 1:
+            b[i + 1] = 0.0 if stop[i] else vf
+            fixed[i + 1] = True
+        elif stop[i]:
+            b[i + 1] = 0.0
+            fixed[i + 1] = True
+        else:
+            b[i + 1] = min(caps[i], caps[i + 1])
+    for i in range(n):
+        reach = math.sqrt(b[i] * b[i] + 2.0 * accel[i] * length[i] * REACH_SHARE)
+        if b[i + 1] > reach:
+            if fixed[i + 1]:
+                return i
+            b[i + 1] = reach
+    for i in range(n - 1, -1, -1):
+        reach = math.sqrt(b[i + 1] * b[i + 1] + 2.0 * decel[i] * length[i] * REACH_SHARE)
+        if b[i] > reach:
+            if fixed[i]:
+                return i
+            b[i] = reach
+    return -1
 
 
 def _forward(

@@ -3,6 +3,7 @@ eco-cycle solves (counted, with the caller's cancel check) and the sampled profi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,15 +21,36 @@ from solvers.planners.analytical.fit import (
     fit_simplified_model,
     optimal_cruise_speed_mps,
 )
-from solvers.planners.analytical.fuel_model import apply_fuel_cut_decelerations, coast_caps, smooth_cruise_table
+from solvers.planners.analytical.fuel_model import (
+    apply_fuel_cut_decelerations,
+    coast_caps,
+    let_descents_run,
+    smooth_cruise_table,
+)
 from solvers.planners.analytical.legs import Leg, prepare_legs
 from solvers.planners.analytical.options import AnalyticalOptions
 from solvers.planners.analytical.sampling import sample_profile, sampled_trip_time
 from solvers.problem import PlanningProblem
+from solvers.vehicle import Vehicle
 
 __all__ = ["CancelledError", "CycleRunner", "Profile"]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def _cruise_table(vehicle: Vehicle, v_hi_mps: float) -> CruiseTable:
+    """``CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)``, memoised for hashable vehicles as the fit
+    is (it depends on the vehicle and the top speed alone; ~0.15 ms a request: 4,700 cruise points)."""
+    try:
+        hash(vehicle)
+    except TypeError:
+        return CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)
+    return _cruise_table_memo(vehicle, float(v_hi_mps))
+
+
+@functools.lru_cache(maxsize=64)
+def _cruise_table_memo(vehicle: Vehicle, v_hi_mps: float) -> CruiseTable:
+    return CruiseTable.build(vehicle, v_hi_mps=v_hi_mps)
 
 
 class CancelledError(Exception):
@@ -79,7 +101,7 @@ class CycleRunner:
                 veh, v_top, pref.max_accel_mps2, pref.max_decel_mps2,
                 n_speed=opts.fit_speed_points, n_accel=opts.fit_accel_points,
             )
-            table = CruiseTable.build(veh, v_hi_mps=max(v_top, 2.0))
+            table = _cruise_table(veh, max(v_top, 2.0))
         legs = prepare_legs(problem, model, opts.traction_margin)
         if not veh.is_electric:  # idempotent: the fitted model's smooth cruise fuel power
             table = smooth_cruise_table(veh, model, table)
@@ -119,6 +141,7 @@ class CycleRunner:
         if not self.problem.vehicle.is_electric:
             # No recuperation: decelerations coast at fuel cut-off, then brake (fuel_model.py).
             s, v, report = apply_fuel_cut_decelerations(self.problem, cycle, self.table, s, v, self.opts.ds_m)
+            v = let_descents_run(self.problem, s, v)
         elif self.opts.braking == "dehkordi":
             s, v, report = apply_dehkordi_braking(self.problem, cycle, self.model, s, v)
         out = Profile(s, v, report)
