@@ -43,6 +43,7 @@ GOAL_DEFAULT_S = 1.0
 GOAL_MEMORY_MB = 512.0
 PAPER_GRID = {"ds_m": 4.0, "dv_mps": 0.02}
 REPEATS = 3
+TRUCK_REPEATS = 2
 
 
 def _problem(pref: Preferences) -> PlanningProblem:
@@ -97,37 +98,40 @@ def _timed(problem: PlanningProblem, options: dict[str, Any]) -> dict[str, Any]:
 
 def truck_vs_ev() -> dict[str, Any]:
     """Issue 15's row: one DP plan on the 118 km hilly route at ds 50 m, dv 0.05 m/s and a fixed time
-    weight, the diesel truck (gear per transition: ``gear_search`` "table", the default, and
-    "exhaustive") against the electric truck on the same grid; CPU seconds of one plan each (after a
-    warm-up plan), and the table-guided plan's fuel against the exhaustive search's."""
+    weight, the diesel truck (gear per transition: ``gear_search`` "table", the default) against the
+    electric truck on the same grid; CPU seconds of one plan each (after a warm-up plan), the minimum
+    of ``TRUCK_REPEATS`` alternating runs. The exhaustive gear search (the rule per transition) is
+    compared on the same route at dv 0.4 m/s (:func:`engine_entries`): the full grid takes it 60 to
+    80 s."""
     from solvers.tracks import load_hilly_route
 
     route = load_hilly_route()
-    row: dict[str, Any] = {"grid": TRUCK_GRID, "time_weight_w": TRUCK_TIME_WEIGHT_W}
-    runs = (("ev", "ev-truck-40t", "table"), ("diesel", "diesel-truck-40t", "table"),
-            ("diesel_exhaustive", "diesel-truck-40t", "exhaustive"))
-    for key, vid, search in runs:
-        problem = PlanningProblem(load_preset(vid), route, Preferences(time_weight_w=TRUCK_TIME_WEIGHT_W))
-        options = {**TRUCK_GRID, "gear_search": search}
-        dp.plan(problem, {"ds_m": 1000.0, "dv_mps": 1.0, "gear_search": search})  # kernels loaded (or compiled)
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = dp.plan(problem, options)
-        assert res.evaluation is not None
-        ex = res.solver.extras
-        sm = res.evaluation.summary
-        row[key] = {
-            "vehicle": vid, "gear_search": search, "cpu_s": round(time.process_time() - c0, 2),
-            "wall_s": round(time.perf_counter() - t0, 2), "tables_ms": ex["tables_ms"],
-            "backward_ms": ex["backward_ms"], "transitions": ex["transitions"],
-            "objective_j": ex["objective_j"], "energy_kwh": round(sm.energy_j / 3.6e6, 3),
-            "trip_time_s": round(sm.trip_time_s, 1), "fuel_l": None if sm.fuel_l is None else round(sm.fuel_l, 4),
-            "violations": len(res.evaluation.violations),
-        }
-    d, dx = row["diesel"], row["diesel_exhaustive"]
-    row["table_vs_exhaustive_objective_rel"] = (d["objective_j"] - dx["objective_j"]) / dx["objective_j"]
-    row["table_vs_exhaustive_fuel_l"] = None if d["fuel_l"] is None else round(d["fuel_l"] - dx["fuel_l"], 4)
-    row["diesel_over_ev_cpu"] = round(d["cpu_s"] / row["ev"]["cpu_s"], 2)
-    row["diesel_exhaustive_over_ev_cpu"] = round(dx["cpu_s"] / row["ev"]["cpu_s"], 2)
+    row: dict[str, Any] = {"grid": TRUCK_GRID, "time_weight_w": TRUCK_TIME_WEIGHT_W, "repeats": TRUCK_REPEATS}
+    vehicles = {"ev": "ev-truck-40t", "diesel": "diesel-truck-40t"}
+    problems = {key: PlanningProblem(load_preset(vid), route, Preferences(time_weight_w=TRUCK_TIME_WEIGHT_W))
+                for key, vid in vehicles.items()}
+    cpus: dict[str, list[float]] = {key: [] for key in problems}
+    for problem in problems.values():
+        dp.plan(problem, {"ds_m": 1000.0, "dv_mps": 1.0})  # kernels loaded (or compiled)
+    for _ in range(TRUCK_REPEATS):
+        for key, problem in problems.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = dp.plan(problem, TRUCK_GRID)
+            cpus[key].append(time.process_time() - c0)
+            assert res.evaluation is not None
+            ex = res.solver.extras
+            sm = res.evaluation.summary
+            row[key] = {
+                "vehicle": vehicles[key], "gear_search": "table",
+                "cpu_s_min": round(min(cpus[key]), 2), "cpu_s": [round(c, 2) for c in cpus[key]],
+                "wall_s": round(time.perf_counter() - t0, 2), "tables_ms": ex["tables_ms"],
+                "backward_ms": ex["backward_ms"], "transitions": ex["transitions"],
+                "objective_j": ex["objective_j"], "energy_kwh": round(sm.energy_j / 3.6e6, 3),
+                "trip_time_s": round(sm.trip_time_s, 1),
+                "fuel_l": None if sm.fuel_l is None else round(sm.fuel_l, 4),
+                "violations": len(res.evaluation.violations),
+            }
+    row["diesel_over_ev_cpu"] = round(min(cpus["diesel"]) / min(cpus["ev"]), 2)
     row["goal_diesel_over_ev"] = GOAL_TRUCK_OVER_EV
     row["meets_goal"] = row["diesel_over_ev_cpu"] <= GOAL_TRUCK_OVER_EV
     row["entries"] = engine_entries()
@@ -135,9 +139,10 @@ def truck_vs_ev() -> dict[str, Any]:
 
 
 def engine_entries(dv_mps: float = 0.4) -> dict[str, Any]:
-    """CPU nanoseconds per table entry on the 118 km route's grid (ds 50 m, ``dv_mps``): the
-    electric truck, the diesel with each ``gear_search``; and the table-guided entries against the
-    exhaustive ones (share bit-identical, largest relative excess; never below)."""
+    """On the 118 km route's grid (ds 50 m, ``dv_mps``): CPU nanoseconds per table entry of the
+    electric truck and of the diesel with each ``gear_search`` (minimum of two builds), the
+    "table" entries against the "exhaustive" ones (same forbidden transitions, largest relative
+    difference, share bit-identical), and the plans with either (objective, fuel)."""
     from solvers.planners.dp import kernel
     from solvers.planners.dp.grid import key_bands, lay_out
     from solvers.tracks import load_hilly_route
@@ -145,6 +150,7 @@ def engine_entries(dv_mps: float = 0.4) -> dict[str, Any]:
     route = load_hilly_route()
     out: dict[str, Any] = {"dv_mps": dv_mps}
     energies: dict[str, Any] = {}
+    plans: dict[str, Any] = {}
     for key, vid, search in (("ev", "ev-truck-40t", "table"), ("diesel_table", "diesel-truck-40t", "table"),
                              ("diesel_exhaustive", "diesel-truck-40t", "exhaustive")):
         problem = PlanningProblem(load_preset(vid), route, Preferences(time_weight_w=TRUCK_TIME_WEIGHT_W))
@@ -153,19 +159,28 @@ def engine_entries(dv_mps: float = 0.4) -> dict[str, Any]:
         bands = key_bands(lay, pref.max_accel_mps2, pref.max_decel_mps2)
         k = lay.keys
         args = (problem.vehicle, lay.speeds, k[:, 0].copy(), k[:, 1].copy(), k[:, 2].copy(), bands, 0.0, search)
-        kernel.build_tables(*args)  # compiled, the gear map built
-        c0 = time.process_time()
-        t = kernel.build_tables(*args)
-        out[f"{key}_ns_per_entry"] = round((time.process_time() - c0) / t.energy_j.size * 1e9, 1)
+        kernel.build_tables(*args)  # compiled
+        cpu = []
+        for _ in range(2):
+            c0 = time.process_time()
+            t = kernel.build_tables(*args)
+            cpu.append(time.process_time() - c0)
+        out[f"{key}_ns_per_entry"] = round(min(cpu) / t.energy_j.size * 1e9, 1)
         out["entries"] = int(t.energy_j.size)
         energies[key] = t.energy_j
+        if key != "ev":
+            res = dp.plan(problem, {**TRUCK_GRID, "dv_mps": dv_mps, "gear_search": search})
+            assert res.evaluation is not None and res.evaluation.summary.fuel_l is not None
+            plans[key] = (res.solver.extras["objective_j"], res.evaluation.summary.fuel_l)
     a, e = energies["diesel_table"], energies["diesel_exhaustive"]
     fin = np.isfinite(e)
     out["same_forbidden"] = bool(np.array_equal(np.isinf(a), ~fin))
-    out["identical_share"] = float(np.mean(a[fin] == e[fin]))
+    out["identical_share"] = round(float(np.mean(a[fin] == e[fin])), 4)
     pos = fin & (e > 0)
-    out["max_rel_excess"] = float(np.max((a[pos] - e[pos]) / e[pos])) if pos.any() else 0.0
-    out["below_exhaustive"] = int(np.sum(a[fin] < e[fin]))
+    out["max_rel_diff"] = float(np.max(np.abs(a[pos] - e[pos]) / e[pos])) if pos.any() else 0.0
+    (oa, fa), (oe, fe) = plans["diesel_table"], plans["diesel_exhaustive"]
+    out["plan_objective_rel_diff"] = (oa - oe) / oe
+    out["plan_fuel_l"] = {"table": round(fa, 4), "exhaustive": round(fe, 4)}
     return out
 
 

@@ -4,6 +4,8 @@
 - :mod:`~solvers.powertrain.engine`: the engine (curves, fuel map, fuel, auxiliaries).
 - :mod:`~solvers.powertrain.conventional`: engine + gearbox + retarder, and the optimal-gear rule.
 - :mod:`~solvers.powertrain.gear_map`: the optimal-gear fuel rate tabulated on (speed, force).
+- :mod:`~solvers.powertrain.gear_envelope`: the optimal-gear fuel rate at one speed, exactly, as a
+  piecewise-linear function of wheel force.
 """
 
 from solvers.powertrain.conventional import ConventionalPowertrain, Retarder, Transmission

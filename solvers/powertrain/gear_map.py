@@ -23,8 +23,6 @@ from solvers.powertrain.conventional import ConventionalPowertrain
 
 __all__ = ["GearMap", "GearMapAccuracy", "gear_map"]
 
-MAX_GEARS_IN_MASK = 62  # candidate sets are int64 bit masks
-
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
@@ -77,23 +75,6 @@ class GearMap:
         i = np.clip(np.rint(np.interp(v, self.speed_mps, np.arange(self.speed_mps.size))).astype(int), 0, None)
         j = np.clip(np.rint(np.interp(f, self.force_n, np.arange(self.force_n.size))).astype(int), 0, None)
         return np.asarray(self.gear[i, j], dtype=np.int64)
-
-    def candidate_masks(self, gear_count: int, spread: int = 1) -> IntArray:
-        """Per cell ``(i, j)`` between nodes ``i, i + 1`` (speed) and ``j, j + 1`` (force): a bit
-        mask of gears (bit ``g - 1`` for gear ``g``), the tabulated gears at the cell's four corners
-        and their neighbours up to ``spread`` gears away (within ``1 .. gear_count``): candidates
-        for the exact rule at the cell's points (not a guarantee: the rule may pick another)."""
-        gear = self.gear
-        if gear_count > MAX_GEARS_IN_MASK:
-            raise ValueError(f"at most {MAX_GEARS_IN_MASK} gears fit a candidate mask")
-        n_g = gear_count
-        corner = np.stack([gear[:-1, :-1], gear[1:, :-1], gear[:-1, 1:], gear[1:, 1:]])
-        mask = np.zeros(corner.shape[1:], dtype=np.int64)
-        for d in range(-spread, spread + 1):
-            g = np.clip(corner + d, 1, n_g)
-            for c in g:
-                mask |= np.left_shift(np.int64(1), c - 1)
-        return mask
 
     def accuracy(self, pt: ConventionalPowertrain, samples: int = 20000, seed: int = 0) -> GearMapAccuracy:
         """Compare with the exact rule of ``pt`` at ``samples`` random points inside the table."""

@@ -46,7 +46,8 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.plan import WorkEstimate
-from solvers.planners.dp import kernel
+from solvers.planners.dp import gears, kernel
+from solvers.planners.dp.gears import GearSearch
 from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
@@ -87,9 +88,15 @@ _SETUP_S = 2e-3
 _NODE_S = 2.5e-6
 _ENTRY_S = 1.5e-8
 _ENTRY_CHUNKED_S = 8e-8
-# A conventional vehicle's table entry: the gear search of the evaluation model per transition
-# (measured 4.9e-7 s on the shared machine under load, against 1.6e-8 s for the electric truck).
+# A conventional vehicle's table entry: with gear_search "exhaustive" the rule over every gear per
+# transition (measured 3.8e-7 to 6.4e-7 s on the shared machine under load, against 2e-8 s for the
+# electric truck); with "table" one envelope lookup (2.6e-8 s against the electric truck's 2e-8 in
+# the same process), plus per pair of the union bands its ordering (~1.8e-7 s) and per distinct mean
+# speed its envelope (~2e-5 to 3e-5 s; the 118 km benchmark grid: 137 k pairs, 2 162 speeds).
 _ENTRY_CONVENTIONAL_S = 5e-7
+_ENTRY_ENVELOPE_S = 2e-8
+_PAIR_S = 2e-7
+_SUM_S = 3e-5
 _BASELINE_NODE_S = 4e-7
 _TRANSITION_S = 1.2e-9
 _CELL_S = 6.5e-9
@@ -107,6 +114,8 @@ class _Shape:
     entries: float
     keys: int
     key_rows: float
+    pairs: float
+    sums: float
 
     def memory_bytes(self, *, evaluated: bool = True) -> int:
         itemsize = np.dtype(kernel.policy_dtype(self.speeds)).itemsize
@@ -254,6 +263,10 @@ def _shape(problem: PlanningProblem, geo: _Geometry, dv_mps: float) -> _Shape:
         entries=float((geo.key_copies * per_stage(geo.key_ds_m, geo.key_cap_mps)).sum()),
         keys=int(geo.key_copies.sum()),
         key_rows=float((geo.key_copies * at_most(geo.key_cap_mps)).sum()),
+        # An engine's fill: the pairs of the union of the keys' bands (the widest key's, about), and
+        # their distinct sums (two per grid step on the uniform grid, and one per speed and cap).
+        pairs=float(per_stage(geo.key_ds_m, geo.key_cap_mps).max()),
+        sums=float(min(per_stage(geo.key_ds_m, geo.key_cap_mps).max(), speeds.size * (2 + geo.fixed_mps.size))),
     )
 
 
@@ -269,13 +282,15 @@ def _baseline_nodes(problem: PlanningProblem) -> float:
 class _Request:
     """The grids of one request and the passes expected on each: the plan's (``fine``), the
     tuning's coarse ladder (``ladder``: shape and expected passes, coarsest first) and the
-    grid-error pass's 2x grid (``error``, None without it); ``chunked``: tables in NumPy chunks."""
+    grid-error pass's 2x grid (``error``, None without it); ``chunked``: tables in NumPy chunks;
+    ``engine``: an engine's ``gear_search`` (None for an electric drive)."""
 
     fine: _Shape
     fine_passes: float
     ladder: tuple[tuple[_Shape, float], ...]
     error: _Shape | None
     chunked: bool
+    engine: GearSearch | None = None
 
     @property
     def coarse(self) -> list[_Shape]:
@@ -292,9 +307,13 @@ class _Request:
     def seconds(self, problem: PlanningProblem) -> float:
         fine = self.fine
         entry_s = _ENTRY_CHUNKED_S if self.chunked else _ENTRY_S
-        if not problem.vehicle.is_electric:
+        t = _SETUP_S + _NODE_S * (fine.stages + 1)
+        if self.engine == "exhaustive":
             entry_s = _ENTRY_CONVENTIONAL_S
-        t = _SETUP_S + _NODE_S * (fine.stages + 1) + entry_s * fine.entries
+        elif self.engine is not None:
+            entry_s = _ENTRY_ENVELOPE_S
+            t += _PAIR_S * fine.pairs + _SUM_S * fine.sums
+        t += entry_s * fine.entries
         t += _BASELINE_NODE_S * _baseline_nodes(problem)
         t += self.fine_passes * _pass_s(fine)
         t += sum(n * _pass_s(shape) for shape, n in self.ladder)
@@ -308,7 +327,8 @@ class _Request:
         grids and the evaluations of ``evaluated_nodes`` (the plan's and the baseline's)."""
         held = self.fine.memory_bytes(evaluated=False) + sum(c.memory_bytes(evaluated=False) for c in self.coarse)
         held += int(kernel.EVALUATION_BYTES_PER_NODE * evaluated_nodes)
-        return max(self.fine.memory_bytes(evaluated=self.chunked), held)
+        fill = gears.envelope_bytes(int(self.fine.pairs), int(self.fine.sums)) if self.engine is not None else 0
+        return max(self.fine.memory_bytes(evaluated=self.chunked) + fill, held)
 
     @property
     def work(self) -> float:
@@ -335,8 +355,9 @@ def _request(problem: PlanningProblem, geo: _Geometry, opts: DPOptions, dv: floa
     factors = ladder_factors(opts.ds_m, dv) if tuned else []
     ladder = tuple((at(f), COARSEST_PASSES_EXPECTED if i == 0 else LEVEL_PASSES_EXPECTED)
                    for i, f in enumerate(factors))
+    engine = None if problem.vehicle.is_electric else opts.gear_search
     return _Request(fine, TUNING_PASSES if tuned else 1, ladder, at(COARSENING) if opts.grid_error else None,
-                    chunked)
+                    chunked, engine)
 
 
 def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | None = None) -> WorkEstimate:

@@ -1,20 +1,19 @@
-"""The gear of an engine's stage cost, guided by the tabulated gear map (``options.gear_search``).
+"""An engine's stage cost: the evaluation model's fuel energy per transition, the gear by the rule.
 
-The evaluation model's rule (:func:`~solvers.powertrain.conventional.respond_one`) searches every
-gear per interval. With ``"table"`` the DP looks up the cell of the powertrain's gear map
-(:func:`~solvers.powertrain.gear_map.gear_map`, built once per powertrain) around the interval's
-(mean speed, wheel force): when the tabulated gears at the cell's four corners agree (and all four
-can be driven), it evaluates the rule's equations in that gear only (the same compiled
-``respond_one``, the gear forced), so the stage cost is the evaluation model's exact fuel in a
-usable gear: bit-identical to the exhaustive search when that gear is the rule's choice (99.8 % of
-the finite entries on the 118 km benchmark, see docs/dp.md), otherwise above it, never below. Cells
-whose corners disagree (a gear change inside) or include an undrivable node, points outside the
-table, launch (the first gear's clutch slipping) and a gear that cannot drive the point take the
-exhaustive rule, so no transition is forbidden that a gear could drive. ``"exhaustive"`` searches every gear always.
+The evaluation model takes a transition's engine speeds from its mean speed ``(v_i + v_j) / 2``
+(vehicle-model.md, "Conventional powertrain": ``omega_g = v_bar G_g G_fd / r``), and a speed grid
+has few distinct mean speeds (2 160 on the 118 km benchmark's grid, against 157 M table entries).
+At a fixed mean speed the rule's fuel rate (the least over the usable gears) is an exact
+piecewise-linear function of the wheel force (:mod:`~solvers.powertrain.gear_envelope`: the fuel map
+is linear on its triangles). So with ``gear_search`` ``"table"`` (the default) the fill builds that
+function once per distinct mean speed of the tables (the exact float ``v_i + v_j`` the fill
+computes) and each transition costs one lookup: the same stage cost as the rule to rounding (tested
+against ``"exhaustive"``: relative 1e-15; ties between gears within the rule's 1e-9 may differ by
+that), the same forbidden transitions. ``"exhaustive"`` runs the rule over every gear per transition
+(:func:`~solvers.powertrain.conventional.respond_one`, bit-identical to ``interval_response``).
 
-Measured (shared machine, under load): the exhaustive rule ~390 ns per interval, one forced gear
-~190 ns, of which the fuel map's triangle lookup (:func:`~solvers.powertrain.fuel_map.fuel_rate`)
-is ~90 ns: the exact fuel alone costs several times an electric drive's whole table entry (16 ns).
+Measured (CPU, shared machine under load; ``bench/bench_dp.py``): the rule ~500 to 640 ns per table
+entry, the lookup ~30 ns, an electric drive's entry ~20 ns.
 """
 
 from __future__ import annotations
@@ -28,95 +27,88 @@ import numpy.typing as npt
 from solvers.evaluate import STANDSTILL_MPS
 from solvers.powertrain import ConventionalPowertrain
 from solvers.powertrain.conventional import respond_one
-from solvers.powertrain.gear_map import gear_map
+from solvers.powertrain.gear_envelope import build_envelopes, segment_value
 
-__all__ = ["CANDIDATE_SPREAD", "GEAR_SEARCHES", "GearSearch", "fill_conventional_table", "table_args"]
+__all__ = ["GEAR_SEARCHES", "GearSearch", "envelope_bytes", "fill_conventional", "transition_speeds"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 GearSearch = Literal["table", "exhaustive"]
 GEAR_SEARCHES: tuple[GearSearch, ...] = ("table", "exhaustive")
-CANDIDATE_SPREAD = 0
-"""Neighbouring gears (either side) added to the cell's corner gears: none (a cell whose corners
-agree on one gear takes it; any other cell searches every gear)."""
 
 
-def table_args(pt: ConventionalPowertrain) -> tuple[FloatArray, IntArray]:
-    """The gear map's grid ``(v0, dv, nv, f0, df, nf)`` (SI; counts as floats) and its cells'
-    candidate masks (see :meth:`~solvers.powertrain.gear_map.GearMap.candidate_masks`)."""
-    gm = gear_map(pt)
-    v, f = gm.speed_mps, gm.force_n
-    grid = np.array([v[0], (v[-1] - v[0]) / (v.size - 1), v.size, f[0], (f[-1] - f[0]) / (f.size - 1), f.size],
-                    dtype=np.float64)
-    masks = gm.candidate_masks(pt.gear_count, CANDIDATE_SPREAD)
-    # A cell with a node no gear can drive is near the full-load edge: the exhaustive rule decides
-    # there at once (a forced gear would mostly miss and pay twice).
-    ok = np.isfinite(gm.fuel_kg_per_s)
-    masks[~(ok[:-1, :-1] & ok[1:, :-1] & ok[:-1, 1:] & ok[1:, 1:])] = 0
-    return grid, np.ascontiguousarray(masks)
+def transition_speeds(
+    speeds: FloatArray, row_base: IntArray, key_rows: IntArray, band_lo: IntArray, band_w: IntArray
+) -> tuple[FloatArray, IntArray, npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+    """The distinct sums ``v_i + v_j`` (m/s; exact floats, the fill's own sum) over the union of
+    every key's bands, and those pairs ``(pair_i, pair_j)`` grouped by sum (sum ``s`` owns pairs
+    ``ptr[s] .. ptr[s + 1] - 1``), by increasing ``v_j`` within a sum: at one mean speed the wheel
+    force increases with the to-speed, so a fill in this order walks each envelope once.
+    Returns ``(sums, ptr, pair_i, pair_j)``."""
+    rows = int(key_rows.max()) if key_rows.size else 0
+    ulo = np.full(rows, np.iinfo(np.int64).max, dtype=np.int64)
+    uhi = np.zeros(rows, dtype=np.int64)
+    for q in range(row_base.size):
+        g = slice(int(row_base[q]), int(row_base[q] + key_rows[q]))
+        n = int(key_rows[q])
+        np.minimum(ulo[:n], band_lo[g], out=ulo[:n])
+        np.maximum(uhi[:n], band_lo[g] + band_w[g], out=uhi[:n])
+    width = np.maximum(uhi - ulo, 0)
+    i_of = np.repeat(np.arange(rows), width)
+    j_of = np.repeat(ulo, width) + (np.arange(int(width.sum())) - np.repeat(np.cumsum(width) - width, width))
+    sums, sid = np.unique(speeds[i_of] + speeds[j_of], return_inverse=True)
+    sid = sid.reshape(-1)
+    order = np.lexsort((j_of, sid))
+    ptr = np.zeros(sums.size + 1, dtype=np.int64)
+    np.cumsum(np.bincount(sid, minlength=sums.size), out=ptr[1:])
+    return sums, ptr, i_of[order].astype(np.int32), j_of[order].astype(np.int32)
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _cell(v: float, f: float, grid: FloatArray) -> tuple[int, int]:  # pragma: no cover - compiled
-    """The gear map's cell holding (v, f), or (-1, -1) outside the table."""
-    x = (v - grid[0]) / grid[1]
-    y = (f - grid[3]) / grid[4]
-    nv, nf = grid[2], grid[5]
-    if not (0.0 <= x <= nv - 1 and 0.0 <= y <= nf - 1):
-        return -1, -1
-    return min(int(x), int(nv) - 2), min(int(y), int(nf) - 2)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def guided_fuel_rate(
-    v: float, f: float, grid: FloatArray, masks: IntArray, par: FloatArray, ratios: FloatArray, fl_w: FloatArray,
-    fl_max: FloatArray, fl_mot: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray,
-    simplices: FloatArray, values: FloatArray, ptr: IntArray, idx: IntArray, res: FloatArray,
-) -> tuple[int, bool, float]:  # pragma: no cover - compiled; equality with the exhaustive rule is tested
-    """(gear, miss, fuel rate kg/s) at mean speed ``v`` > 0 (m/s) and wheel force ``f`` (N): the
-    rule over the cell's candidate gears, the exhaustive rule where the table cannot tell."""
-    i, j = _cell(v, f, grid)
-    launch = v * ratios[0] * par[1] / par[0] < par[3]
-    if i >= 0 and not launch:
-        m = masks[i, j]
-        if m != 0 and m & (m - 1) == 0:  # one gear at all four corners: the rule's choice inside the cell
-            g = 0
-            while not (m >> g) & 1:
-                g += 1
-            gg, miss = respond_one(v, f, g + 1, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
-                                   simplices, values, ptr, idx, res)
-            if not miss:
-                return gg, False, res[4]
-    gg, miss = respond_one(v, f, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values,
-                           ptr, idx, res)
-    return gg, miss, res[4]
+def envelope_bytes(pairs: int, sums: int) -> int:
+    """An upper estimate of the bytes an engine's fill holds while it runs, for ``pairs`` (the union
+    bands' entries) and ``sums`` distinct mean speeds: the pairs (``PAIR_BYTES`` each) and the
+    envelopes (measured 58 segments per speed on average, 105 at most, on the preset truck; 24 bytes
+    each; 128 allowed)."""
+    return PAIR_BYTES * pairs + sums * (24 + 128 * 24)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fill(
     speeds: FloatArray, key_ds: FloatArray, key_sin: FloatArray, key_cos: FloatArray, row_base: IntArray,
     key_rows: IntArray, entry_ptr: IntArray, band_lo: IntArray, band_w: IntArray, road: FloatArray, lhv: float,
-    grid: FloatArray, masks: IntArray, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray,
-    fl_mot: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray,
-    values: FloatArray, ptr: IntArray, idx: IntArray, accel_weight: float, out: FloatArray,
-) -> None:  # pragma: no cover - compiled
-    """The stage costs of every row of every key: ``cv_one_interval``'s force and energy with the
-    gear from :func:`guided_fuel_rate`."""
+    accel_weight: float, exhaustive: bool, kargs: tuple[Any, ...], ptr: IntArray, pair_i: npt.NDArray[np.int32],
+    pair_j: npt.NDArray[np.int32], env: tuple[Any, ...], out: FloatArray,
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """The stage costs of every key's transitions, pair by pair in :func:`transition_speeds`' order:
+    ``cv_one_interval``'s force and energy, the fuel rate from the rule (``exhaustive``) or from
+    the envelope of the pair's mean speed (walked in increasing force)."""
     m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
+    par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, fptr, fidx = kargs
+    e_top, e_seg, e_start, e_value, e_slope = env
     res = np.empty(7)
     for q in range(row_base.size):
         ds, sg, cg = key_ds[q], key_sin[q], key_cos[q]
-        for i in range(key_rows[q]):
-            g = row_base[q] + i
-            e = entry_ptr[g]
-            j0 = band_lo[g]
-            va = speeds[i]
-            for t in range(band_w[g]):
-                vb = speeds[j0 + t]
+        rows = key_rows[q]
+        base = row_base[q]
+        for s in range(ptr.size - 1):
+            k0 = e_seg[s] if not exhaustive else 0
+            k = k0
+            for p in range(ptr[s], ptr[s + 1]):
+                i = pair_i[p]
+                if i >= rows:
+                    continue
+                g = base + i
+                j0 = band_lo[g]
+                j = pair_j[p]
+                if j < j0 or j >= j0 + band_w[g]:
+                    continue
+                o = entry_ptr[g] + j - j0
+                va = speeds[i]
+                vb = speeds[j]
                 v_sum = va + vb
                 if 0.5 * v_sum <= STANDSTILL_MPS:
-                    out[e + t] = np.inf
+                    out[o] = np.inf
                     continue
                 dt = 2.0 * ds / v_sum
                 # The expressions of solvers.evaluate.cv_one_interval, so the energies match it bit for bit.
@@ -124,26 +116,51 @@ def _fill(
                 accel = (vb - va) / dt
                 f_res = f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg
                 f_w = m_eff * accel + f_res
-                _, miss, fuel = guided_fuel_rate(v_bar, f_w, grid, masks, par, ratios, fl_w, fl_max, fl_mot, offset,
-                                                 scale, transform, simplices, values, ptr, idx, res)
-                if miss:
-                    out[e + t] = np.inf
-                    continue
+                if exhaustive:
+                    _, miss = respond_one(v_bar, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
+                                          simplices, values, fptr, fidx, res)
+                    if miss:
+                        out[o] = np.inf
+                        continue
+                    fuel = res[4]
+                else:
+                    if f_w > e_top[s]:
+                        out[o] = np.inf
+                        continue
+                    # Forces increase along the pairs of one sum: walk on (and back, should rounding
+                    # ever break the order).
+                    while k + 1 < e_seg[s + 1] and e_start[k + 1] < f_w:
+                        k += 1
+                    while k > k0 and not e_start[k] < f_w:
+                        k -= 1
+                    fuel = segment_value(f_w, k, e_start, e_value, e_slope)
                 p_batt = fuel * lhv + 0.0
                 if accel_weight > 0:
-                    out[e + t] = p_batt * dt + accel_weight * accel**2 * dt
+                    out[o] = p_batt * dt + accel_weight * accel**2 * dt
                 else:
-                    out[e + t] = p_batt * dt
+                    out[o] = p_batt * dt
 
 
-def fill_conventional_table(
-    pt: ConventionalPowertrain, speeds: FloatArray, key_ds: FloatArray, key_sin: FloatArray, key_cos: FloatArray,
-    row_base: IntArray, key_rows: IntArray, entry_ptr: IntArray, band_lo: IntArray, band_w: IntArray,
-    road: FloatArray, lhv: float, kernel_args: tuple[npt.NDArray[Any], ...], accel_weight: float, out: FloatArray,
-) -> None:
-    """Fill ``out`` (J per entry; ``inf`` forbidden) with the table-guided stage costs of ``pt``
-    (road ``(m_eff kg, m g N, f0 N, f1 N s/m, f2 N s^2/m^2)``, lower heating value J/kg)."""
-    grid, masks = table_args(pt)
-    par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = kernel_args
-    _fill(speeds, key_ds, key_sin, key_cos, row_base, key_rows, entry_ptr, band_lo, band_w, road, lhv, grid, masks,
-          par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx, accel_weight, out)
+def fill_conventional(
+    pt: ConventionalPowertrain, gear_search: GearSearch, speeds: FloatArray, key_ds: FloatArray,
+    key_sin: FloatArray, key_cos: FloatArray, row_base: IntArray, key_rows: IntArray, entry_ptr: IntArray,
+    band_lo: IntArray, band_w: IntArray, road: FloatArray, lhv: float, accel_weight: float, out: FloatArray,
+) -> int:
+    """Fill ``out`` (J per entry; ``inf`` forbidden) with the stage costs of ``pt`` (road ``(m_eff kg,
+    m g N, f0 N, f1 N s/m, f2 N s^2/m^2)``, lower heating value J/kg) by ``gear_search``. Returns the
+    bytes it held meanwhile (:func:`envelope_bytes` of its pairs, its envelopes' own size)."""
+    if gear_search not in GEAR_SEARCHES:
+        raise ValueError(f"gear_search must be one of {GEAR_SEARCHES}; got {gear_search!r}")
+    exhaustive = gear_search == "exhaustive"
+    sums, ptr, pair_i, pair_j = transition_speeds(speeds, row_base, key_rows, band_lo, band_w)
+    # Standing pairs are inf before any lookup; their envelopes are never read (built at 1 m/s).
+    at = np.zeros(0) if exhaustive else np.where(0.5 * sums > STANDSTILL_MPS, 0.5 * sums, 1.0)
+    env = build_envelopes(pt, at)
+    _fill(speeds, key_ds, key_sin, key_cos, row_base, key_rows, entry_ptr, band_lo, band_w, road, lhv,
+          float(accel_weight), exhaustive, pt.kernel_args(), ptr, pair_i, pair_j, env.arrays(), out)
+    return PAIR_BYTES * int(pair_i.size) + env.nbytes
+
+
+PAIR_BYTES = 48
+"""Bytes per pair while :func:`transition_speeds` orders them (six int64/float64 arrays of pairs at
+its peak; eight bytes of them are kept)."""

@@ -22,6 +22,7 @@ the model again.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -29,10 +30,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from solvers.evaluate import STANDSTILL_MPS, cv_one_interval, cv_params, interval_response
+from solvers.evaluate import STANDSTILL_MPS, cv_params, interval_response
 from solvers.evaluate import _fused_params as fused_params  # the evaluation model's compiled path
 from solvers.evaluate import _one_interval as one_interval
-from solvers.planners.dp.gears import GEAR_SEARCHES, GearSearch, fill_conventional_table
+from solvers.planners.dp.gears import GearSearch, fill_conventional
 from solvers.powertrain import ConventionalPowertrain
 from solvers.vehicle import Vehicle
 
@@ -82,6 +83,8 @@ class TransitionTables:
     band_lo: IntArray
     band_w: IntArray
     energy_j: FloatArray
+    fill_bytes: int = 0
+    """Bytes the fill held beside the tables while it ran (an engine's pairs and envelopes)."""
 
 
 def bands(
@@ -145,10 +148,10 @@ def build_tables(
     NumPy chunks, whose ~0.5 MB temporaries are page-faulted again per chunk until the allocator
     keeps them); any other powertrain takes :func:`~solvers.evaluate.interval_response` in chunks.
 
-    A conventional vehicle's gear per transition: ``gear_search`` ``"exhaustive"`` is the
-    evaluation model's rule over every gear; ``"table"`` the model's exact fuel in the one gear the
-    tabulated gear map's cell agrees on, the full rule elsewhere (:mod:`~solvers.planners.dp.gears`;
-    measured 15 to 25 % less CPU per entry, never below the exhaustive cost).
+    A conventional vehicle's gear per transition (:mod:`~solvers.planners.dp.gears`): ``gear_search``
+    ``"exhaustive"`` is the evaluation model's rule over every gear per transition; ``"table"`` the
+    same rule's fuel rate as an exact piecewise-linear function of wheel force per distinct mean
+    speed, one lookup per transition (equal to rounding).
     """
     t = _empty_tables(speeds, key_ds_m, key_bands)
     fused = fused_params(vehicle)
@@ -163,24 +166,14 @@ def build_tables(
     if cv is not None:
         # A conventional vehicle: the gear chosen per transition by the evaluation model's rule (the
         # bi-level result: the bottom level is the argmin over gears inside each stage cost).
-        road, lhv, args = cv
-        if gear_search == "table":
-            pt = vehicle.powertrain
-            assert isinstance(pt, ConventionalPowertrain)
-            fill_conventional_table(pt, t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
-                                    np.ascontiguousarray(key_sin, dtype=np.float64),
-                                    np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows,
-                                    t.entry_ptr, t.band_lo, t.band_w, road, lhv, args, float(accel_weight), t.energy_j)
-            return t
-        if gear_search != "exhaustive":
-            raise ValueError(f"gear_search must be one of {GEAR_SEARCHES}; got {gear_search!r}")
-        par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = args
-        _fill_conventional(t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
-                           np.ascontiguousarray(key_sin, dtype=np.float64),
-                           np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows, t.entry_ptr,
-                           t.band_lo, t.band_w, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
-                           transform, simplices, values, ptr, idx, float(accel_weight), t.energy_j)
-        return t
+        road, lhv, _ = cv
+        pt = vehicle.powertrain
+        assert isinstance(pt, ConventionalPowertrain)
+        held = fill_conventional(pt, gear_search, t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
+                          np.ascontiguousarray(key_sin, dtype=np.float64),
+                          np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows, t.entry_ptr,
+                          t.band_lo, t.band_w, road, lhv, float(accel_weight), t.energy_j)
+        return dataclasses.replace(t, fill_bytes=held)
     for q in range(key_ds_m.size):
         g0, g1 = int(t.row_base[q]), int(t.row_base[q] + t.key_rows[q])
         # Rows in chunks of at most PAIRS_PER_CALL transitions.
@@ -270,45 +263,6 @@ def _fill_fused(
                     out[e + t] = res[12, 0] + accel_weight * res[3, 0] ** 2 * dt
                 else:
                     out[e + t] = res[12, 0]
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _fill_conventional(
-    speeds: FloatArray, key_ds: FloatArray, key_sin: FloatArray, key_cos: FloatArray, row_base: IntArray,
-    key_rows: IntArray, entry_ptr: IntArray, band_lo: IntArray, band_w: IntArray, road: FloatArray, lhv: float,
-    par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
-    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
-    ptr: IntArray, idx: IntArray, accel_weight: float, out: FloatArray,
-) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
-    """:func:`_fill_fused` for a conventional vehicle: each transition through the evaluation
-    model's compiled conventional interval (``solvers.evaluate.cv_one_interval``)."""
-    res = np.empty(7)
-    row = np.empty((13, 1))
-    fuel = np.empty(1)
-    gear = np.empty(1, dtype=np.int64)
-    miss = np.empty(1, dtype=np.bool_)
-    for q in range(row_base.size):
-        ds, sg, cg = key_ds[q], key_sin[q], key_cos[q]
-        for i in range(key_rows[q]):
-            g = row_base[q] + i
-            e = entry_ptr[g]
-            j0 = band_lo[g]
-            va = speeds[i]
-            for t in range(band_w[g]):
-                vb = speeds[j0 + t]
-                v_sum = va + vb
-                if 0.5 * v_sum <= STANDSTILL_MPS:
-                    out[e + t] = np.inf
-                    continue
-                dt = 2.0 * ds / v_sum
-                cv_one_interval(va, vb, dt, ds, sg, cg, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset,
-                                scale, transform, simplices, values, ptr, idx, res, row, fuel, gear, miss, 0)
-                if miss[0]:
-                    out[e + t] = np.inf
-                elif accel_weight > 0:
-                    out[e + t] = row[12, 0] + accel_weight * row[3, 0] ** 2 * dt
-                else:
-                    out[e + t] = row[12, 0]
 
 
 @numba.njit(cache=True, nogil=True)

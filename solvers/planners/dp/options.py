@@ -78,9 +78,10 @@ class DPOptions:
     )
     gear_search: GearSearch = option(
         "table",
-        "Conventional (engine) vehicles: how each transition's gear is found. 'table': the evaluation model's exact "
-        "fuel rate in the gear of the tabulated optimal-gear map where the four corners of the map's cell agree on "
-        "one gear (the rule over every gear elsewhere; never below its cost, about 20 % faster); 'exhaustive': "
-        "the evaluation model's rule over every gear. Ignored for electric vehicles.",
+        "Conventional (engine) vehicles: how each transition's gear is found. 'table': the evaluation model's "
+        "optimal-gear fuel rate tabulated exactly once per distinct mean speed of the grid (at a fixed speed it is "
+        "piecewise linear in wheel force: the fuel map is linear on its triangles), one lookup per transition; equal "
+        "to the rule to rounding, about 15x faster; 'exhaustive': the evaluation model's rule over every gear per "
+        "transition. Ignored for electric vehicles.",
         choices=GEAR_SEARCHES,
     )

@@ -90,7 +90,7 @@ def build_stages(
         gear_search,
     )
     chunked = kernel.chunked(problem.vehicle)
-    memory = stages_bytes(layout, bands, evaluated=chunked)
+    memory = stages_bytes(layout, bands, evaluated=chunked) + tables.fill_bytes
     return _stages(layout, tables, memory, memory - stages_bytes(layout, bands, evaluated=False))
 
 

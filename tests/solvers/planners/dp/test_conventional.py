@@ -88,7 +88,8 @@ def test_dp_plans_the_truck_with_no_interval_above_full_load(diesel_truck: Vehic
 
 @pytest.mark.parametrize("accel_weight", [0.0, 40.0])
 def test_compiled_conventional_tables_are_the_evaluation_models(diesel_truck: Vehicle, accel_weight: float) -> None:
-    """The compiled table fill of an engine gives exactly the energies of interval_response in chunks."""
+    """The compiled table fill of an engine gives exactly the energies of interval_response in chunks
+    (``"exhaustive"``), and the per-speed envelopes (``"table"``) the same to rounding."""
     from unittest import mock
 
     from solvers.planners.dp import kernel
@@ -108,49 +109,63 @@ def test_compiled_conventional_tables_are_the_evaluation_models(diesel_truck: Ve
         chunks = kernel.build_tables(diesel_truck, *args)
     np.testing.assert_array_equal(compiled.energy_j, chunks.energy_j)
     assert np.isinf(compiled.energy_j).any() and np.isfinite(compiled.energy_j).any()
-    # The table-guided gear: the same forbidden transitions, the model's exact fuel in a usable gear, so
-    # never below the exhaustive rule's least fuel, and equal to it nearly everywhere.
-    guided = kernel.build_tables(diesel_truck, *args, gear_search="table")
+    # The envelope of each mean speed ("table"): the same forbidden transitions, the rule's energies to
+    # rounding (bit-identical for most).
+    table = kernel.build_tables(diesel_truck, *args, gear_search="table")
     fin = np.isfinite(chunks.energy_j)
-    np.testing.assert_array_equal(np.isinf(guided.energy_j), ~fin)
-    assert np.all(guided.energy_j[fin] >= chunks.energy_j[fin])
-    assert np.mean(guided.energy_j[fin] == chunks.energy_j[fin]) > 0.99
-    assert np.all(guided.energy_j[fin] <= 1.02 * chunks.energy_j[fin])
+    np.testing.assert_array_equal(np.isinf(table.energy_j), ~fin)
+    np.testing.assert_allclose(table.energy_j[fin], chunks.energy_j[fin], rtol=1e-13, atol=0)
+    assert np.mean(table.energy_j[fin] == chunks.energy_j[fin]) > 0.5
 
 
-def test_table_gear_is_the_rules_fuel_in_the_gear_it_reports(diesel_truck: Vehicle) -> None:
-    """guided_fuel_rate: a usable gear whose forced response gives its fuel rate; the exhaustive rule's
-    least fuel or more; and a miss exactly where the rule finds no usable gear."""
-    from solvers.planners.dp.gears import guided_fuel_rate, table_args
+def test_transition_speeds_group_every_pair_by_its_sum() -> None:
+    """Pairs of the union of the keys' bands, once each, grouped by the exact float sum and by
+    increasing to-speed (so the force increases along a group)."""
+    from solvers.planners.dp import kernel
+    from solvers.planners.dp.gears import transition_speeds
 
-    pt = diesel_truck.powertrain
-    assert isinstance(pt, ConventionalPowertrain)
-    grid, masks = table_args(pt)
-    args = pt.kernel_args()
-    rng = np.random.default_rng(3)
-    v = rng.uniform(0.5, pt.top_speed_mps() + 2.0, 3000)
-    f = rng.uniform(-60_000.0, 60_000.0, 3000)
-    exact = pt.respond(v, f)
-    assert exact.fuel_rate_kg_per_s is not None and exact.gear is not None
-    res = np.empty(7)
-    same = 0
-    for k in range(v.size):
-        g, miss, fuel = guided_fuel_rate(float(v[k]), float(f[k]), grid, masks, *args, res)
-        assert miss == bool(exact.miss[k])
-        if miss:
-            continue
-        forced = pt.respond_in_gears(v[k:k + 1], f[k:k + 1], np.array([g]))
-        assert forced.fuel_rate_kg_per_s is not None and not forced.miss[0]
-        assert fuel == forced.fuel_rate_kg_per_s[0]
-        assert fuel >= exact.fuel_rate_kg_per_s[k]
-        same += int(g == exact.gear[k])
-    assert same > 0.95 * int((~exact.miss).sum())
+    speeds = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.2777777777777778, 0.3])
+    b1 = kernel.bands(speeds, 6, 8, 1.0, 0.05, 0.04)
+    b2 = kernel.bands(speeds, 8, 8, 2.0, 0.05, 0.04)
+    t = kernel._empty_tables(speeds, np.array([1.0, 2.0]), [b1, b2])
+    sums, ptr, pi, pj = transition_speeds(speeds, t.row_base, t.key_rows, t.band_lo, t.band_w)
+    want = {(i, int(j)) for lo, w in (b1, b2) for i in range(lo.size) for j in range(lo[i], lo[i] + w[i])}
+    got = list(zip(pi.tolist(), pj.tolist(), strict=True))
+    assert len(got) == len(set(got)) and set(got) == want
+    assert np.all(np.diff(sums) > 0) and ptr[0] == 0 and ptr[-1] == len(got)
+    for s in range(sums.size):
+        i, j = pi[ptr[s]:ptr[s + 1]], pj[ptr[s]:ptr[s + 1]]
+        assert np.all(speeds[i] + speeds[j] == sums[s]) and np.all(np.diff(j) > 0)
 
 
 def test_estimate_prices_the_gear_search(diesel_truck: Vehicle, truck: Vehicle) -> None:
-    """An engine's tables cost ~30x an electric drive's per entry: the estimate says so before work starts."""
+    """The rule over every gear per transition costs many times an electric drive's table entry, one
+    envelope lookup about as much: the estimate says so before work starts."""
     route = Route.from_segments([Segment(1000.0, 80 / 3.6, grade_rad=0.005 * ((i % 7) - 3)) for i in range(20)])
     pref = Preferences(time_weight_w=5000.0)
-    e_diesel = dp.estimate(PlanningProblem(diesel_truck, route, pref), {"ds_m": 50.0, "dv_mps": 0.05})
-    e_ev = dp.estimate(PlanningProblem(truck, route, pref), {"ds_m": 50.0, "dv_mps": 0.05})
-    assert e_diesel.seconds > 3 * e_ev.seconds  # measured: 0.47 s against 0.16 s CPU under load
+    grid = {"ds_m": 50.0, "dv_mps": 0.05}
+    e_table = dp.estimate(PlanningProblem(diesel_truck, route, pref), grid)
+    e_exhaustive = dp.estimate(PlanningProblem(diesel_truck, route, pref), {**grid, "gear_search": "exhaustive"})
+    e_ev = dp.estimate(PlanningProblem(truck, route, pref), grid)
+    # Measured (CPU, under load): electric 0.195 s, "table" 0.274 s, "exhaustive" 0.621 s.
+    assert e_exhaustive.seconds > 3 * e_ev.seconds
+    assert e_ev.seconds < e_table.seconds < 0.5 * e_exhaustive.seconds
+
+
+def test_reported_memory_bounds_the_measured_peak_of_an_engine(diesel_truck: Vehicle) -> None:
+    """The engine's fill holds its pairs and envelopes beside the tables: ``peak_memory_bytes``
+    counts them and bounds what tracemalloc measures (not by more than 3x)."""
+    import tracemalloc
+
+    route = Route.from_segments([Segment(600.0, 60 / 3.6), Segment(600.0, 80 / 3.6, grade_rad=0.03)])
+    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=5000.0))
+    opts = {"ds_m": 20.0, "dv_mps": 0.02, "grid_error": False}
+    dp.plan(problem, opts)  # compile and warm caches outside the trace
+    tracemalloc.start()
+    try:
+        res = dp.plan(problem, opts)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    reported = res.solver.extras["peak_memory_bytes"]
+    assert peak <= reported <= 3 * peak
