@@ -298,7 +298,6 @@ def respond_one(
     bt = 0.0
     bw = 0.0
     btf = 0.0
-    btm = 0.0
     bb = 0.0
     for g in range(g_lo, g_hi):
         w = v * ratios[g] * gfd / r
@@ -309,7 +308,6 @@ def respond_one(
         k = r / (ratios[g] * gfd)
         t = _engine_torque(f, k, eta, aux, w)
         t_full = _lin(w, fl_w, fl_max)
-        t_mot = _lin(w, fl_w, fl_mot)
         overload = t - t_full
         if overload > 1e-9 * abs(t_full) + 1e-9:
             if overload < fb_over:
@@ -322,7 +320,7 @@ def respond_one(
             t_eng = t
         else:
             fuel = 0.0
-            t_eng = max(t, t_mot)
+            t_eng = max(t, _lin(w, fl_w, fl_mot))
             # Deficit at the engine to wheel force, then the retarder, then the service brake.
             deficit = (t_eng - t) / (k * eta)
             if ret_t > 0 or ret_p > 0:
@@ -335,8 +333,10 @@ def respond_one(
             tie and abs(brake - best_brake) <= _BRAKE_TIE_N)  # the later (higher) gear wins a full tie
         if better:
             best, best_fuel, best_brake = g, fuel, brake
-            bt, bw, btf, btm, bb = t_eng, w, t_full, t_mot, brake
+            bt, bw, btf, bb = t_eng, w, t_full, brake
     if best >= 0:
+        # The motoring torque only where it is used (braking) and for the chosen gear's report.
+        btm = _lin(bw, fl_w, fl_mot)
         res[0], res[1], res[2], res[3], res[4], res[5], res[6] = bt, bw, bb, btf, best_fuel, btm, 0.0
         return best + 1, False
     # A miss: no usable gear. Report the demand in the gear of least overload (or the top / forced gear).
