@@ -169,10 +169,11 @@ def build_tables(
         road, lhv, _ = cv
         pt = vehicle.powertrain
         assert isinstance(pt, ConventionalPowertrain)
-        held = fill_conventional(pt, gear_search, t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
-                          np.ascontiguousarray(key_sin, dtype=np.float64),
-                          np.ascontiguousarray(key_cos, dtype=np.float64), t.row_base, t.key_rows, t.entry_ptr,
-                          t.band_lo, t.band_w, road, lhv, float(accel_weight), t.energy_j)
+        held = fill_conventional(
+            pt, gear_search, t.speeds_mps, np.ascontiguousarray(key_ds_m, dtype=np.float64),
+            np.ascontiguousarray(key_sin, dtype=np.float64), np.ascontiguousarray(key_cos, dtype=np.float64),
+            t.row_base, t.key_rows, t.entry_ptr, t.band_lo, t.band_w, road, lhv, float(accel_weight), t.energy_j,
+        )
         return dataclasses.replace(t, fill_bytes=held)
     for q in range(key_ds_m.size):
         g0, g1 = int(t.row_base[q]), int(t.row_base[q] + t.key_rows[q])
