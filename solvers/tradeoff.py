@@ -44,7 +44,7 @@ from solvers.status import Status
 
 __all__ = [
     "DEFAULT_MAX_SLOWDOWN", "DEFAULT_POINTS", "FASTEST_TIME_WEIGHT_W", "MAX_POINTS", "POINTS_RTOL_MAX", "RISE_RTOL",
-    "Tradeoff", "TradeoffPoint", "estimate_tradeoff", "points_rtol", "target_trip_times", "tradeoff",
+    "SLOWER_RTOL", "Tradeoff", "TradeoffPoint", "estimate_tradeoff", "points_rtol", "target_trip_times", "tradeoff",
 ]
 
 FASTEST_TIME_WEIGHT_W = 1e7
@@ -188,6 +188,12 @@ def _shared(planner: str) -> PlanGoals | None:
     return None
 
 
+def _is_dp(planner: str) -> bool:
+    from solvers.planners import dp
+
+    return get_planner(planner) is dp.PLANNER
+
+
 def _time_weight(plan: Plan) -> float | None:
     beta = plan.solver.extras.get("time_weight_w")
     if isinstance(beta, int | float) and math.isfinite(beta):
@@ -228,7 +234,10 @@ def tradeoff(
         if progress is not None:
             progress(min(max(done / n_total, 0.0), 1.0))
 
-    fast_goal = TripTimeGoal("weight", "time_weight_w", time_weight_w=FASTEST_TIME_WEIGHT_W)
+    # The DP's fastest point is its fastest profile (an infinite weight: no pass, and no slower than
+    # the 10 MW plan, which may brake more gently to save energy); the others plan at 10 MW.
+    fast_w = math.inf if shared is not None and _is_dp(planner) else FASTEST_TIME_WEIGHT_W
+    fast_goal = TripTimeGoal("weight", "time_weight_w", time_weight_w=fast_w)
     rtol = TRIP_TIME_RTOL if trip_times_s is not None else points_rtol(points, max_slowdown)
     found: dict[str, list[float]] = {}
 

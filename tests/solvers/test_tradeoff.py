@@ -80,17 +80,74 @@ def test_a_limit_between_speed_grid_points_costs_no_time() -> None:
     assert fast.evaluation.summary.trip_time_s <= baseline(p).summary.trip_time_s * (1 + 1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 17 item 2, not fixed: one DP stage changes the speed by a whole grid "
-                   "step (v dv / ds of acceleration), so on a full-power climb the DP slows faster than the truck "
-                   "(docs/tradeoff.md)")
-def test_dp_fastest_on_a_climb_is_slower_than_the_baseline() -> None:
+def _climb_route(kind: str) -> Route:
+    v = 80 / 3.6
+    if kind == "6pct":  # issue 17: the DP's fastest plan took 173.1 s against the baseline's 168.3 s
+        segs = [Segment(500, v), Segment(1500, v, grade_rad=math.atan(0.06)), Segment(1500, v)]
+    else:  # up 4 %, down 3 %, up 2 %
+        segs = [Segment(300, v), Segment(2000, v, grade_rad=math.atan(0.04)),
+                Segment(800, v, grade_rad=math.atan(-0.03)), Segment(1200, v, grade_rad=math.atan(0.02)),
+                Segment(500, v)]
+    return Route.from_segments(segs, initial_speed_mps=v, final_speed_mps=v)
+
+
+def test_dp_10mw_plan_on_a_climb_is_no_slower_than_the_baseline() -> None:
+    # Issue 17: one DP stage changes the speed by a whole grid step, so on a full-power climb the
+    # grid alone slows faster than the truck (173.1 s against 168.3 s); along the fastest profile
+    # (solvers/planners/dp/fastest.py) it keeps up (168.28 s measured).
     from solvers import Preferences, baseline
     from solvers.planners import plan
 
-    v = 80 / 3.6
-    route = Route.from_segments([Segment(500, v), Segment(1500, v, grade_rad=math.atan(0.06)), Segment(1500, v)],
-                                initial_speed_mps=v, final_speed_mps=v)
-    p = PlanningProblem(load_preset("ev-truck-40t"), route, Preferences(time_weight_w=1e7))
-    fast = plan(p, "dp", {"grid_error": False})  # default grid: 173.1 s against 168.3 s when written
-    assert fast.evaluation is not None
+    p = PlanningProblem(load_preset("ev-truck-40t"), _climb_route("6pct"), Preferences(time_weight_w=1e7))
+    fast = plan(p, "dp", {"grid_error": False})  # the default grid
+    assert fast.evaluation is not None and fast.evaluation.violations == ()
     assert fast.evaluation.summary.trip_time_s <= baseline(p).summary.trip_time_s * (1 + 1e-9)
+
+
+def _assert_front_starts_at_the_baseline(p: PlanningProblem, extra: tuple[float, ...] = (0.0, 0.01)) -> None:
+    """The DP's fastest point no slower than the baseline, and the baseline's time plus each of
+    ``extra`` met (issue 17: "+0 %" and "+1 %" failed on a 50 km truck route)."""
+    from solvers import baseline
+
+    t_base = baseline(p).summary.trip_time_s
+    tr = tradeoff(p, "dp", {"grid_error": False}, trip_times_s=[t_base * (1 + x) for x in extra])
+    fast = tr.points[0]
+    assert fast.fastest and fast.evaluation is not None and fast.evaluation.violations == ()
+    assert tr.fastest_trip_time_s <= t_base * (1 + 1e-9)
+    assert not any("slower than the baseline" in w for w in tr.warnings)
+    for pt in tr.points[1:]:
+        assert pt.error is None and pt.trip_time_s is not None and pt.target_trip_time_s is not None
+        assert abs(pt.trip_time_s / pt.target_trip_time_s - 1) <= 0.002
+
+
+@pytest.mark.parametrize("vehicle", ["ev-truck-40t", "diesel-truck-40t"])
+@pytest.mark.parametrize("kind", ["6pct", "rolling"])
+def test_dp_front_on_a_climb_starts_at_the_baseline(vehicle: str, kind: str) -> None:
+    # The diesel truck's most economical plan on the 6 % climb is its fastest (203.3 s for every
+    # time weight down to 1e-6 W: full load on the climb, where nothing below the fastest profile
+    # holds a speed, then cruising), so a slower trip time is out of reach there: "+0 %" only.
+    extra = (0.0,) if (vehicle, kind) == ("diesel-truck-40t", "6pct") else (0.0, 0.01)
+    _assert_front_starts_at_the_baseline(PlanningProblem(load_preset(vehicle), _climb_route(kind)), extra)
+
+
+def _hilly(km: float, elevation_scale: float) -> Route:
+    """The first ``km`` of the shipped hilly route (signal-free), its elevation scaled."""
+    import json
+    from importlib import resources
+
+    import numpy as np
+
+    data = json.loads(resources.files("solvers").joinpath("data/routes/hilly_118km.json").read_text())
+    s = np.asarray(data["s_m"], dtype=float)
+    keep = s <= km * 1000
+    limit = np.asarray(data["speed_limit_kmh"], dtype=float)[: int(keep.sum()) - 1] / 3.6
+    v0 = float(data["initial_speed_kmh"]) / 3.6
+    return Route.from_elevation(s[keep], elevation_scale * np.asarray(data["elevation_m"], dtype=float)[keep], limit,
+                                initial_speed_mps=v0, final_speed_mps=v0)
+
+
+@pytest.mark.parametrize("vehicle", ["ev-truck-40t", "diesel-truck-40t"])
+def test_dp_front_on_a_hilly_route_starts_at_the_baseline(vehicle: str) -> None:
+    # 10 km of the hilly route with its elevation doubled: on the grid alone the DP's fastest fell
+    # behind on every long climb (50 km: 2301.8 s against 2262.6 s for the EV truck).
+    _assert_front_starts_at_the_baseline(PlanningProblem(load_preset(vehicle), _hilly(10.0, 2.0)))

@@ -46,7 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.plan import WorkEstimate
-from solvers.planners.dp import kernel
+from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
@@ -107,11 +107,14 @@ class _Shape:
     entries: float
     keys: int
     key_rows: float
+    dv_mps: float
 
-    def memory_bytes(self, *, evaluated: bool = True) -> int:
-        itemsize = np.dtype(kernel.policy_dtype(self.speeds)).itemsize
-        return kernel.memory_bytes(int(self.entries), int(self.key_rows), int(self.cells), itemsize, self.speeds,
-                                   self.stages + 1, evaluated=evaluated)
+    def memory_bytes(self, *, evaluated: bool = True, chain: bool = False) -> int:
+        """Bytes of this grid's stages; ``chain``: with the fastest profile's chain (the plan's grid)."""
+        itemsize = np.dtype(kernel.policy_dtype(self.speeds + 1)).itemsize
+        extra = fastest.chain_bytes(self.stages, self.dv_mps) if chain else 0
+        return extra + kernel.memory_bytes(int(self.entries), int(self.key_rows), int(self.cells), itemsize,
+                                           self.speeds, self.stages + 1, evaluated=evaluated)
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,6 +257,7 @@ def _shape(problem: PlanningProblem, geo: _Geometry, dv_mps: float) -> _Shape:
         entries=float((geo.key_copies * per_stage(geo.key_ds_m, geo.key_cap_mps)).sum()),
         keys=int(geo.key_copies.sum()),
         key_rows=float((geo.key_copies * at_most(geo.key_cap_mps)).sum()),
+        dv_mps=dv_mps,
     )
 
 
@@ -276,6 +280,7 @@ class _Request:
     ladder: tuple[tuple[_Shape, float], ...]
     error: _Shape | None
     chunked: bool
+    chain: bool = True  # the fastest profile's chain on the plan's grid (options.fastest_profile)
 
     @property
     def coarse(self) -> list[_Shape]:
@@ -306,9 +311,10 @@ class _Request:
     def peak_bytes(self, evaluated_nodes: float) -> int:
         """The most held at once: the tables as they are built, or the tables with the coarse
         grids and the evaluations of ``evaluated_nodes`` (the plan's and the baseline's)."""
-        held = self.fine.memory_bytes(evaluated=False) + sum(c.memory_bytes(evaluated=False) for c in self.coarse)
+        held = self.fine.memory_bytes(evaluated=False, chain=self.chain) + sum(
+            c.memory_bytes(evaluated=False) for c in self.coarse)
         held += int(kernel.EVALUATION_BYTES_PER_NODE * evaluated_nodes)
-        return max(self.fine.memory_bytes(evaluated=self.chunked), held)
+        return max(self.fine.memory_bytes(evaluated=self.chunked, chain=self.chain), held)
 
     @property
     def work(self) -> float:
@@ -336,7 +342,7 @@ def _request(problem: PlanningProblem, geo: _Geometry, opts: DPOptions, dv: floa
     ladder = tuple((at(f), COARSEST_PASSES_EXPECTED if i == 0 else LEVEL_PASSES_EXPECTED)
                    for i, f in enumerate(factors))
     return _Request(fine, TUNING_PASSES if tuned else 1, ladder, at(COARSENING) if opts.grid_error else None,
-                    chunked)
+                    chunked, opts.fastest_profile)
 
 
 def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | None = None) -> WorkEstimate:
@@ -354,11 +360,12 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
     refine_s = 0.0
     dv = opts.dv_mps / 2
     # A refinement (only after a dead end) goes on while the finer grid fits the planner's own cap.
-    for _ in range(opts.refine_speed_grid if fine.memory_bytes(evaluated=chunked) <= REFINE_MEMORY_BYTES else 0):
+    fits = fine.memory_bytes(evaluated=chunked, chain=req.chain) <= REFINE_MEMORY_BYTES
+    for _ in range(opts.refine_speed_grid if fits else 0):
         if dv < _MIN_DV_MPS:
             break
         finer = _request(problem, geo, opts, dv, chunked)
-        if finer.fine.memory_bytes(evaluated=chunked) > REFINE_MEMORY_BYTES:
+        if finer.fine.memory_bytes(evaluated=chunked, chain=req.chain) > REFINE_MEMORY_BYTES:
             break
         memory = max(memory, finer.peak_bytes(finer.fine.stages + 1 + _baseline_nodes(problem)))
         refine_s += finer.seconds(problem)

@@ -54,6 +54,13 @@ class DPOptions:
         "used); 0 reports the dead end.",
         ge=0, le=6,
     )
+    fastest_profile: bool = option(
+        True,
+        "Also run along the fastest profile (the most the comfort limits and the powertrain give, braking in time "
+        "for every limit; its speeds are off the speed grid) as one more state per node: the fastest plan is no "
+        "slower than the heuristic driver's, and a full-power climb or a limit between grid speeds costs no time. "
+        "false: the speed grid's paths only.",
+    )
     grid_error: bool = option(
         True,
         "Estimate the grid's error: one more backward pass at the plan's time weight on a speed grid of "

@@ -12,6 +12,7 @@ every path, the request is solved again on a speed grid of half the step (``refi
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from solvers.baselines import baseline as baseline_evaluation
 from solvers.errors import InfeasibleRouteError
 from solvers.evaluate import Evaluation, evaluate
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats
-from solvers.planners.dp import kernel
+from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import GridError
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
@@ -34,9 +35,12 @@ from solvers.planners.trip_time import GoalQueue, TripTimeGoal, trip_time_goal
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
-__all__ = ["NAME", "plan", "plan_goals"]
+__all__ = ["FASTEST_FALLBACK_W", "NAME", "plan", "plan_goals"]
 
 NAME = "dp"
+FASTEST_FALLBACK_W = 1e7
+"""Time weight (W) of the fastest plan (an infinite weight asked for) where the fastest profile
+does not run to the end: 10 MW, as a trade-off's other planners use."""
 # The finest speed step the planner refines to by itself (m/s): the option's own lower bound.
 _MIN_DV_MPS = 1e-3
 
@@ -170,7 +174,7 @@ def _finish_goal(
     """The plan of one goal's solution: the grid error, the evaluation, the extras and the tail."""
     problem, opts = run.problem, run.opts
     ge = None
-    if opts.grid_error:
+    if opts.grid_error and math.isfinite(beta):  # the fastest profile is no grid's: nothing to estimate
         run.check_cancel()
         ge = tuner.grid_error(beta, sol.objective_j)
     # The coarse grids and the evaluations are held with the fine tables, not with their build's
@@ -196,7 +200,10 @@ def _finish_goal(
         warnings.append(f"{miss}; the target cannot be matched on the DP grid (ds_m={opts.ds_m:g}, "
                         f"dv_mps={dv_mps:g})")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL,
-                  goal=goal if miss is None else None, warnings=warnings, detail=_detail(st, ge, evaluation))
+                  goal=goal if miss is None else None, warnings=warnings,
+                  detail=_detail(st, ge, evaluation) if math.isfinite(beta)
+                  else f"the fastest profile on its nodes (ds_m={st.layout.ds_m:g}): no profile within the limits is "
+                       "faster")
 
 
 def plan_goals(
@@ -251,7 +258,8 @@ def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> 
     problem, pref = run.problem, run.problem.preferences
     layout = lay_out(problem, run.opts.ds_m, dv_mps)
     bands = key_bands(layout, pref.max_accel_mps2, pref.max_decel_mps2)
-    need = stages_bytes(layout, bands, evaluated=kernel.chunked(problem.vehicle)) if dead_end is not None else 0
+    need = (stages_bytes(layout, bands, evaluated=kernel.chunked(problem.vehicle), chain=run.opts.fastest_profile)
+            if dead_end is not None else 0)
     if dead_end is not None and need > REFINE_MEMORY_BYTES:
         raise InfeasibleRouteError(
             f"{dead_end.msg} (the planner refines by itself only to grids of at most "
@@ -259,7 +267,8 @@ def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> 
             s_m=dead_end.s_m, constraint=dead_end.constraint, needed=dead_end.needed, limit=dead_end.limit,
             segment_index=dead_end.segment_index, loc=dead_end.loc, refinement_bytes=need,
         )
-    st = build_stages(problem, layout, bands, run.opts.accel_weight, run.opts.gear_search)
+    st = build_stages(problem, layout, bands, run.opts.accel_weight, run.opts.gear_search,
+                      chain=run.opts.fastest_profile)
     run.tables_s += time.perf_counter() - t0
     run.peak_bytes = max(run.peak_bytes, st.memory_bytes)
     return st
@@ -273,7 +282,7 @@ def _plan_signals(run: _Run) -> Plan:
     t0 = time.perf_counter()
     layout = lay_out(problem, opts.signal_ds_m, opts.signal_dv_mps)
     bands = key_bands(layout, pref.max_accel_mps2, pref.max_decel_mps2)
-    st = build_stages(problem, layout, bands, opts.accel_weight)
+    st = build_stages(problem, layout, bands, opts.accel_weight, chain=False)  # the timed pass reads the tables only
     run.tables_s += time.perf_counter() - t0
     base = run.baseline()
     goal = trip_time_goal(problem, base)
@@ -313,7 +322,17 @@ def _plan_signals(run: _Run) -> Plan:
 
 
 def _solve_for_goal(run: _Run, tuner: WeightTuner, goal: TripTimeGoal) -> tuple[float, Solution, str | None]:
-    """(beta, the solution at it, the warning when a default goal is out of the grid's reach)."""
+    """(beta, the solution at it, the warning when a default goal is out of the grid's reach). An
+    infinite weight (a trade-off's fastest point) is the fastest profile itself, no pass, where it
+    runs to the end (:func:`~solvers.planners.dp.fastest.fastest_speeds`); else a pass at
+    :data:`FASTEST_FALLBACK_W`."""
+    if goal.time_weight_w is not None and math.isinf(goal.time_weight_w):
+        st = tuner.fine
+        v = None if st.chain is None else fastest.fastest_speeds(st.layout, st.chain, run.problem.vf)
+        if v is not None:
+            run.extras["fastest_profile"] = True
+            return math.inf, Solution(v, math.nan, 0), None
+        return FASTEST_FALLBACK_W, tuner.at(FASTEST_FALLBACK_W), None
     if goal.time_weight_w is not None:
         return goal.time_weight_w, tuner.at(goal.time_weight_w), None
     tuned = tuner.tune(goal)
@@ -326,6 +345,18 @@ def _extras(
 ) -> dict[str, Any]:
     lay = st.layout
     dwell = float(lay.grid.dwell_s.sum())
+    if not math.isfinite(beta):  # the fastest profile (fastest.py)
+        return {
+            "grid": {"ds_m": lay.ds_m, "dv_mps": lay.dv_mps, "stages": lay.stages, "speeds": int(lay.speeds.size)},
+            "tables": int(st.tables.key_ds_m.size), "transitions": 0, "time_weight_w": None, "objective_j": None,
+            "backend": "numba", "fastest_profile": True,
+            "optimality": (f"The fastest profile on the route's grid (ds_m={lay.ds_m:g}): the most the comfort limits "
+                           "and the powertrain give from the initial speed, braking in time for every limit, stop and "
+                           "the final speed; every profile within the limits is at or below it at every node (the "
+                           "limit of an infinite time weight)."),
+            "grid_error_estimate_j": None, "grid_error_estimate": None, "grid_error_ms": None,
+            "grid_error_reused": None,
+        }
     rel = None
     if ge is not None and ge.estimate_j is not None and evaluation.summary.energy_j != 0:
         rel = ge.estimate_j / abs(evaluation.summary.energy_j)

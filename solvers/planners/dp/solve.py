@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from solvers.errors import PlannerError
 from solvers.plan import CancelCheck
-from solvers.planners.dp import kernel
+from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.feasibility import dead_end
 from solvers.planners.dp.gears import GearSearch
 from solvers.planners.dp.grid import Layout
@@ -61,43 +61,54 @@ class Stages:
     policy_off: IntArray
     memory_bytes: int
     transient_bytes: int = 0
+    chain: fastest.Chain | None = None
+    """The fastest profile's extra state per node (:mod:`~solvers.planners.dp.fastest`), or None."""
 
 
-def stages_bytes(layout: Layout, bands: Bands, *, evaluated: bool = True) -> int:
-    """Bytes of :class:`Stages` on ``layout`` with tables of ``bands``, before allocating them."""
+def stages_bytes(layout: Layout, bands: Bands, *, evaluated: bool = True, chain: bool = True) -> int:
+    """Bytes of :class:`Stages` on ``layout`` with tables of ``bands`` (and the fastest profile's
+    chain, :func:`~solvers.planners.dp.fastest.chain_bytes`), before allocating them."""
     entries = sum(int(b[1].sum()) for b in bands)
-    itemsize = np.dtype(kernel.policy_dtype(layout.speeds.size)).itemsize
-    return kernel.memory_bytes(entries, int(layout.key_rows.sum()), layout.cells, itemsize, layout.speeds.size,
-                               layout.stages + 1, evaluated=evaluated)
+    itemsize = np.dtype(kernel.policy_dtype(layout.speeds.size + 1)).itemsize
+    extra = fastest.chain_bytes(layout.stages, layout.dv_mps) if chain else 0
+    return extra + kernel.memory_bytes(entries, int(layout.key_rows.sum()), layout.cells, itemsize,
+                                       layout.speeds.size, layout.stages + 1, evaluated=evaluated)
 
 
-def _stages(layout: Layout, tables: kernel.TransitionTables, memory: int, transient: int = 0) -> Stages:
+def _stages(layout: Layout, tables: kernel.TransitionTables, memory: int, transient: int = 0,
+            chain: fastest.Chain | None = None) -> Stages:
     n = layout.stages
     policy_off = np.zeros(n, dtype=np.int64)
     policy_off[1:] = np.cumsum((layout.node_hi - layout.node_lo)[:-2])
-    policy = np.zeros(layout.cells, dtype=kernel.policy_dtype(layout.speeds.size))
-    return Stages(layout, tables, np.empty_like(tables.energy_j), policy, policy_off, memory, transient)
+    # One index more than the grid: the chain's state (fastest.py).
+    policy = np.zeros(layout.cells, dtype=kernel.policy_dtype(layout.speeds.size + 1))
+    return Stages(layout, tables, np.empty_like(tables.energy_j), policy, policy_off, memory, transient, chain)
 
 
 def build_stages(
-    problem: PlanningProblem, layout: Layout, bands: Bands, accel_weight: float, gear_search: GearSearch = "table"
+    problem: PlanningProblem, layout: Layout, bands: Bands, accel_weight: float, gear_search: GearSearch = "table",
+    *, chain: bool = True,
 ) -> Stages:
     """The tables of ``layout`` (the evaluation model per transition; an engine's gear per
-    ``gear_search``, see :func:`~solvers.planners.dp.kernel.build_tables`) and the buffers of a pass."""
+    ``gear_search``, see :func:`~solvers.planners.dp.kernel.build_tables`), the fastest profile's
+    extra state (``chain``; :mod:`~solvers.planners.dp.fastest`) and the buffers of a pass."""
     keys = layout.keys
     tables = kernel.build_tables(
         problem.vehicle, layout.speeds, keys[:, 0].copy(), keys[:, 1].copy(), keys[:, 2].copy(), bands, accel_weight,
         gear_search,
     )
     chunked = kernel.chunked(problem.vehicle)
-    memory = stages_bytes(layout, bands, evaluated=chunked)
-    return _stages(layout, tables, memory, memory - stages_bytes(layout, bands, evaluated=False))
+    memory = stages_bytes(layout, bands, evaluated=chunked, chain=chain)
+    fast = fastest.build_chain(problem, layout, accel_weight) if chain else None
+    return _stages(layout, tables, memory, memory - stages_bytes(layout, bands, evaluated=False, chain=chain), fast)
 
 
 def gathered_stages(fine: Stages, layout: Layout, sub: IntArray, bands: Bands) -> Stages:
-    """Stages on ``layout``, a speed subset ``sub`` of ``fine``'s grid, with tables read from ``fine``."""
+    """Stages on ``layout``, a speed subset ``sub`` of ``fine``'s grid, with tables read from ``fine``;
+    grid paths only (no fastest-profile chain: the tuning ladder and the grid-error estimate
+    measure the speed grid, whose paths the plan's grid, chain and all, can only better)."""
     tables = kernel.gather_tables(fine.tables, sub, bands)
-    return _stages(layout, tables, stages_bytes(layout, bands, evaluated=False))
+    return _stages(layout, tables, stages_bytes(layout, bands, evaluated=False, chain=False))
 
 
 def backward(
@@ -114,9 +125,12 @@ def backward(
     """
     lay = st.layout
     n = lay.stages
-    value = np.full(lay.speeds.size, np.inf)
+    ch = st.chain
+    size = lay.speeds.size + (ch is not None)  # the chain's state is the last index (fastest.py)
+    value = np.full(size, np.inf)
     value[lay.node_lo[n]] = 0.0
-    scratch = np.full(lay.speeds.size, np.inf)
+    scratch = np.full(size, np.inf)
+    policy_x = np.full(n, -1, dtype=np.int64)
     kernel.stage_costs(st.tables, beta, st.cost)
     chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
@@ -126,21 +140,31 @@ def backward(
             raise CancelledError
         k_start = max(0, k - chunk)
         t = st.tables
-        dead, count = kernel.backward_pass(
-            k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
-            st.cost, value, scratch, st.policy, st.policy_off,
-        )
+        if ch is None:
+            dead, count = kernel.backward_pass(
+                k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
+                st.cost, value, scratch, st.policy, st.policy_off,
+            )
+        else:
+            dead, count = fastest.backward_pass(
+                k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
+                st.cost, value, scratch, st.policy, st.policy_off, ch.on, ch.ee_cost, ch.ee_dt, ch.ge_lo, ch.ge_w,
+                ch.ge_ptr, ch.eg_lo, ch.eg_w, ch.eg_ptr, ch.cost, ch.dt, float(beta), policy_x,
+            )
         transitions += int(count)
         if dead >= 0:
-            raise dead_end(problem, lay, int(dead), value)
+            raise dead_end(problem, lay, int(dead), value[: lay.speeds.size])
         k = k_start
         if progress is not None:
             progress((n - k) / n)
     i0 = int(lay.node_lo[0])
     if not math.isfinite(value[i0]):  # node 0 admits v0 only: a dead end is caught above
         raise PlannerError(f"the DP found no value at the initial speed {problem.v0:g} m/s")
-    idx = kernel.rollout(i0, lay.node_lo, st.policy, st.policy_off)
-    return Solution(speed_mps=lay.speeds[idx], objective_j=float(value[i0]), transitions=transitions)
+    if ch is None:
+        speed = lay.speeds[kernel.rollout(i0, lay.node_lo, st.policy, st.policy_off)]
+    else:
+        speed = fastest.rollout(i0, lay, st.policy, st.policy_off, policy_x, ch)
+    return Solution(speed_mps=speed, objective_j=float(value[i0]), transitions=transitions)
 
 
 def trip_time_s(layout: Layout, v: FloatArray) -> float:

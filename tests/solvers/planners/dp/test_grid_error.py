@@ -41,15 +41,22 @@ def test_the_estimate_brackets_the_gain_of_a_much_finer_grid(weighted: PlanningP
 
 
 def test_the_coarse_optimum_is_the_plain_dp_on_twice_the_step(weighted: PlanningProblem) -> None:
-    """The coarse pass reads its tables out of the fine ones; its optimum equals the DP's own on
-    dv = 0.1 m/s (the same speeds: every other one of 0.05 m/s, and every cap)."""
-    fine = dp.plan(weighted)
-    double = dp.plan(weighted, {"dv_mps": 0.1})
-    est = fine.solver.extras["grid_error_estimate_j"]
-    diff = double.solver.extras["objective_j"] - fine.solver.extras["objective_j"]
-    # Bitwise the same energies; only the order of the sums differs.
-    assert est == pytest.approx(diff, abs=SAME_MODEL_RTOL * fine.solver.extras["objective_j"])
-    assert double.solver.extras["grid"]["speeds"] == 2 + math.floor(70 * KMH / 0.1) + 1
+    """The coarse pass reads its tables out of the fine ones; its optimum equals the grid-only DP's on
+    dv = 0.1 m/s (the same speeds: every other one of 0.05 m/s, and every cap). The plan's own grid
+    also runs along the fastest profile (solvers/planners/dp/fastest.py), so the estimate counts
+    what that gained too: at least the grid-only DP's difference, and the same without it."""
+    grid_only = {"fastest_profile": False}
+    for opts in ({}, grid_only):
+        fine = dp.plan(weighted, opts)
+        double = dp.plan(weighted, {"dv_mps": 0.1, **grid_only})
+        est = fine.solver.extras["grid_error_estimate_j"]
+        diff = double.solver.extras["objective_j"] - fine.solver.extras["objective_j"]
+        # Bitwise the same energies; only the order of the sums differs.
+        assert est == pytest.approx(diff, abs=SAME_MODEL_RTOL * fine.solver.extras["objective_j"])
+        assert double.solver.extras["grid"]["speeds"] == 2 + math.floor(70 * KMH / 0.1) + 1
+    chain = dp.plan(weighted)
+    assert chain.solver.extras["objective_j"] < fine.solver.extras["objective_j"]  # the chain's starts: 112 J
+    assert chain.solver.extras["grid_error_estimate_j"] > est
 
 
 def test_the_coarse_pass_costs_about_a_quarter_of_a_pass(weighted: PlanningProblem) -> None:
@@ -69,7 +76,7 @@ def test_no_estimate_where_the_coarse_grid_has_no_path(compact_ev: Vehicle) -> N
     v0 = 60 * KMH
     route = Route.from_segments([Segment(1.02 * v0**2 / (2 * 4.0), v0)], initial_speed_mps=v0)
     problem = PlanningProblem(compact_ev, route, Preferences(time_weight_w=0.0, max_decel_mps2=4.0))
-    res = dp.plan(problem, {"ds_m": 0.5, "dv_mps": 0.02})
+    res = dp.plan(problem, {"ds_m": 0.5, "dv_mps": 0.02, "fastest_profile": False})
     assert res.success and res.solver.extras["grid"]["dv_mps"] == 0.005
     assert res.solver.extras["grid_error_estimate_j"] is None and res.solver.extras["grid_error_estimate"] is None
     assert "no grid-error estimate: the speed grid of 0.01 m/s has no path" in res.detail

@@ -11,13 +11,14 @@ from solvers.planners.options import describe_options, options_schema, parse_opt
 
 def test_every_option_is_documented_with_unit_and_bounds() -> None:
     rows = {r["name"]: r for r in describe_options(dp.DPOptions)}
-    assert list(rows) == ["ds_m", "dv_mps", "accel_weight", "refine_speed_grid", "grid_error",
+    assert list(rows) == ["ds_m", "dv_mps", "accel_weight", "refine_speed_grid", "fastest_profile", "grid_error",
                           "time_step_s", "signal_ds_m", "signal_dv_mps", "gear_search"]
     assert rows["gear_search"]["choices"] == ["table", "exhaustive"] and rows["gear_search"]["default"] == "table"
     assert "memory_limit_mb" not in rows  # a limit is the operator's setting, never the client's
     assert (rows["ds_m"]["unit"], rows["ds_m"]["minimum"], rows["ds_m"]["maximum"]) == ("m", 0.01, 1000.0)
     assert (rows["dv_mps"]["unit"], rows["dv_mps"]["minimum"], rows["dv_mps"]["maximum"]) == ("m/s", 1e-3, 5.0)
-    assert rows["refine_speed_grid"]["type"] == "int" and rows["grid_error"]["type"] == "bool"
+    assert rows["refine_speed_grid"]["type"] == "int"
+    assert rows["grid_error"]["type"] == "bool" == rows["fastest_profile"]["type"]
     for name in ("ds_m", "dv_mps", "accel_weight", "refine_speed_grid"):
         assert rows[name]["minimum"] is not None and rows[name]["maximum"] is not None, name
     assert all(r["description"] for r in rows.values())

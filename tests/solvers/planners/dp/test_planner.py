@@ -218,14 +218,15 @@ def test_default_time_is_the_reference_cycles(compact_ev: Vehicle) -> None:
 
 
 def test_default_time_on_segments_is_the_heuristic_drivers(small_problem: PlanningProblem) -> None:
-    """The heuristic driver is (nearly) minimum-time; on the speed grid the DP's fastest is a little
-    slower (0.3 % measured), so the default target falls back to the nearest, with a warning."""
+    """The heuristic driver is (nearly) minimum-time; on the speed grid alone the DP's fastest was a
+    little slower (0.3 % measured: the grid rounds each comfort-limited start down), so the default
+    target fell back to the nearest. Along the fastest profile (fastest.py) it meets it."""
     res = dp.plan(small_problem)
     assert res.status is Status.OPTIMAL and res.evaluation is not None and res.baseline is not None
     t_h = res.baseline.summary.trip_time_s
     assert t_h == pytest.approx(heuristic_baseline(small_problem).summary.trip_time_s)
-    assert abs(res.evaluation.summary.trip_time_s / t_h - 1) <= 0.01
-    assert any("cannot be matched on the DP grid" in w and "the nearest" in w for w in res.warnings)
+    assert abs(res.evaluation.summary.trip_time_s / t_h - 1) <= TRIP_TIME_RTOL
+    assert not any("cannot be matched on the DP grid" in w for w in res.warnings)
     assert res.evaluation.summary.energy_j < res.baseline.summary.energy_j
 
 
@@ -233,12 +234,16 @@ def test_narrow_band_refines_the_speed_grid(compact_ev: Vehicle) -> None:
     """60 -> 0 km/h in 1.02x the shortest distance at 4 m/s^2: the feasible band of speeds is
     narrower than a few 0.02 m/s steps and the grid's rounding closes it. With refinement off
     that is a dead end naming the speed grid; by default the DP halves dv until it plans, says so,
-    and the plan keeps the deceleration limit."""
+    and the plan keeps the deceleration limit. (On the grid's paths alone: along the fastest profile,
+    the default, braking at the limit in time, the DP plans on the requested grid.)"""
     v0 = 60 * KMH
     dist = 1.02 * v0**2 / (2 * 4.0)
     route = Route.from_segments([Segment(dist, v0)], initial_speed_mps=v0)
     problem = PlanningProblem(compact_ev, route, Preferences(time_weight_w=0.0, max_decel_mps2=4.0))
-    opts = {"ds_m": 0.5, "dv_mps": 0.02}
+    chain = dp.plan(problem, {"ds_m": 0.5, "dv_mps": 0.02, "refine_speed_grid": 0})
+    assert chain.status is Status.OPTIMAL and chain.evaluation is not None and chain.evaluation.feasible
+    assert chain.solver.extras["grid"]["dv_mps"] == 0.02
+    opts = {"ds_m": 0.5, "dv_mps": 0.02, "fastest_profile": False}
     with pytest.raises(InfeasibleRouteError) as err:
         dp.plan(problem, {**opts, "refine_speed_grid": 0})
     assert err.value.constraint == "speed_grid" and err.value.loc == ("options", "dv_mps")
@@ -382,7 +387,7 @@ def test_refinement_stays_within_its_memory_cap(compact_ev: Vehicle) -> None:
     dist = 1.02 * v0**2 / (2 * 4.0)
     route = Route.from_segments([Segment(dist, v0), Segment(8000.0, v0)], [Stop(dist, 1.0)], initial_speed_mps=v0)
     problem = PlanningProblem(compact_ev, route, Preferences(time_weight_w=0.0, max_decel_mps2=4.0))
-    opts = {"ds_m": 0.5, "dv_mps": 0.02, "grid_error": False}
+    opts = {"ds_m": 0.5, "dv_mps": 0.02, "grid_error": False, "fastest_profile": False}
     with pytest.raises(InfeasibleRouteError) as err:
         dp.plan(problem, opts)
     e = err.value

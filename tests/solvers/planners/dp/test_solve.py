@@ -62,5 +62,6 @@ def test_gathered_stages_hold_no_model_temporaries(weighted: PlanningProblem) ->
     bands = key_bands(coarse, pref.max_accel_mps2, pref.max_decel_mps2)
     cst = gathered_stages(st, coarse, sub, bands)
     entries = int(cst.tables.energy_j.size)
-    assert cst.memory_bytes == stages_bytes(coarse, bands) - kernel.transient_bytes(entries)
+    assert cst.chain is None  # the coarse grids keep the grid's paths only
+    assert cst.memory_bytes == stages_bytes(coarse, bands, chain=False) - kernel.transient_bytes(entries)
     assert cst.policy.size == coarse.cells
