@@ -11,7 +11,8 @@ Goals (issue 17, "Benchmark"):
   fastest trip time against the baseline's, whether the planner shared its tables/fit).
 
 Times are wall and CPU time of this process (``time.process_time``): the machine is shared, so
-the CPU figure is the one-core number; the goals are checked on CPU time.
+the CPU figure is the one-core number; the goals are checked on CPU time, the DP's ratio on the
+least CPU time of ``repeats`` runs of each side.
 """
 
 from __future__ import annotations
@@ -56,11 +57,29 @@ def _front(tr: Tradeoff, wall_s: float, cpu_s: float) -> dict[str, Any]:
         "energy_kwh": [None if p.energy_j is None else round(p.energy_j / 3.6e6, 5) for p in tr.points],
         "rises": sum(p.rises for p in tr.points),
         "failed": sum(p.plan is None for p in tr.points),
+        # Backward passes per point (DP: on the plan's grid and in all; the fastest point is the
+        # fastest profile itself, no pass).
+        "passes_fine": [None if p.plan is None else p.plan.solver.extras.get("passes_fine") for p in tr.points],
+        "passes": [None if p.plan is None else p.plan.solver.iterations for p in tr.points],
     }
 
 
-def run() -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _min_cpu(fn: Any, repeats: int) -> tuple[Any, float, float]:
+    """The result, wall and CPU time (s) of the repeat with the least CPU time."""
+    best: tuple[Any, float, float] | None = None
+    for _ in range(repeats):
+        got = _timed(fn)
+        if best is None or got[2] < best[2]:
+            best = got
+    assert best is not None
+    return best
+
+
+def run(repeats: int = 2) -> dict[str, Any]:
+    """The fronts above; the DP goal's two timings are each the least CPU time of ``repeats`` runs."""
+    import os
+
+    out: dict[str, Any] = {"load_average_1min": round(os.getloadavg()[0], 2), "repeats": repeats}
     wltc, six = _wltc(), _six_km()
     plan(six, "analytical")  # load the compiled kernels before timing
     plan(wltc, "dp", {"ds_m": 40.0, "dv_mps": 0.5})
@@ -70,8 +89,8 @@ def run() -> dict[str, Any]:
     for planner in ("analytical", "dp"):
         tr, w, c = _timed(lambda planner=planner: tradeoff(wltc, planner, points=8))
         out[f"{planner}_wltc_8"] = _front(tr, w, c)
-    single, ws, cs = _timed(lambda: plan(wltc, "dp"))
-    tr, w, c = _timed(lambda: tradeoff(wltc, "dp", points=10))
+    single, ws, cs = _min_cpu(lambda: plan(wltc, "dp"), repeats)
+    tr, w, c = _min_cpu(lambda: tradeoff(wltc, "dp", points=10), repeats)
     out["dp_wltc_10"] = {**_front(tr, w, c), "single_plan_cpu_ms": round(cs * 1e3, 1),
                          "single_plan_wall_ms": round(ws * 1e3, 1), "single_plan_passes": single.solver.iterations,
                          "ratio_cpu": round(c / cs, 2), "goal_ratio": GOAL_DP_RATIO,

@@ -22,7 +22,10 @@ for every beta against 1660-2200 s). The grid-error pass (the 2x subset at the f
 ladder's last coarse pass when that was at the final beta, else one more pass on its grid.
 
 Every pass is kept (beta, trip time, solution) per grid, so a second goal on the same tables (a
-trade-off's next trip time) starts from the points the first one measured.
+trade-off's next trip time) starts from the points the first one measured: one pass on the plan's
+grid at the beta extrapolated from the nearest of them, no ladder, when that meets it (WLTC, 10
+points: 1 fine pass and the grid-error pass per point from the third on, against a ladder of 2-3
+coarse passes, one fine and the grid-error pass before).
 """
 
 from __future__ import annotations
@@ -200,6 +203,10 @@ class WeightTuner:
         if done:  # a pass of an earlier goal meets this one
             b = min(done, key=lambda b: abs(fine.points[b][0] / centre - 1.0))
             return Tuned(b, fine.points[b][1], None, {})
+        extrapolated = self._from_neighbours(fine, goal, centre)
+        if extrapolated is not None:  # one pass from the earlier goals' passes met it: no ladder
+            passes = {self._dv_key(f): len(lv.points) - counts.get(f, 0) for f, lv in self.levels.items()}
+            return Tuned(extrapolated, fine.points[extrapolated][1], None, passes)
         beta = first_guess_w(self.problem, target, float(self.fine.layout.grid.dwell_s.sum()))
         slope: float | None = None
         # With the plan's grid bracketing the target already (an earlier goal), the ladder has
@@ -230,6 +237,26 @@ class WeightTuner:
             result = (tuned.time_weight_w, tuned.result, tuned.warning)
         passes = {self._dv_key(f): len(lv.points) - counts.get(f, 0) for f, lv in self.levels.items()}
         return Tuned(*result, passes)
+
+    def _from_neighbours(self, fine: Level, goal: TripTimeGoal, centre: float) -> float | None:
+        """A trade-off's next point: where the plan's grid has passes of earlier goals but none
+        bracketing this one, one pass at the beta extrapolated from the nearest (``ln T`` against
+        ``ln beta``, the plan's grid's secant there or the finest coarse grid's that has one). Its
+        beta when that pass meets ``goal`` (within the goal's band), else None (the pass is kept
+        for the search that follows)."""
+        if not fine.points or fine.interpolated(centre) is not None:
+            return None
+        near = sorted(fine.points, key=lambda b: abs(math.log(fine.points[b][0] / centre)))
+        b1, t1 = near[0], fine.points[near[0]][0]
+        slope = fine.slope(b1)
+        for f in sorted(self.levels)[1:]:  # else the finest coarse grid's that knows one
+            slope = slope or self.levels[f].slope(b1)
+        step = (math.log(centre) - math.log(t1)) / (slope or DEFAULT_LOG_SLOPE)
+        beta = math.exp(min(max(math.log(b1) + step, _LOG_BETA_MIN), _LOG_BETA_MAX))
+        if beta in fine.points:
+            return None
+        t = self.point(fine, beta)[0]
+        return beta if goal.met_by(t) else None
 
     def _coarse(self, lv: Level, goal: TripTimeGoal, start: float, slope: float | None) -> tuple[float, float | None]:
         """An estimate of beta (W) on a coarse grid for the centre of the goal's band (within
