@@ -72,6 +72,9 @@ _FINE_EVALUATIONS = 4
 _SLOPE_SPAN = 0.02
 _BRACKET_SPAN = 0.01
 _FINE_BRACKET_SPAN = 0.002
+# A coarse grid's trip-time offset to the plan's grid is taken from its pass at most this far (log
+# beta) from the plan's grid's.
+_OFFSET_SPAN = 0.05
 _MAX_STEP = math.log(10.0)
 _LOG_BETA_MIN, _LOG_BETA_MAX = math.log(1e-6), math.log(1e9)
 # The smallest first guess (W): eq. (21b) at a crawl gives nearly nothing.
@@ -240,19 +243,29 @@ class WeightTuner:
 
     def _from_neighbours(self, fine: Level, goal: TripTimeGoal, centre: float) -> float | None:
         """A trade-off's next point: where the plan's grid has passes of earlier goals but none
-        bracketing this one, one pass at the beta extrapolated from the nearest (``ln T`` against
-        ``ln beta``, the plan's grid's secant there or the finest coarse grid's that has one). Its
+        bracketing this one, one pass at the beta a coarse grid's passes bracket (their trip times
+        offset by that grid's against the plan's at the nearest earlier pass), else extrapolated from
+        it (``ln T`` against ``ln beta``, the plan's grid's secant or a coarse grid's slope). Its
         beta when that pass meets ``goal`` (within the goal's band), else None (the pass is kept
         for the search that follows)."""
         if not fine.points or fine.interpolated(centre) is not None:
             return None
         near = sorted(fine.points, key=lambda b: abs(math.log(fine.points[b][0] / centre)))
         b1, t1 = near[0], fine.points[near[0]][0]
-        slope = fine.slope(b1)
-        for f in sorted(self.levels)[1:]:  # else the finest coarse grid's that knows one
-            slope = slope or self.levels[f].slope(b1)
-        step = (math.log(centre) - math.log(t1)) / (slope or DEFAULT_LOG_SLOPE)
-        beta = math.exp(min(max(math.log(b1) + step, _LOG_BETA_MIN), _LOG_BETA_MAX))
+        beta = None
+        for f in sorted(self.levels)[1:]:  # a coarse grid's passes bracketing it, offset to the plan's grid
+            lv = self.levels[f]
+            b_c = min(lv.points, key=lambda b: abs(math.log(b / b1)), default=None)
+            if b_c is not None and abs(math.log(b_c / b1)) <= _OFFSET_SPAN:
+                beta = lv.interpolated(centre * lv.points[b_c][0] / t1)
+                if beta is not None:
+                    break
+        if beta is None:
+            slope = fine.slope(b1)
+            for f in sorted(self.levels)[1:]:  # else the finest coarse grid's slope that is known
+                slope = slope or self.levels[f].slope(b1)
+            step = (math.log(centre) - math.log(t1)) / (slope or DEFAULT_LOG_SLOPE)
+            beta = math.exp(min(max(math.log(b1) + step, _LOG_BETA_MIN), _LOG_BETA_MAX))
         if beta in fine.points:
             return None
         t = self.point(fine, beta)[0]
