@@ -6,6 +6,8 @@ trade-off answers it for a whole range at once:
 1. the baseline (:func:`solvers.baselines.baseline`) and the planner's *fastest* plan, a fixed
    time weight of :data:`FASTEST_TIME_WEIGHT_W` (time is worth far more than any energy the
    vehicle can spend in it, so the plan drives as fast as the limits and the powertrain allow);
+   the DP's is its fastest profile itself (an infinite weight, no pass:
+   :mod:`solvers.planners.dp.fastest`; its point reports the fixed weight);
 2. trip times from that fastest one up to ``max_slowdown`` (a fraction) more, evenly spaced, or
    the caller's ``trip_times_s``; each planned with its time weight tuned to that trip time (the
    planners' shared rule, :mod:`solvers.planners.trip_time`): a given trip time within 0.2 %, an
