@@ -159,9 +159,11 @@ def test_a_descent_is_let_run_on_no_fuel() -> None:
 
 
 # DP's fuel (kg) on the 50 km climb route (bench/bench_analytical.py, climb_route) at its defaults,
-# tuned to the same trip time (measured 2026-12-17: 19.805 kg at 2700 s, 19.065 kg at 2800 s); the
-# analytical plans came to +2.8 % and +5.2 % once descents are let run (+6.0 % and +11.1 % before).
-CLIMB_GAP = {2700.0: 0.04, 2800.0: 0.065}
+# tuned to the same trip time. Measured 2026-12-17 after the DP gained its fastest-profile state
+# (which lets it hold a full-power climb): 19.361 kg at 2700 s, 18.939 kg at 2800 s (grid only:
+# 19.805 and 19.065 kg); the analytical plans are 20.367 and 20.053 kg: +5.2 % and +5.9 % (against the
+# grid-only DP +2.8 % and +5.2 %; +6.0 % and +11.1 % before descents were let run).
+CLIMB_GAP = {2700.0: 0.065, 2800.0: 0.075}
 
 
 @pytest.mark.slow
