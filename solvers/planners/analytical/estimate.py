@@ -18,7 +18,9 @@ from solvers.route import SubTrip
 __all__ = ["estimate"]
 
 # Calibration: CPU seconds per item, measured on the reference machine (estimate's docstring).
-_FIXED_S = 1.6e-3  # fit, cruise table, leg envelopes (memoised), evaluation set-up, Python overhead (WLTC: 5.2 ms estimated, 4.8-6.8 ms CPU measured)
+# fit, cruise table, leg envelopes (memoised), evaluation set-up, Python overhead (WLTC: 5.2 ms
+# estimated, 4.8-6.8 ms CPU measured)
+_FIXED_S = 1.6e-3
 _HEURISTIC_NODE_S = 0.3e-6  # the heuristic baseline (profile and its evaluation), per node of its grid
 _TRACE_SAMPLE_S = 0.25e-6  # the cycle baseline (the reference driven as recorded), per sample
 _SUBTRIP_S = 5e-6  # cutting the legs (climb detection, caps, Leg objects), per sub-trip
