@@ -47,6 +47,8 @@ from urllib.parse import urlsplit
 import httpx
 import psutil
 
+from app.live import live_server
+
 ROOT = Path(__file__).resolve().parents[1]
 CLIENTS = 16
 DURATION_S = 20.0
@@ -252,27 +254,6 @@ def _tree_cpu_s(server: psutil.Process) -> tuple[float, float]:
     return own, rest
 
 
-def _start_server(port: int, data_dir: str, extra_env: dict[str, str]) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "ECOPLAN_DATA_DIR": data_dir, "ECOPLAN_LOG_LEVEL": "warning",
-           "ECOPLAN_QUEUE_SIZE": "256", **extra_env}
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port)], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    # Every worker warms every planner family up before it is ready (a few s of CPU; far longer on
-    # a loaded machine).
-    deadline = time.monotonic() + 300
-    while True:
-        try:
-            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            pass
-        if time.monotonic() > deadline or proc.poll() is not None:
-            proc.kill()
-            raise RuntimeError("the server did not start")
-        time.sleep(0.2)
-
-
 def _cpu_figures(server: psutil.Process, load: Any) -> tuple[Any, dict[str, Any]]:
     """Run ``load() -> (figures, client_cpu_s, requests)``; the figures and the CPU per request of
     server, workers and client."""
@@ -447,24 +428,21 @@ def run(duration_s: float = MIXED_DURATION_S, parts: str = "requests,mixed,throu
     if unknown:
         raise ValueError(f"unknown parts or variants: {sorted(unknown)}")
     out: dict[str, Any] = {"workers": os.cpu_count() or 1, "machine_load_1min_before": os.getloadavg()[0]}
-    for i, variant in enumerate(names or ["classes"]):
-        port = 18000 + (os.getpid() + i) % 1000
-        url = f"http://127.0.0.1:{port}"
-        with tempfile.TemporaryDirectory() as data:
-            proc = _start_server(port, data, VARIANTS[variant])
-            try:
-                server = psutil.Process(proc.pid)
-                if variant == "classes":
-                    if "requests" in wanted:
-                        out["requests"] = _one_by_one(url, repeats or None)
-                    if "throughput" in wanted:
-                        out["throughput"] = _throughput(url, server)
-                if "mixed" in wanted:
-                    out.setdefault("mixed", {})[variant] = {"settings": VARIANTS[variant],
-                                                            **_mixed(url, server, float(duration_s))}
-            finally:
-                proc.terminate()
-                proc.wait(timeout=20)
+    for variant in names or ["classes"]:
+        env = {"ECOPLAN_LOG_LEVEL": "warning", "ECOPLAN_QUEUE_SIZE": "256", **VARIANTS[variant]}
+        # Every worker warms every planner family up before it is ready (a few s of CPU; far longer on
+        # a loaded machine).
+        with tempfile.TemporaryDirectory() as data, live_server({**env, "ECOPLAN_DATA_DIR": data},
+                                                                ready_timeout_s=300) as (url, proc):
+            server = psutil.Process(proc.pid)
+            if variant == "classes":
+                if "requests" in wanted:
+                    out["requests"] = _one_by_one(url, repeats or None)
+                if "throughput" in wanted:
+                    out["throughput"] = _throughput(url, server)
+            if "mixed" in wanted:
+                out.setdefault("mixed", {})[variant] = {"settings": VARIANTS[variant],
+                                                        **_mixed(url, server, float(duration_s))}
     out["machine_load_1min_after"] = os.getloadavg()[0]
     out["note"] = ("Measured on the shared 2-core machine while other sessions ran (machine_load_* is the "
                    "1-minute load average): latencies include queueing for the CPU. requests: one at a time, the "

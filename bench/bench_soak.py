@@ -28,7 +28,6 @@ import os
 import random
 import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -44,7 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.app.faults import PG_URL, TcpProxy, pg_reachable  # noqa: E402 - after the path is set
+from app.live import live_server  # noqa: E402 - after the path is set
+from tests.app.faults import PG_URL, TcpProxy, pg_reachable  # noqa: E402
 
 CLIENTS = 16
 DURATION_S = float(os.environ.get("SOAK_DURATION_S", "600"))
@@ -308,34 +308,15 @@ def run(duration_s: float | None = None) -> dict[str, Any]:
     import psycopg
 
     schema = f"ecoplan_soak_{uuid.uuid4().hex[:10]}"
-    port = 19000 + os.getpid() % 1000
-    url = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as data, TcpProxy() as proxy:
-        env = {**os.environ, "PYTHONPATH": str(ROOT), "ECOPLAN_DATA_DIR": data, "ECOPLAN_LOG_LEVEL": "error",
+        env = {"ECOPLAN_DATA_DIR": data, "ECOPLAN_LOG_LEVEL": "error",
                "ECOPLAN_WORKERS": "2", "ECOPLAN_DATABASE_URL": proxy.url, "ECOPLAN_DATABASE_SCHEMA": schema,
                "ECOPLAN_PLANNER_MODULES": "probe=tests.app.probe_planner", "ECOPLAN_JOB_LEASE_S": "10",
                "ECOPLAN_DATABASE_TIMEOUT_S": "2", "ECOPLAN_INSTANCE_ID": "soak"}
-        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port)], cwd=ROOT, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            deadline = time.monotonic() + 90
-            while True:
-                try:
-                    if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError("the server did not start")
-                time.sleep(0.2)
-            result = asyncio.run(_run(url, proxy, psutil.Process(proc.pid), duration_s))
+            with live_server(env, ready_timeout_s=300) as (url, proc):
+                result = asyncio.run(_run(url, proxy, psutil.Process(proc.pid), duration_s))
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
             with psycopg.connect(PG_URL, autocommit=True) as conn:
                 conn.execute(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE')
     result["note"] = ("PostgreSQL through a TCP proxy; cuts: refused, then swallowed (connects hang until "

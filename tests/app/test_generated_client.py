@@ -16,8 +16,9 @@ from typing import Any
 
 import pytest
 
+from app.live import live_server
 from app.openapi import OPENAPI_PATH
-from tests.app.conftest import PROBE, live_server, probe_request
+from tests.app.conftest import PROBE, probe_request
 
 GENERATOR = Path(sys.executable).parent / "openapi-python-client"
 KEY = "client-test-key-0001"

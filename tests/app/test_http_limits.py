@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.conftest import PROBE, live_server
+from app.live import live_server
+from tests.app.conftest import PROBE
 
 READ_TIMEOUT_S = 1.0
 MAX_HEADER_BYTES = 16_384

@@ -22,9 +22,10 @@ import psycopg
 import pytest
 from fastapi.testclient import TestClient
 
+from app.live import live_server
 from app.main import create_app
 from app.store.jobs import JobStore
-from tests.app.conftest import PROBE, live_server, probe_request, settings_for, wait_for
+from tests.app.conftest import PROBE, probe_request, settings_for, wait_for
 from tests.app.faults import PG_URL, pg_reachable
 
 LEASE_S = 1.0

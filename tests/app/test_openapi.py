@@ -6,8 +6,9 @@ import json
 import re
 from pathlib import Path
 
+from app.live import live_server
 from app.openapi import OPENAPI_PATH, render
-from tests.app.conftest import PROBE, live_server
+from tests.app.conftest import PROBE
 
 
 def test_committed_document_matches_the_app() -> None:

@@ -10,7 +10,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.app.conftest import PROBE, live_server, probe_request, wait_for
+from app.live import live_server
+from tests.app.conftest import PROBE, probe_request, wait_for
 
 
 def _env(data: Path) -> dict[str, str]:

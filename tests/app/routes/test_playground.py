@@ -19,7 +19,8 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.app.conftest import PROBE, live_server
+from app.live import live_server
+from tests.app.conftest import PROBE
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 INSTALL = "install Debian's chromium: sudo apt-get install -y chromium (.ci/run does it when it is missing)"
