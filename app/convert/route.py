@@ -74,7 +74,7 @@ def _cycle_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> tuple[Ro
     steps_kmh = spec.speed_limit_steps_kmh
     steps = DEFAULT_SPEED_LIMIT_STEPS_MPS if steps_kmh is None else tuple(x / KMH_PER_MPS for x in steps_kmh)
     if spec.cycle is not None:
-        cycle = load_cycle(spec.cycle)
+        route, cycle = _shipped_cycle_route(spec.cycle, tuple(steps))
     else:
         tr = spec.trace
         assert tr is not None
@@ -82,10 +82,26 @@ def _cycle_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> tuple[Ro
             raise too_large("route.trace", len(tr.time_s), limits.max_route_points, ("route", "trace"))
         speed = np.asarray(tr.speed_kmh, dtype=float) / KMH_PER_MPS
         cycle = DriveCycle("trace", np.asarray(tr.time_s, dtype=float), speed)
-    route = route_from_cycle(cycle, steps)
+        route = route_from_cycle(cycle, steps)
     slips = unit_slip_warnings([x for x in steps_kmh if x > 0]) if steps_kmh else []
     if slips:
         route = dataclasses.replace(route, warnings=(*route.warnings, *slips))
+    return route, cycle
+
+
+@functools.lru_cache(maxsize=64)
+def _shipped_cycle_route(name: str, steps_mps: tuple[float, ...]) -> tuple[Route, DriveCycle]:
+    """A shipped cycle and its route for these limit steps, built once per process and shared by
+    every request (like the shipped routes): WLTC's costs about 2 ms, and a request converts its
+    route twice (the server's check, then the worker). The arrays are made read-only, so that no
+    request can change what the next one gets. An error (unknown cycle, bad steps) is not cached."""
+    cycle = load_cycle(name)
+    route = route_from_cycle(cycle, steps_mps)
+    for obj in (cycle, route):
+        for slot in type(obj).__slots__:
+            value = getattr(obj, slot, None)
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
     return route, cycle
 
 

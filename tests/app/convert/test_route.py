@@ -109,3 +109,23 @@ def test_named_tracks_are_the_solvers_and_reach_simulate(client: TestClient) -> 
     stops = client.post("/v1/simulate", json={"vehicle": "sports-ev-4wd",
                                               "route": {"track": "rocha_open", "stops": [{"s_m": 10}]}})
     assert stops.status_code == 422
+
+
+def test_a_shipped_cycles_route_is_built_once_and_cannot_be_changed() -> None:
+    from solvers import load_cycle, route_from_cycle
+
+    first, cycle = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b"}))
+    again, _ = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b"}))
+    assert again is first  # shared, like the shipped routes: no second conversion
+    fresh = route_from_cycle(load_cycle("wltc_class3b"))
+    np.testing.assert_array_equal(first.breaks_m, fresh.breaks_m)
+    np.testing.assert_array_equal(first.speed_limit_mps, fresh.speed_limit_mps)
+    assert first.stops == fresh.stops
+    # No request can change what the next one gets.
+    with pytest.raises(ValueError, match="read-only"):
+        first.speed_limit_mps[0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        cycle.speed_mps[0] = 1.0
+    # Other limit steps: another route (and an error is not cached as a route).
+    steps, _ = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b", "speed_limit_steps_kmh": [50, 130]}))
+    assert steps is not first and set(np.round(steps.speed_limit_mps * 3.6)) <= {50.0, 130.0}
