@@ -91,9 +91,11 @@ class RequestCost:
     runs: tuple[tuple[str, WorkEstimate], ...] = field(default=())
 
     def as_payload(self) -> dict[str, float]:
-        """The figures as plain numbers (the task payload's ``cost``: what the worker pool reads)."""
+        """The figures as plain numbers (the task payload's ``cost``: what the worker pool reads);
+        ``unestimated`` is 1.0 when a run's planner gives no estimate (its seconds are unknown)."""
+        unestimated = any(est.details.get("unestimated") for _, est in self.runs)
         return {"seconds": self.seconds, "memory_bytes": float(self.memory_bytes), "work": self.work,
-                "output_nodes": self.output_nodes}
+                "output_nodes": self.output_nodes, "unestimated": float(unestimated)}
 
 
 def too_large(what: str, n: int, limit: int, loc: Sequence[str | int]) -> ApiProblem:

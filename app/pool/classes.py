@@ -7,7 +7,9 @@ fast. ``fast`` means at most ``fast_max_s`` (``ECOPLAN_FAST_MAX_S``). Both pools
 ``fast_workers`` workers for the fast class (``ECOPLAN_FAST_WORKERS``), so an analytical plan
 never waits behind a DP or MPC run.
 
-A request that cannot be converted is fast: its worker fails it at the same point, at once. A
+A task whose payload carries the request's ``cost`` (the server estimated it when it checked the
+request: :meth:`app.convert.limits.RequestCost.as_payload`) is classed by it, without a second
+estimate. A request that cannot be converted is fast: its worker fails it at the same point, at once. A
 planner module without an estimate (``details["unestimated"]``) is slow: its cost is unknown.
 Estimates of small requests (up to 16 kB of JSON) are cached: a repeated request is classed once.
 """
@@ -39,7 +41,13 @@ def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
     """``"fast"`` or ``"slow"``: the class of a task of ``kind`` with this worker ``payload``."""
     if kind == "simulate":
         return FAST
-    seconds = estimated_seconds(kind, payload)
+    cost = payload.get("cost")
+    if isinstance(cost, Mapping) and isinstance(cost.get("seconds"), int | float):
+        # Estimated already, when the server checked the request: not again, on the event loop (a
+        # WLTC plan's conversion and estimate took 3 ms there for each new request).
+        seconds = None if cost.get("unestimated") else float(cost["seconds"])
+    else:
+        seconds = estimated_seconds(kind, payload)
     return FAST if seconds is not None and seconds <= fast_max_s else SLOW
 
 

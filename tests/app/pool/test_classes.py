@@ -54,3 +54,25 @@ def test_invalid_requests_are_fast_and_planners_without_estimate_slow(registry: 
     assert cost_class("plan", _payload(probe, planner_modules=modules), 0.25) == FAST
     slow_probe = {**probe, "options": {"sleep_s": 1.0}}
     assert cost_class("plan", _payload(slow_probe, planner_modules=modules), 0.25) == SLOW
+
+
+def test_a_payload_with_the_servers_cost_is_classed_by_it_without_a_second_estimate() -> None:
+    from app.convert import Limits, problem_from_request
+    from app.convert.limits import request_cost
+    from app.schemas.plan import PlanRequest
+    from solvers.planners import get_planner
+
+    for planner in ("analytical", "dp"):
+        payload = _plan(planner)
+        req = PlanRequest.model_validate(payload["request"])
+        cost = request_cost("plan", req, problem_from_request(req, Limits()), Limits(), get_planner).as_payload()
+        assert cost["unestimated"] == 0.0
+        # The same class as the pool's own estimate, from the figure the server's check made.
+        assert cost_class("plan", {**payload, "cost": cost}, 0.25) == cost_class("plan", payload, 0.25)
+    # The cost is what is read: a request the pool could not even convert is classed by it.
+    unreadable = _payload({"route": "not a route"})
+    assert cost_class("plan", unreadable, 0.25) == FAST  # no cost: not converted, so fast (fails at once)
+    assert cost_class("plan", {**unreadable, "cost": {"seconds": 3.0}}, 0.25) == SLOW
+    assert cost_class("plan", {**unreadable, "cost": {"seconds": 0.1}}, 0.25) == FAST
+    # A planner without an estimate stays slow: its seconds (0) are unknown, not small.
+    assert cost_class("plan", {**unreadable, "cost": {"seconds": 0.0, "unestimated": 1.0}}, 0.25) == SLOW
