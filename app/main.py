@@ -50,7 +50,8 @@ def make_executor(settings: Settings) -> Executor:
 
     return LocalPool(settings.workers, queue_size=settings.queue_size, time_limit_s=settings.job_time_limit_s,
                      cancel_grace_s=settings.cancel_grace_s, fast_workers=settings.resolved_fast_workers,
-                     fast_workers_take_slow=settings.fast_workers_take_slow, fast_max_s=settings.fast_max_s)
+                     fast_workers_take_slow=settings.fast_workers_take_slow, fast_max_s=settings.fast_max_s,
+                     slow_nice=settings.slow_nice)
 
 
 class EdgeMiddleware:

@@ -94,6 +94,12 @@ class Settings(BaseSettings):
         description="The fast workers also take slow work while no fast work waits (more throughput for slow work; "
         "a fast request may then wait up to one slow run). Local pool only.",
     )
+    slow_nice: int = Field(
+        10, ge=0, le=19,
+        description="Slow work (DP, MPC) runs this many nice steps below the workers' OS priority (per thread, "
+        "Linux), so that it takes the CPU fast work, the event loop and the clients leave; 0 keeps one "
+        "priority. Local pool only.",
+    )
     fast_max_s: float = Field(
         0.25, ge=0, le=86_400,
         description="Requests whose planner estimate is at most this (s) are in the fast class (a comparison: the "

@@ -12,7 +12,9 @@ Two queues, one per cost class (:mod:`app.pool.classes`). The first ``fast_worke
 fast work only (with ``fast_workers_take_slow``, slow work too when no fast work waits); the others
 take the oldest waiting task of either class. Every worker runs each planner family's ``warm_up``
 before its first task (:mod:`app.pool.preload`) and reports how that went in its ``ready`` message
-(:meth:`LocalPool.warm_states`).
+(:meth:`LocalPool.warm_states`). A worker runs slow tasks on a thread of lowered OS priority
+(``slow_nice``, ``ECOPLAN_SLOW_NICE``), so that on a small machine a DP or MPC run takes the CPU
+the fast class, the event loop and the clients leave, not a share of it.
 """
 
 from __future__ import annotations
@@ -22,9 +24,12 @@ import logging
 import multiprocessing as mp
 import multiprocessing.connection as mpc
 import os
+import queue
+import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,13 +45,55 @@ RESPAWN_BACKOFF_S = 1.0
 CRASH_RETRIES = 1  # a task whose worker died is run this many times more before it fails
 
 
-def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
-    """A worker's loop: receive ``("run", seq, kind, payload)``, send progress and the outcome."""
+class _LowPriorityRunner:
+    """Runs slow-class tasks on a thread of the worker whose OS priority is lowered by ``nice``
+    (Linux keeps a nice value per thread), so that on a machine with few cores the slow class's CPU
+    yields to the fast class, the server's event loop and the clients (issue 14: the analytical p99
+    while DP and MPC run). Only this thread is lowered: a fast task on the same worker runs at the
+    worker's own priority (an unprivileged process cannot raise a priority again once lowered).
+    Without per-thread nice values (not Linux) slow tasks run at the worker's priority."""
+
+    def __init__(self, nice: int) -> None:
+        self.nice = nice
+        self.priority_lowered = False
+        self._jobs: queue.SimpleQueue[Callable[[], tuple[bool, dict[str, Any]]]] = queue.SimpleQueue()
+        self._done: queue.SimpleQueue[tuple[bool, dict[str, Any]]] = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+
+    def run(self, fn: Callable[[], tuple[bool, dict[str, Any]]]) -> tuple[bool, dict[str, Any]]:
+        """``fn()`` on the low-priority thread (started on first use); the caller waits for it."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="ecoplan-slow", daemon=True)
+            self._thread.start()
+        self._jobs.put(fn)
+        return self._done.get()
+
+    def _loop(self) -> None:
+        if sys.platform.startswith("linux"):
+            try:
+                tid = threading.get_native_id()
+                os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + self.nice))
+                self.priority_lowered = True
+            except OSError as exc:  # a sandbox may refuse it: the task still runs
+                log.warning("could not lower the slow tasks' priority: %s", exc)
+        while True:
+            fn = self._jobs.get()
+            try:
+                out = fn()
+            except BaseException as exc:  # the worker's loop waits for an answer: always give one
+                out = (False, problem("planner-failed", f"the planner stopped: {type(exc).__name__}"))
+            self._done.put(out)
+
+
+def _worker_main(conn: mpc.Connection, cancel_seq: Any, slow_nice: int = 0) -> None:
+    """A worker's loop: receive ``("run", seq, kind, payload, cost_class)``, send progress and the
+    outcome. Slow-class tasks run at ``slow_nice`` lower priority (:class:`_LowPriorityRunner`)."""
     # Imported in the child: a no-op under the forkserver, which ran the warm-up before forking it;
     # with another start method the warm-up runs here, before the worker says it is ready.
     from app.pool import preload
     from app.pool.tasks import run_task_safely
 
+    low = _LowPriorityRunner(slow_nice) if slow_nice > 0 else None
     conn.send(("ready", -1, preload.warm_state()))
     while True:
         try:
@@ -55,7 +102,7 @@ def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
             return
         if msg[0] == "stop":
             return
-        _, seq, kind, payload = msg
+        _, seq, kind, payload, cls = msg
         # The first report goes out PROGRESS_MIN_INTERVAL_S after the start, and none at 1.0 (the
         # outcome says it): a short task sends no progress at all, one message less per plan.
         last = [time.monotonic()]
@@ -69,7 +116,10 @@ def _worker_main(conn: mpc.Connection, cancel_seq: Any) -> None:
         def cancel(seq: int = seq) -> bool:
             return bool(cancel_seq.value == seq)
 
-        ok, body = run_task_safely(kind, payload, progress, cancel)
+        def task(kind: str = kind, payload: Any = payload) -> tuple[bool, dict[str, Any]]:
+            return run_task_safely(kind, payload, progress, cancel)
+
+        ok, body = low.run(task) if low is not None and cls == SLOW else task()
         conn.send(("done" if ok else "error", seq, body))
 
 
@@ -97,7 +147,8 @@ class LocalPool(Executor):
     tasks in all.
 
     ``time_limit_s`` bounds each run; a cancelled run that has not stopped after
-    ``cancel_grace_s`` is killed. ``fast_workers`` of the workers take only fast tasks (tasks
+    ``cancel_grace_s`` is killed. Slow tasks run ``slow_nice`` steps below the workers' OS
+    priority (0: at it; :class:`_LowPriorityRunner`). ``fast_workers`` of the workers take only fast tasks (tasks
     estimated at most ``fast_max_s``); with ``fast_workers_take_slow`` they take slow ones too
     while no fast task waits.
     """
@@ -115,6 +166,7 @@ class LocalPool(Executor):
         fast_workers: int = 0,
         fast_workers_take_slow: bool = False,
         fast_max_s: float = 0.25,
+        slow_nice: int = 0,
     ) -> None:
         super().__init__(queue_size=queue_size, time_limit_s=time_limit_s, cancel_grace_s=cancel_grace_s,
                          fast_max_s=fast_max_s)
@@ -122,6 +174,7 @@ class LocalPool(Executor):
         # At least one worker takes slow work, or it would never run.
         self.fast_workers = max(0, min(fast_workers, size - 1))
         self.fast_workers_take_slow = fast_workers_take_slow
+        self.slow_nice = max(0, min(19, slow_nice))
         self._ctx: Any = mp.get_context(start_method)
         if start_method == "forkserver":
             # Workers fork from a server that has the numerics imported and every family warmed up
@@ -140,7 +193,8 @@ class LocalPool(Executor):
     def _spawn(self, i: int) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
         cancel_seq = self._ctx.Value("q", -1, lock=False)
-        proc = self._ctx.Process(target=_worker_main, args=(child, cancel_seq), daemon=True, name="ecoplan-worker")
+        proc = self._ctx.Process(target=_worker_main, args=(child, cancel_seq, self.slow_nice), daemon=True,
+                                 name="ecoplan-worker")
         proc.start()
         child.close()
         return _Worker(process=proc, conn=parent, cancel_seq=cancel_seq, fast_only=i < self.fast_workers)
@@ -421,7 +475,7 @@ class LocalPool(Executor):
         w.task = t
         # A dead worker's OSError is left to the next dispatcher step, which fails the task.
         with contextlib.suppress(OSError):
-            w.conn.send(("run", t.seq, t.kind, t.payload))
+            w.conn.send(("run", t.seq, t.kind, t.payload, t.cost_class))
 
 
 def default_size() -> int:

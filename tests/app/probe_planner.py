@@ -10,6 +10,7 @@ It is a planner family like the built-in ones (``PLANNER``), so the service regi
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -63,7 +64,9 @@ def plan(problem: PlanningProblem, options: Mapping[str, Any] | ProbeOptions | N
     ev = evaluate(problem.vehicle, problem.route, s, v, initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
                   max_accel_mps2=p.max_accel_mps2, max_decel_mps2=p.max_decel_mps2, max_jerk_mps3=p.max_jerk_mps3)
     status = Status(opts.end_status) if opts.end_status else Status.FEASIBLE if ev.feasible else Status.INFEASIBLE
-    extras: dict[str, Any] = {"probe": True}
+    # The OS priority of the thread that ran it (the pool lowers the slow class's: app.pool.local).
+    nice = os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) if hasattr(os, "getpriority") else None
+    extras: dict[str, Any] = {"probe": True, "nice": nice}
     if opts.pad_bytes:
         extras["pad"] = "x" * opts.pad_bytes
     return Plan(NAME, status, ev, SolverStats(NAME, 1e3 * (time.perf_counter() - t0), steps, extras),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Iterator
 from concurrent.futures import Future
@@ -122,3 +124,21 @@ def test_a_fresh_worker_serves_its_first_request_warm(pool_of: Any) -> None:
         second = _solve_ms(pool.submit("plan", payload, task_id=f"{planner}-2"))
         assert first < 2 * second + 250.0, (planner, first, second)
 
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice values are Linux's")
+def test_slow_tasks_run_at_a_lower_os_priority_fast_ones_at_the_workers(pool_of: Any) -> None:
+    pool = pool_of(2, fast_workers=1, slow_nice=7)
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    slow = pool.submit("plan", _probe(0.5), task_id="slow")
+    fast = pool.submit("plan", _probe(0.0), task_id="fast")
+    assert pool.pending_by_class() == {FAST: 0, SLOW: 0}
+    nice_slow = decode(slow.result(timeout=60))["solver"]["nice"]
+    nice_fast = decode(fast.result(timeout=60))["solver"]["nice"]
+    assert (nice_fast, nice_slow) == (base, min(19, base + 7))
+    # The general worker, lowered for its slow task, runs a fast one at its own priority again.
+    again = [pool.submit("plan", _probe(0.0), task_id=f"fast-{i}") for i in range(4)]
+    assert {decode(f.result(timeout=60))["solver"]["nice"] for f in again} == {base}
+    # 0: one priority for every task.
+    same = pool_of(2, fast_workers=1, slow_nice=0).submit("plan", _probe(0.5), task_id="slow-same")
+    assert decode(same.result(timeout=60))["solver"]["nice"] == base
