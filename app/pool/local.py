@@ -55,7 +55,6 @@ class _LowPriorityRunner:
 
     def __init__(self, nice: int) -> None:
         self.nice = nice
-        self.priority_lowered = False
         self._jobs: queue.SimpleQueue[Callable[[], tuple[bool, dict[str, Any]]]] = queue.SimpleQueue()
         self._done: queue.SimpleQueue[tuple[bool, dict[str, Any]]] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
@@ -73,7 +72,6 @@ class _LowPriorityRunner:
             try:
                 tid = threading.get_native_id()
                 os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + self.nice))
-                self.priority_lowered = True
             except OSError as exc:  # a sandbox may refuse it: the task still runs
                 log.warning("could not lower the slow tasks' priority: %s", exc)
         while True:
