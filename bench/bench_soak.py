@@ -11,7 +11,10 @@ invalid requests and requests far over the cost limits (refused with 422 before 
 - a planner worker process is killed (SIGKILL) every tenth of the run (every minute in 10);
 - the database is cut twice, at a third and at two thirds of the run, for ``CUT_S`` each: first
   refused (a stopped server), then swallowed (a vanished host: connects hang until their timeout);
-- ``/healthz`` is probed every 0.2 s.
+- ``/healthz`` is probed every 0.2 s by a process of its own (:func:`probe_healthz`: one keep-alive
+  connection, blocking calls), as a load balancer would, so that the figure is the server's
+  answer time and not the lag of the 16 clients' event loop; the same probe from that loop is
+  kept for comparison (``healthz_in_client_loop``).
 
 After the traffic stops, every accepted job must reach a final state within ``SETTLE_S`` without
 a restart (none stranded) and be known to the server (none lost). Goals: 0 lost or stranded jobs,
@@ -28,6 +31,7 @@ import os
 import random
 import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -70,6 +74,62 @@ TOO_COSTLY = {**PLAN, "planner": "dp", "options": {"ds_m": 0.01, "dv_mps": 0.001
 
 def _probe(sleep_s: float) -> dict[str, Any]:
     return {**PLAN, "planner": "probe", "options": {"sleep_s": sleep_s}}
+
+
+def probe_healthz(url: str, interval_s: float, duration_s: float) -> dict[str, Any]:
+    """``GET /healthz`` every ``interval_s`` for ``duration_s`` on one keep-alive connection:
+    the answer times (ms) and the failures (a new connection after each)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url)
+    host, port = u.hostname or "127.0.0.1", u.port or 80
+    request = f"GET /healthz HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n".encode()
+    times: list[float] = []
+    failures: Counter[str] = Counter()
+    sock: socket.socket | None = None
+    stop_at = time.monotonic() + duration_s
+    while time.monotonic() < stop_at:
+        t0 = time.perf_counter()
+        try:
+            if sock is None:
+                sock = socket.create_connection((host, port), timeout=30)
+            sock.sendall(request)
+            data = b""
+            while b"\r\n\r\n" not in data:
+                chunk = sock.recv(65536)
+                if not chunk:
+                    raise ConnectionError("closed")
+                data += chunk
+            head, _, body = data.partition(b"\r\n\r\n")
+            length = next((int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")[1:]
+                           if line.lower().startswith(b"content-length:")), 0)
+            while len(body) < length:
+                chunk = sock.recv(65536)
+                if not chunk:
+                    raise ConnectionError("closed")
+                body += chunk
+            if head[9:12] == b"200":
+                times.append((time.perf_counter() - t0) * 1e3)
+            else:
+                failures[f"status {head[9:12].decode()}"] += 1
+        except OSError as exc:
+            failures[type(exc).__name__] += 1
+            if sock is not None:
+                sock.close()
+            sock = None
+        time.sleep(interval_s)
+    if sock is not None:
+        sock.close()
+    return {"times_ms": times, "failures": dict(failures)}
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    v = sorted(values)
+    if not v:
+        return {"probes": 0, "p50_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
+    return {"probes": len(v), "p50_ms": v[len(v) // 2], "p99_ms": v[min(len(v) - 1, int(0.99 * len(v)))],
+            "max_ms": v[-1]}
 
 
 class Soak:
@@ -261,6 +321,8 @@ async def _run(url: str, proxy: TcpProxy, server: psutil.Process, duration_s: fl
     # Idle connections are dropped by the client before the server's keep-alive closes them (a request
     # sent on a connection the server is closing at that moment fails; no client should do that).
     limits = httpx.Limits(max_connections=CLIENTS + 2, max_keepalive_connections=CLIENTS + 2, keepalive_expiry=3.0)
+    prober = subprocess.Popen([sys.executable, "-m", "bench.bench_soak", "healthz", url, "0.2", str(duration_s)],
+                              cwd=ROOT, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
         soak.t0 = time.monotonic()
         tasks = [asyncio.create_task(soak.client(client)) for _ in range(CLIENTS)]
@@ -271,10 +333,11 @@ async def _run(url: str, proxy: TcpProxy, server: psutil.Process, duration_s: fl
         jobs = await soak.settle(client)
     server_rss = _growth(samples, "server_mb", duration_s)
     worker_rss = _growth(samples, "worker_mb", duration_s)
-    hz = sorted(soak.healthz_ms)
-    healthz = {"probes": len(hz), "p50_ms": hz[len(hz) // 2] if hz else float("nan"),
-               "p99_ms": hz[min(len(hz) - 1, int(0.99 * len(hz)))] if hz else float("nan"),
-               "max_ms": hz[-1] if hz else float("nan")}
+    out, _ = await asyncio.to_thread(prober.communicate)
+    probed = json.loads(out)
+    healthz = {**_percentiles(probed["times_ms"]), "failures": probed["failures"],
+               "how": "a process of its own, one keep-alive connection (what the goal is judged on)"}
+    in_loop = {**_percentiles(soak.healthz_ms), "how": "from the 16 clients' event loop (includes its lag)"}
     unexpected = soak.unexpected_5xx()
     goals = {
         "no_lost_or_stranded_jobs": jobs["lost"] == 0 and jobs["stranded"] == 0,
@@ -292,7 +355,8 @@ async def _run(url: str, proxy: TcpProxy, server: psutil.Process, duration_s: fl
         "latency_ms": {op: {"p50": round(statistics.median(v), 1), "max": round(max(v), 1)}
                        for op, v in sorted(soak.latency_ms.items())},
         "worker_kills": soak.kills, "database_cuts_s": [[round(a, 1), round(b, 1)] for a, b in soak.cuts],
-        "jobs": jobs, "healthz": healthz, "server_rss": server_rss, "worker_rss": worker_rss,
+        "jobs": jobs, "healthz": healthz, "healthz_in_client_loop": in_loop,
+        "server_rss": server_rss, "worker_rss": worker_rss,
         "rss_samples": len(samples), "goals": goals, "goals_met": all(goals.values()),
         # The trend, for telling growth that levels off from a leak: every 30 s of the run.
         "rss_mb_every_30_s": [[round(s["t_s"]), round(s["server_mb"], 1), round(s["worker_mb"], 1)]
@@ -326,4 +390,7 @@ def run(duration_s: float | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(run(float(sys.argv[1]) if len(sys.argv) > 1 else None), indent=2))
+    if sys.argv[1:2] == ["healthz"]:  # the probe's process: URL INTERVAL_S DURATION_S
+        print(json.dumps(probe_healthz(sys.argv[2], float(sys.argv[3]), float(sys.argv[4]))))
+    else:
+        print(json.dumps(run(float(sys.argv[1]) if len(sys.argv) > 1 else None), indent=2))
