@@ -20,6 +20,7 @@ with magic-formula tyres, load transfer and actuator lags that the controller do
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -65,7 +66,8 @@ class PathFollowingRun:
     """The closed loop's result on the control nodes: measured plant states ``(steps + 1, 7)``,
     inputs ``(steps, 2)``, cumulative plant quadratures ``(steps + 1, len(plant.quadratures))``, the
     step log, the largest slack of each softened constraint, the set-up solve's time (ms), the plant,
-    and its full states on the nodes (``(steps + 1, 11)`` for the high-fidelity plant, else the 7)."""
+    its full states on the nodes (``(steps + 1, 11)`` for the high-fidelity plant, else the 7), the
+    QP solver's iterations per step (sqp_rti) and the steps whose QP stopped at its iteration cap."""
 
     s_m: FloatArray
     states: FloatArray
@@ -77,6 +79,8 @@ class PathFollowingRun:
     setup_ms: float
     plant: ModelPlant | HighFidelityPlant
     plant_states: FloatArray
+    qp_iterations: npt.NDArray[np.int64]
+    qp_capped_steps: int
 
     @property
     def quadratures(self) -> tuple[str, ...]:
@@ -104,6 +108,8 @@ class _Controller:
         self.plant_states = np.empty((self.steps + 1, full.size))
         self.plant_states[0] = full
         self.inputs = np.zeros((self.steps, 2))
+        self.qp_iterations = np.zeros(self.steps, dtype=np.int64)  # sqp_rti: the QP solver's, per step
+        self.qp_capped = 0  # steps whose QP stopped at its iteration cap (ocp.QP_ITERATION_CAP)
         self.quad = np.zeros((self.steps + 1, len(self.plant.quadratures)))
         self.max_slack = np.zeros(3)
         self.max_projection = 0.0
@@ -170,8 +176,23 @@ class _Controller:
     def step(self) -> StepOutcome:
         k = self.k
         s0, s1 = float(self.s_nodes[k]), float(self.s_nodes[k + 1])
-        h = self.look.horizon(s0, self.ds, self.n)
-        sol = self.ocp.solve(self.xi, h.kappa_1pm, h.v_ref_mps, h.v_cap_mps, h.d_bound_m)
+        # The controller's time (the horizon, the bounds, the solve, the warm start; not the plant):
+        # what a vehicle's computer would spend per step. Python's cyclic garbage collection waits
+        # until it is done, as in a real-time loop: one full collection took 65 ms of CPU within a
+        # step of the 1.5 km lap (measured), ten solves' worth; the whole step's time
+        # (``step_wall_ms_*``) still includes it.
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            t0, c0 = time.perf_counter(), time.thread_time()
+            h = self.look.horizon(s0, self.ds, self.n)
+            sol = self.ocp.solve(self.xi, h.kappa_1pm, h.v_ref_mps, h.v_cap_mps, h.d_bound_m)
+            wall_ms, cpu_ms = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+        self.qp_iterations[k] = sol.qp_iterations
+        self.qp_capped += sol.return_status == "QP_iteration_limit"
         if sol.previous_plan:
             self._fallback(sol.return_status, s0)
         else:
@@ -185,7 +206,7 @@ class _Controller:
         self.plant_states[k + 1] = self._full_state()
         self.quad[k + 1] = self.quad[k] + q
         self.k += 1
-        rec = Solve(sol.success, sol.return_status, sol.iterations, sol.solve_time_ms, sol.cpu_time_ms)
+        rec = Solve(sol.success, sol.return_status, sol.iterations, wall_ms, cpu_ms)
         return StepOutcome(s0, t0, (rec,), (), fallback=sol.previous_plan)
 
 
@@ -200,5 +221,5 @@ def run_closed_loop(problem: PlanningProblem, params: BicycleParams, ocp: PathOc
     n_done = ctl.k
     run = PathFollowingRun(ctl.s_nodes[: n_done + 1], ctl.states[: n_done + 1], ctl.inputs[:n_done],
                            ctl.quad[: n_done + 1], loop, ctl.max_slack, ctl.max_projection, ctl.setup_ms,
-                           ctl.plant, ctl.plant_states[: n_done + 1])
+                           ctl.plant, ctl.plant_states[: n_done + 1], ctl.qp_iterations[:n_done], ctl.qp_capped)
     return run, ctl.setup_solve

@@ -13,7 +13,15 @@ from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.problem import PlanningProblem
 from solvers.route import Route
 
-__all__ = ["SPEED_CAP_MARGIN_MPS", "TRACK_MARGIN_M", "Horizon", "RouteLookup", "braking_envelope", "lookup"]
+__all__ = [
+    "SPEED_CAP_MARGIN_MPS",
+    "TRACK_MARGIN_M",
+    "Horizon",
+    "RouteLookup",
+    "braking_envelope",
+    "lookup",
+    "route_heading",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,6 +55,7 @@ class RouteLookup:
     decel_mps2: float  # the reference brakes into the final speed and into corners at this rate
     vehicle_half_width_m: float
     entry_mps: FloatArray | None = None  # per break: the braking envelope there (m/s), see reference()
+    heading_rad: FloatArray | None = None  # per break: the heading change from the start (rad); None: computed
 
     def segment(self, s_m: FloatArray) -> npt.NDArray[np.int64]:
         return self.route.segment_at(np.minimum(s_m, self.route.length_m))
@@ -54,7 +63,7 @@ class RouteLookup:
     def mean_curvature(self, s_a: FloatArray, s_b: FloatArray) -> FloatArray:
         """Length-weighted mean curvature (1/m) over each ``[s_a, s_b]``."""
         b = self.route.breaks_m
-        heading = np.concatenate([[0.0], np.cumsum(np.diff(b) * self.route.curvature_1pm)])
+        heading = self.heading_rad if self.heading_rad is not None else route_heading(self.route)
         k_last = float(self.route.curvature_1pm[-1])
 
         def h(s: FloatArray) -> FloatArray:
@@ -105,7 +114,12 @@ def lookup(problem: PlanningProblem, opts: PathFollowingOptions, decel_mps2: flo
     hw = np.where(np.isnan(route.half_width_m), np.inf, route.half_width_m)
     v_ref = np.minimum(cruise, corner)
     return RouteLookup(route, cap, v_ref, hw, problem.vf, decel_mps2, opts.vehicle_half_width_m,
-                       braking_envelope(route.breaks_m, v_ref, problem.vf, decel_mps2))
+                       braking_envelope(route.breaks_m, v_ref, problem.vf, decel_mps2), route_heading(route))
+
+
+def route_heading(route: Route) -> FloatArray:
+    """At each break (m): the heading change from the start (rad), the integral of the curvature."""
+    return np.concatenate([[0.0], np.cumsum(np.diff(route.breaks_m) * route.curvature_1pm)])
 
 
 def braking_envelope(breaks_m: FloatArray, v_seg_mps: FloatArray, final_mps: float, decel_mps2: float) -> FloatArray:

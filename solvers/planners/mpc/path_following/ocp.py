@@ -345,7 +345,8 @@ def compile_function(fn: ca.Function) -> CompiledFunction | None:
 class OcpSolution:
     """One solve: states ``(N+1, 7)``, inputs ``(N, 2)``, slacks ``(N, 3)``, wall and CPU time (ms),
     success, iterations, the backend's status string, the largest change projecting the solution
-    onto its boxes, and whether the previous plan (shifted) stands in for a failed solve."""
+    onto its boxes, whether the previous plan (shifted) stands in for a failed solve, and the QP
+    solver's iterations (sqp_rti)."""
 
     xi: FloatArray
     u: FloatArray
@@ -357,6 +358,7 @@ class OcpSolution:
     return_status: str
     projection: float = 0.0
     previous_plan: bool = False
+    qp_iterations: int = 0  # sqp_rti: the QP solver's own iterations (HPIPM: interior-point), else 0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -387,6 +389,9 @@ class PathOcp:
             self._build()
         except RuntimeError as err:  # CasADi reports a solver it cannot set up as RuntimeError
             raise PlannerError(f"the {settings.solver} solver could not be set up: {err}") from err
+        self._lb_box, self._ub_box = self._box_bounds()
+        self._speed_idx = np.arange(n + 1) * self._stage + 2  # v_x of every node in w
+        self._braking_v2 = np.arange(n + 1) * settings.ds_m * settings.max_long_decel_mps2  # v^2 shed by node k
         self._w0: FloatArray | None = None
         self._lam_x0: FloatArray | None = None
         self._lam_g0: FloatArray | None = None
@@ -471,7 +476,7 @@ class PathOcp:
         self.stage_data = (self.codegen.function if self.codegen else stage_data).map(st.nodes)
         xt = f.term_in[0]
         self.terminal_data = ca.Function("terminal_data", list(f.term_in),
-                                         [ca.gradient(f.term, xt), ca.hessian(f.term, xt)[0]])
+                                         [ca.gradient(f.term, xt), ca.densify(ca.hessian(f.term, xt)[0])])
         self._solver = self._make_solver({})  # the RTI works on the stage functions, not an NLP
 
     def _constraint_bounds(self) -> tuple[FloatArray, FloatArray]:
@@ -545,7 +550,7 @@ class PathOcp:
         if self._w0 is None or self._lam_x0 is None or self._lam_g0 is None:
             raise RuntimeError("initial_guess did not set the warm start")
         lbx, ubx = self._variable_bounds(xi0, v_max_mps)
-        w0 = np.clip(self._w0, lbx, ubx)
+        w0 = np.minimum(np.maximum(self._w0, lbx), ubx)
         w0[:NX] = xi0
         args = {"x0": w0, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg,
                 "p": np.concatenate([kappa_1pm, v_ref_mps, d_bound_m])}
@@ -564,7 +569,7 @@ class PathOcp:
         w = np.asarray(res["x"], dtype=float).ravel()
         ok, projection = self._accept(w, lbx, ubx, status, bool(stats.get("success", False)))
         if ok:
-            w_used = np.clip(w, lbx, ubx)
+            w_used = np.minimum(np.maximum(w, lbx), ubx)
             self._w0 = self._shift(w_used, self._stage)
             self._lam_x0 = self._shift(np.asarray(res["lam_x"], dtype=float).ravel(), self._stage)
             self._lam_g0 = self._shift(np.asarray(res["lam_g"], dtype=float).ravel(), NX + NG_PATH)
@@ -572,7 +577,8 @@ class PathOcp:
             w_used = w0  # the previous plan, shifted (the warm start)
             self._w0 = self._shift(w0, self._stage)
         xi, u, z = self._unpack(w_used)
-        return OcpSolution(xi, u, z, elapsed_ms, cpu_ms, ok, iterations, status, projection, not ok)
+        return OcpSolution(xi, u, z, elapsed_ms, cpu_ms, ok, iterations, status, projection, not ok,
+                           int(stats.get("qp_iter_count", 0)))
 
     def _accept(self, w: FloatArray, lbx: FloatArray, ubx: FloatArray, status: str,
                 converged: bool) -> tuple[bool, float]:
@@ -580,23 +586,22 @@ class PathOcp:
         QP can leave a step far outside the boxes (beyond 1e-3 of their size): that one is not."""
         if not bool(np.all(np.isfinite(w))):
             return False, math.inf
-        gross_lo, gross_hi = 1e-3 * (1 + np.abs(lbx)), 1e-3 * (1 + np.abs(ubx))
-        inside = bool(np.all(w >= lbx - gross_lo) and np.all(w <= ubx + gross_hi))
-        projection = float(np.max(np.abs(np.clip(w, lbx, ubx) - w))) if w.size else 0.0
+        projected = np.minimum(np.maximum(w, lbx), ubx)
+        moved = np.abs(projected - w)
+        inside = bool(np.all(moved <= 1e-3 * (1 + np.abs(np.where(w < lbx, lbx, ubx)))))
+        projection = float(np.max(moved)) if w.size else 0.0
         # sqp_rti: one QP per step by design: success is the QP's, not the NLP's convergence.
-        ok = status == "Solve_Succeeded" if self.settings.solver == "sqp_rti" else converged
+        ok = status in RTI_ACCEPTED if self.settings.solver == "sqp_rti" else converged
         return inside and ok, projection
 
     def _unpack(self, w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         n, stage = self.settings.nodes, self._stage
-        xi, u, z = np.empty((n + 1, NX)), np.empty((n, NU)), np.empty((n, NZ))
-        for k in range(n):
-            b = k * stage
-            xi[k], u[k], z[k] = w[b : b + NX], w[b + NX : b + NX + NU], w[b + NX + NU : b + stage]
-        xi[n] = w[n * stage :]
-        return xi, u, z
+        stages = w[: n * stage].reshape(n, stage)
+        xi = np.concatenate([stages[:, :NX], w[None, n * stage :]])
+        return xi, stages[:, NX : NX + NU].copy(), stages[:, NX + NU :].copy()
 
-    def _variable_bounds(self, xi0: FloatArray, v_max_mps: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _box_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """The variable bounds that do not change between solves."""
         st = self.settings
         n = st.nodes
         lb_x = np.array([-_BIG, -1.0, st.min_speed_mps, -_BIG, -_BIG, -st.max_steer_rad, st.min_torque_nm])
@@ -605,12 +610,15 @@ class PathOcp:
         ub_u = np.array([st.max_steer_rate_radps, st.max_torque_rate_nmps, _BIG, _BIG, _BIG])
         lb = np.concatenate([np.tile(np.concatenate([lb_x, lb_u]), n), lb_x])
         ub = np.concatenate([np.tile(np.concatenate([ub_x, ub_u]), n), ub_x])
+        return lb, ub
+
+    def _variable_bounds(self, xi0: FloatArray, v_max_mps: FloatArray) -> tuple[FloatArray, FloatArray]:
+        st = self.settings
+        lb, ub = self._lb_box.copy(), self._ub_box.copy()
         # Above a cap (the margin, or the plant drifting) the cap is lowered gradually, at half the
         # allowed deceleration, so that the QP stays feasible and pulls the speed back under it.
-        v0 = float(xi0[2])
-        for k in range(n + 1):
-            reachable = math.sqrt(max(v0**2 - k * st.ds_m * st.max_long_decel_mps2, 0.0))
-            ub[k * self._stage + 2] = max(float(v_max_mps[k]), st.min_speed_mps, reachable)
+        reachable = np.sqrt(np.maximum(float(xi0[2]) ** 2 - self._braking_v2, 0.0))
+        ub[self._speed_idx] = np.maximum(np.maximum(v_max_mps, st.min_speed_mps), reachable)
         lb[:NX] = ub[:NX] = xi0
         return lb, ub
 
@@ -636,7 +644,7 @@ def variable_scales(st: OcpSettings) -> FloatArray:
 def _convexify(h: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Symmetric blocks ``(K, m, m)`` with their eigenvalues raised to at least ``_EIGEN_FLOOR``."""
     vals, vecs = np.linalg.eigh(0.5 * (h + h.transpose(0, 2, 1)))
-    return np.asarray(np.einsum("kij,kj,klj->kil", vecs, np.maximum(vals, _EIGEN_FLOOR), vecs), dtype=float)
+    return np.asarray((vecs * np.maximum(vals, _EIGEN_FLOOR)[:, None, :]) @ vecs.transpose(0, 2, 1), dtype=float)
 
 
 def _bind(fn: ca.Function, inputs: list[FloatArray], outputs: list[FloatArray]) -> tuple[Any, Any]:
@@ -651,15 +659,23 @@ def _bind(fn: ca.Function, inputs: list[FloatArray], outputs: list[FloatArray]) 
     return buf, evaluate
 
 
+# HPIPM's interior-point iterations per QP: the scaled QPs of the Rocha laps take 8 on average and
+# at most 11-12 (tight tracks included); the cap bounds the worst step at about twice the mean
+# step time. A QP stopped there is used when its step satisfies the QP's constraints (an inexact
+# step, as every RTI step is) and counted (``qp_iteration_limit_steps``); else the step failed.
+QP_ITERATION_CAP = 20
+RTI_ACCEPTED = ("Solve_Succeeded", "QP_iteration_limit")  # RTI statuses whose step is applied
+
+
 def _qp_options(st: OcpSettings) -> dict[str, Any]:
-    """Options of the RTI's QP solver: HPIPM gets the stage structure."""
+    """Options of the RTI's QP solver: HPIPM gets the stage structure and the iteration cap."""
     opts: dict[str, Any] = {"error_on_fail": False}
     if st.qp_solver == "qrqp":
         opts.update({"print_iter": False, "print_header": False})
     else:
         opts.update({"N": st.nodes, "nx": [NX] * (st.nodes + 1), "nu": [NU + NZ] * st.nodes + [0],
                      "ng": [NG_PATH] * st.nodes + [0],
-                     "hpipm": {"iter_max": 100, "warm_start": 0, "mode": "speed_abs"}})
+                     "hpipm": {"iter_max": QP_ITERATION_CAP, "warm_start": 0, "mode": "speed_abs"}})
     return opts
 
 
@@ -686,6 +702,14 @@ class _RtiStep:
     and the car left the road. With the floor scaled but no damping the steering jumps between
     steps instead (lateral acceleration up to 4.1 m/s^2); ``mu = 1`` on both inputs keeps the
     30 m corner within 3.1 m/s^2 (``tests/solvers/planners/test_path_rti.py``).
+
+    The QP is posed **in the scaled variables** too (``dw = D dw_s`` with ``D`` the
+    :func:`variable_scales`; constraint rows stay in their units): HPIPM's interior point is not
+    scale invariant, and in SI units (torque in N m next to a heading error in rad) it needed 10.3
+    iterations per step on the ``rocha_circuit`` lap, up to 26 in the hairpin, against 7.9 and at
+    most 11 scaled, for the same solutions (within 1e-2 of each variable's range; measured on the
+    lap's 526 QPs). The slowest steps were those QPs: the scaling is what keeps a step's time within
+    twice the mean (``bench/bench_mpc_path_following.py``).
     """
 
     def __init__(self, st: OcpSettings, ocp: PathOcp) -> None:
@@ -700,8 +724,10 @@ class _RtiStep:
         self._hess_sp = ca.diagcat(*([block] * n + [ca.Sparsity.dense(NX, NX)]))
         self._qp = ca.conic("rti_qp", st.qp_solver, {"h": self._hess_sp, "a": self._jac_sp}, _qp_options(st))
         self._iterations = st.sqp_iterations
+        self._capped = st.qp_solver == "hpipm"  # HPIPM stops at QP_ITERATION_CAP
         self._stats: dict[str, Any] = {}
         self._scale = variable_scales(st)
+        self._col_scale = np.concatenate([np.tile(self._scale, n), self._scale[:NX]])  # D, per entry of w
         self._weights = ocp.weights
         # Zero-copy evaluation of the stage functions: CasADi reads and writes these arrays in place
         # (column-major nonzeros), which saves the DM <-> NumPy conversions (about 1.3 ms per step).
@@ -713,6 +739,17 @@ class _RtiStep:
         # xi_k+1 of every stage, stage by stage, as positions in w.
         self._next_idx = ((np.arange(n)[:, None] + 1) * stage + np.arange(NX)).ravel()
         self._bind_qp()
+        # The terminal cost's gradient and Hessian through a zero-copy buffer as well (0.1 ms per step).
+        tf = ocp.terminal_data
+        self._term_in = [np.zeros(tf.nnz_in(i)) for i in range(tf.n_in())]
+        self._term_out = [np.zeros(tf.nnz_out(i)) for i in range(tf.n_out())]
+        self._term_buf, self._term_eval = _bind(tf, self._term_in, self._term_out)
+        self._term_in[2][:] = self._weights
+        # The QP's Jacobian as a SciPy matrix over the QP's own input array (for the residual check).
+        row, colind, shape = self._jac_csc
+        self._jac_mat = scipy.sparse.csc_matrix((self._qp_in["a"], row, colind), shape=shape)
+        if not np.shares_memory(self._jac_mat.data, self._qp_in["a"]):
+            raise RuntimeError("scipy copied the QP Jacobian's data; the residual check would use stale values")
         # Levenberg-Marquardt term on the input steps (scaled variables; class docstring).
         self._damping = np.zeros(stage)
         self._damping[NX : NX + NU] = st.rti_input_damping
@@ -733,6 +770,9 @@ class _RtiStep:
         self._jac_src = src[order]
         sp = self._jac_sp
         self._jac_csc = (np.asarray(sp.row(), dtype=np.int64), np.asarray(sp.colind(), dtype=np.int64), sp.shape)
+        # Each nonzero's column scale: the QP's Jacobian is A D (class docstring).
+        col_of_nz = np.repeat(np.arange(self._nw), np.diff(self._jac_csc[1]))
+        self._jac_col_scale = variable_scales(self._ocp.settings)[col_of_nz % stage]
 
     def _bind_qp(self) -> None:
         """The QP, wrapped in an MX function so that it too is called through a zero-copy buffer
@@ -757,16 +797,18 @@ class _RtiStep:
         lam[:] = lam_g
         self._stage_eval()
         grad_s, con, jac, hess = self._stage_out
-        grad_t, ht = self._ocp.terminal_data(w[n * stage :], p[2 * n], self._weights)
-        grad = np.concatenate([grad_s, np.asarray(grad_t).ravel()])
-        self._qp_in["a"][:] = np.append(jac, 1.0)[self._jac_src]
+        self._term_in[0][:], self._term_in[1][:] = w[n * stage :], p[2 * n]
+        self._term_eval()
+        grad_t, ht = self._term_out[0], self._term_out[1].reshape(NX, NX)  # symmetric: either order
+        grad = np.concatenate([grad_s, grad_t]) * self._col_scale
+        self._qp_in["a"][:] = np.append(jac, 1.0)[self._jac_src] * self._jac_col_scale
         hs = hess.reshape(n, stage, stage)  # symmetric blocks: row- or column-major alike
         nv = NX + NU
         ds, dt = self._scale[:nv], self._scale[:NX]
         hv = _convexify(hs[:, :nv, :nv] * ds[None, :, None] * ds[None, None, :])
-        hv = (hv + np.diag(self._damping[:nv])[None]) / ds[None, :, None] / ds[None, None, :]
+        hv = hv + np.diag(self._damping[:nv])[None]  # the QP is scaled: D H D
         hz = np.maximum(np.diagonal(hs[:, nv:, nv:], axis1=1, axis2=2), _EIGEN_FLOOR)  # slack scale is 1
-        ht = _convexify((np.asarray(ht) * dt[:, None] * dt[None, :])[None])[0] / dt[:, None] / dt[None, :]
+        ht = _convexify((ht * dt[:, None] * dt[None, :])[None])[0]
         # Column-major nonzeros of the block diagonal: each stage's dense part, its slack diagonal.
         stages = np.concatenate([hv.reshape(n, -1), hz], axis=1)  # hv symmetric: rows = columns
         self._qp_in["h"][:] = np.concatenate([stages.ravel(), ht.T.reshape(-1)])
@@ -779,27 +821,34 @@ class _RtiStep:
         lam_x = np.asarray(args.get("lam_x0", np.zeros(self._nw)), dtype=float)
         ok = True
         qin, qout = self._qp_in, self._qp_out
-        row, colind, shape = self._jac_csc
+        d = self._col_scale
+        qp_iterations, capped = 0, False
         for _ in range(self._iterations):
             grad, gv = self._linearise(w, p, lam_g)
             qin["g"][:] = grad
+            lbx, ubx = args["lbx"] - w, args["ubx"] - w
             qin["lba"][:], qin["uba"][:] = args["lbg"] - gv, args["ubg"] - gv
-            qin["lbx"][:], qin["ubx"][:] = args["lbx"] - w, args["ubx"] - w
+            qin["lbx"][:], qin["ubx"][:] = lbx / d, ubx / d
             self._qp_eval()
-            dw = qout["x"].copy()
-            # Success = a finite step that satisfies the QP's constraints (the wrapped call hides
-            # the solver's status); a failed interior-point solve does not.
-            ax = scipy.sparse.csc_matrix((qin["a"], row, colind), shape=shape) @ dw
+            qp_stats = self._qp_buf.stats()
+            qp_iterations += int(qp_stats.get("iter_count", 0))
+            capped = capped or (self._capped and int(qp_stats.get("iter_count", 0)) >= QP_ITERATION_CAP
+                                and not bool(qp_stats.get("success", True)))
+            dw = qout["x"] * d  # back from the scaled variables
+            # Success = a finite step that satisfies the QP's constraints in their own units
+            # (HPIPM's own status is kept in the stats); a failed interior-point solve does not.
+            ax = self._jac_mat @ qout["x"]
             residual = max(float(np.max(qin["lba"] - ax)), float(np.max(ax - qin["uba"])),
-                           float(np.max(qin["lbx"] - dw)), float(np.max(dw - qin["ubx"])), 0.0)
+                           float(np.max(lbx - dw)), float(np.max(dw - ubx)), 0.0)
             ok = ok and bool(np.all(np.isfinite(dw))) and residual <= _QP_RESIDUAL_TOL
             w = w + dw  # the full step: no line search in an RTI
             lam_g = qout["lam_a"].copy()
-            lam_x = qout["lam_x"].copy()
+            lam_x = qout["lam_x"] / d
         self._stats = {
-            "return_status": "Solve_Succeeded" if ok else "QP_failed",
+            "return_status": ("QP_iteration_limit" if capped else "Solve_Succeeded") if ok else "QP_failed",
             "success": ok,
             "iter_count": self._iterations,
+            "qp_iter_count": qp_iterations,
         }
         return {"x": w, "lam_x": lam_x, "lam_g": lam_g}
 

@@ -17,7 +17,7 @@ from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_coun
 from solvers.planners.mpc.path_following.bicycle import BicycleParams, fit_loss_polynomial
 from solvers.planners.mpc.path_following.controller import PathFollowingRun, run_closed_loop
 from solvers.planners.mpc.path_following.horizon import lookup
-from solvers.planners.mpc.path_following.ocp import PathOcp
+from solvers.planners.mpc.path_following.ocp import QP_ITERATION_CAP, PathOcp
 from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.planners.mpc.path_following.result import edge_margin_m, energy_extras, profile_extras
 from solvers.planners.mpc.path_following.settings import check_problem, model_rk4_steps, ocp_settings
@@ -67,6 +67,10 @@ def _warnings(problem: PlanningProblem, run: PathFollowingRun, solver: str) -> l
                    f"({problem.vf * 3.6:.1f} km/h): path following tracks the final speed, it does not constrain it; "
                    "the baseline is driven to the lap's final speed so that the savings compare like with like")
     out += run.loop.log.warnings(solver, "each applied the previous plan's input for its interval")
+    if run.qp_capped_steps:
+        out.append(f"in {run.qp_capped_steps} of {len(run.loop.log)} steps the QP solver stopped at its iteration "
+                   f"cap ({QP_ITERATION_CAP}); each applied that QP's step, which satisfies the QP's constraints but "
+                   "is not its optimum (status 'QP_iteration_limit')")
     return out
 
 
@@ -84,7 +88,12 @@ def _extras(opts: PathFollowingOptions, run: PathFollowingRun, params: BicyclePa
                            "qp_solver": opts.qp_solver if opts.solver == "sqp_rti" else None,
                            "stage_function": "compiled C" if ocp.codegen is not None else "CasADi virtual machine",
                            "compile_time_s": ocp.codegen.compile_s if ocp.codegen is not None else 0.0,
-                           "plant": opts.plant, "model_rk4_steps": ocp.settings.rk4_steps}
+                           "plant": opts.plant, "model_rk4_steps": ocp.settings.rk4_steps,
+                           "qp_iteration_limit_steps": run.qp_capped_steps,
+                           "step_cpu_time_ms_per_step": log.solve_cpu_ms().tolist()}
+    if opts.solver == "sqp_rti" and run.qp_iterations.size:
+        out["qp_solver_iterations_mean"] = float(np.mean(run.qp_iterations))
+        out["qp_solver_iterations_max"] = int(np.max(run.qp_iterations))
     if run.s_m.size > 1:
         out.update(profile_extras(run, params, problem.route, margin))
         out.update(energy_extras(run, params, problem.vehicle))
