@@ -618,6 +618,9 @@ def _rocha_row(plan: Any, base: tuple[float, float] | None) -> dict[str, Any]:
     s = np.asarray(x["s_m"])
     t = np.asarray(x["model_time_s"])
     a_x = np.diff(v) / np.maximum(np.diff(t), 1e-9)  # along the lap, per control interval
+    dt = np.diff(t)
+    a_y = np.abs(np.asarray(x["lateral_accel_mps2"]))
+    v_ref = np.asarray(x["reference_speed_mps"])
     e_equal = e - x["energy_by_source_j"]["inertial"]  # as if the lap ended with the kinetic energy it began with
     out.update({
         "energy_kwh": e / 3.6e6,
@@ -639,12 +642,56 @@ def _rocha_row(plan: Any, base: tuple[float, float] | None) -> dict[str, Any]:
         "electric_loss_kwh": x["electric_loss_j"] / 3.6e6,
         "driveline_kwh": x.get("driveline_loss_j", 0.0) / 3.6e6,
         "aux_kwh": x["auxiliary_energy_j"] / 3.6e6,
+        "lap_time_s": float(t[-1]),
+        # What binds (Fig. 4 discussion): the share of the lap's time at the lateral limit
+        # (|a_y| within 0.2 m/s^2 of a_y,max = 3) and the mean distance below the reference speed.
+        "ay_limit_share": float(np.sum(dt[a_y[:-1] > 2.8]) / t[-1]),
+        "below_ref_kmh": float(np.average(v_ref[:-1] - v[:-1], weights=dt)) * KMH,
         "s_m": s,
         "v_kmh": v * KMH,
         "v_ref_kmh": np.asarray(x["reference_speed_mps"]) * KMH,
         "cum_kwh": {k: np.asarray(val) / 3.6e6 for k, val in x["energy_by_source_cumulative_j"].items()},
     })
     return out
+
+
+def _rocha_fig4_why(report: Report, sweep: dict[tuple[float, float], Any], sweep_q_e: tuple[float, ...],
+                    sweep_q_d: tuple[float, ...]) -> None:
+    """Where the energy of the q_d sweep's two ends goes, source by source, and what binds."""
+    names = ("inertial", "longitudinal_slip", "lateral_slip", "rolling", "drag")
+    rows = []
+    for q_e in sweep_q_e:
+        for q_d in (sweep_q_d[0], sweep_q_d[-1]):
+            r = sweep[(q_e, q_d)]
+            if "energy_kwh" not in r:
+                continue
+            rows.append([q_e, q_d, r["mean_speed_kmh"], r["lap_time_s"], r["ay_limit_share"], r["below_ref_kmh"]]
+                        + [1e3 * r["by_source_kwh"][k] for k in names]
+                        + [1e3 * r["driveline_kwh"], 1e3 * r["electric_loss_kwh"], 1e3 * r["aux_kwh"],
+                           1e3 * r["energy_kwh"]])
+    report.add("**Why the energy barely moves with q_d** (the sweep's two ends; Wh; time at the lateral limit = "
+               "share of the lap with |a_y| > 2.8 m/s^2; below the reference = time-mean of v_ref - v_x):\n")
+    report.add(_table(["q_e", "q_d", "mean speed km/h", "lap s", "time at the lateral limit", "below the reference "
+                       "km/h", "inertial", "longitudinal slip", "lateral slip", "rolling", "drag", "driveline",
+                       "electric loss", "auxiliaries", "battery"], rows))
+    report.add(
+        "Measured (2026-12-17, the laps above): lower q_d lets the car take a wider line through the corners "
+        "(MAD(d) 1.5 m against 0.03 m), so at the same lateral limit, which binds for 45-60 % of the lap at every "
+        "q_d, it corners faster and brakes and re-accelerates less: the mean speed rises by 4-4.6 km/h as in "
+        "Fig. 4. But on this corner-dominated circuit (30 m straights; the 70 km/h reference is never reached, the "
+        "laps stay 0.8-1.7 m/s below the braking envelope of eq. (10)) the energy of the slower laps is mostly "
+        "spent in those speed changes, not against drag: from q_d = 100 to 0.0001 (q_e = 10) drag rises by 1.0 Wh "
+        "and lateral slip by 1.8 Wh, while longitudinal slip falls by 1.1 Wh, the driveline loss by 2.1 Wh, the "
+        "motors' electric loss by 0.9 Wh, rolling by 0.5 Wh (the wider line is shorter) and auxiliaries by 0.5 Wh "
+        "(the lap is 4 s shorter); the lap also ends 1.4 Wh richer in kinetic energy. The net is -1 % to +0.8 % "
+        "(q_e = 10 to 2), where the paper reports more energy. The paper's track and its speed profile are not "
+        "published. On `rocha_open` (120 m straights, laps near the 70 km/h reference) the same two ends (q_e = 10, "
+        "measured 2026-12-17) go the paper's way, if weakly: 62.9 -> 63.6 km/h and 221.45 -> 222.36 Wh (+0.4 %), "
+        "drag +0.6 Wh and lateral slip +1.4 Wh against -0.5 Wh driveline, -0.4 Wh longitudinal slip, -0.1 Wh "
+        "electric loss and auxiliaries each: where the corners are a small part of the lap the speed they gain "
+        "costs energy, where they are most of it the smoother line saves more than the speed costs. The speed, MAD(d) "
+        "and sigma(a_x) effects go the paper's way; MAD(v_x - v_ref) does not: the faster corners overshoot the "
+        "centre line's reference (v_x above v_ref + 0.3 m/s for 46 % of the lap at q_d = 0.0001, 18 % at 100).\n")
 
 
 def _rocha_table_i(problem: Any, cases: tuple[tuple[float, float], ...], plant: str) -> dict[tuple[float, float], Any]:
@@ -784,6 +831,7 @@ def part_rocha(report: Report) -> None:
     report.add(f"Fig. 4 direction, q_d = {sweep_q_d[0]:g} against q_d = {sweep_q_d[-1]:g}:\n")
     report.add(_table(["q_e", "mean speed up km/h", "energy up %", "MAD(v_x - v_ref) change km/h",
                        "sigma(a_x) change m/s^2"], trend))
+    _rocha_fig4_why(report, sweep, sweep_q_e, sweep_q_d)
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.2))
     for q_e in sweep_q_e:
         rs = [(q_d, sweep[(q_e, q_d)]) for q_d in sweep_q_d if "energy_kwh" in sweep[(q_e, q_d)]]
