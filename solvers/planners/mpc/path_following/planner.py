@@ -14,10 +14,11 @@ from solvers.baselines import baseline
 from solvers.evaluate import Evaluation, evaluate
 from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats, WorkEstimate
 from solvers.planners.mpc.closed_loop import finish_run, loop_extras, solve_count
+from solvers.planners.mpc.path_following import ocp as ocp_module
 from solvers.planners.mpc.path_following.bicycle import BicycleParams, fit_loss_polynomial
 from solvers.planners.mpc.path_following.controller import PathFollowingRun, run_closed_loop
 from solvers.planners.mpc.path_following.horizon import lookup
-from solvers.planners.mpc.path_following.ocp import QP_ITERATION_CAP, PathOcp
+from solvers.planners.mpc.path_following.ocp import PathOcp
 from solvers.planners.mpc.path_following.options import PathFollowingOptions
 from solvers.planners.mpc.path_following.result import edge_margin_m, energy_extras, profile_extras
 from solvers.planners.mpc.path_following.settings import check_problem, model_rk4_steps, ocp_settings
@@ -69,7 +70,7 @@ def _warnings(problem: PlanningProblem, run: PathFollowingRun, solver: str) -> l
     out += run.loop.log.warnings(solver, "each applied the previous plan's input for its interval")
     if run.qp_capped_steps:
         out.append(f"in {run.qp_capped_steps} of {len(run.loop.log)} steps the QP solver stopped at its iteration "
-                   f"cap ({QP_ITERATION_CAP}); each applied that QP's step, which satisfies the QP's constraints but "
+                   f"cap ({ocp_module.QP_ITERATION_CAP}); each applied that QP's step, which satisfies the QP's constraints but "
                    "is not its optimum (status 'QP_iteration_limit')")
     return out
 
