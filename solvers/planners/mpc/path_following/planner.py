@@ -70,8 +70,8 @@ def _warnings(problem: PlanningProblem, run: PathFollowingRun, solver: str) -> l
     out += run.loop.log.warnings(solver, "each applied the previous plan's input for its interval")
     if run.qp_capped_steps:
         out.append(f"in {run.qp_capped_steps} of {len(run.loop.log)} steps the QP solver stopped at its iteration "
-                   f"cap ({ocp_module.QP_ITERATION_CAP}); each applied that QP's step, which satisfies the QP's constraints but "
-                   "is not its optimum (status 'QP_iteration_limit')")
+                   f"cap ({ocp_module.QP_ITERATION_CAP}); each applied that QP's step, which satisfies the QP's "
+                   "constraints but is not its optimum (status 'QP_iteration_limit')")
     return out
 
 
