@@ -192,7 +192,7 @@ class _Controller:
             if gc_was_enabled:
                 gc.enable()
         self.qp_iterations[k] = sol.qp_iterations
-        self.qp_capped += sol.return_status == "QP_iteration_limit"
+        self.qp_capped += sol.return_status == "QP_iteration_limit" and not sol.previous_plan  # applied
         if sol.previous_plan:
             self._fallback(sol.return_status, s0)
         else:
