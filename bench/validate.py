@@ -679,7 +679,7 @@ def _rocha_fig4_why(report: Report, sweep: dict[tuple[float, float], Any], sweep
         "(MAD(d) 1.5 m against 0.03 m), so at the same lateral limit, which binds for 45-60 % of the lap at every "
         "q_d, it corners faster and brakes and re-accelerates less: the mean speed rises by 4-4.6 km/h as in "
         "Fig. 4. But on this corner-dominated circuit (30 m straights; the 70 km/h reference is never reached, the "
-        "laps stay 0.8-1.7 m/s below the braking envelope of eq. (10)) the energy of the slower laps is mostly "
+        "laps stay 0.7-1.5 m/s below the braking envelope of eq. (10)) the energy of the slower laps is mostly "
         "spent in those speed changes, not against drag: from q_d = 100 to 0.0001 (q_e = 10) drag rises by 1.0 Wh "
         "and lateral slip by 1.8 Wh, while longitudinal slip falls by 1.1 Wh, the driveline loss by 2.1 Wh, the "
         "motors' electric loss by 0.9 Wh, rolling by 0.5 Wh (the wider line is shorter) and auxiliaries by 0.5 Wh "
