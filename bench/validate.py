@@ -1000,7 +1000,8 @@ def part_signals(report: Report) -> None:
         "mpc is the long-horizon mode (N = 400): the crossing windows chosen by the analytical planner's window DP, "
         "then bounds on the time state at each signal's node in every QP (docs/signals.md); its crossings are "
         f"checked from the evaluated profile against the windows shrunk by the margin ({margin:g} s). "
-        "Car following plans signals behind a lead (docs/signals.md; not matched to a trip time, so not in this table); path following refuses them.\n"
+        "Car following plans signals behind a lead (docs/signals.md; not matched to a trip time, so not in "
+        "this table); path following refuses them.\n"
     )
     if plotted:
         report.add("![distance-time diagram](validation/signals_corridor.png)\n")
