@@ -7,11 +7,12 @@ warning on the route that reaches every plan and simulation on it.
 
 from __future__ import annotations
 
+import copy as _copy
 import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +34,8 @@ from solvers import (
 from solvers.centerline import route_from_centreline
 from solvers.signals import Signal
 from solvers.tracks import named_track
+
+_T = TypeVar("_T")
 
 __all__ = ["SHIPPED_ROUTES", "SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "ShippedRoute", "route_from_spec", "shipped_route",
            "unit_slip_warnings"]
@@ -74,7 +77,7 @@ def _cycle_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> tuple[Ro
     steps_kmh = spec.speed_limit_steps_kmh
     steps = DEFAULT_SPEED_LIMIT_STEPS_MPS if steps_kmh is None else tuple(x / KMH_PER_MPS for x in steps_kmh)
     if spec.cycle is not None:
-        route, cycle = _shipped_cycle_route(spec.cycle, tuple(steps))
+        route, cycle = (_own_arrays(x) for x in _shipped_cycle_route(spec.cycle, tuple(steps)))
     else:
         tr = spec.trace
         assert tr is not None
@@ -91,18 +94,24 @@ def _cycle_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> tuple[Ro
 
 @functools.lru_cache(maxsize=64)
 def _shipped_cycle_route(name: str, steps_mps: tuple[float, ...]) -> tuple[Route, DriveCycle]:
-    """A shipped cycle and its route for these limit steps, built once per process and shared by
-    every request (like the shipped routes): WLTC's costs about 2 ms, and a request converts its
-    route twice (the server's check, then the worker). The arrays are made read-only, so that no
-    request can change what the next one gets. An error (unknown cycle, bad steps) is not cached."""
+    """A shipped cycle and its route for these limit steps, built once per process (like the shipped
+    routes): WLTC's costs about 2 ms, and a request converts its route twice (the server's check,
+    then the worker). Requests get copies (:func:`_own_arrays`). An error is not cached."""
     cycle = load_cycle(name)
-    route = route_from_cycle(cycle, steps_mps)
-    for obj in (cycle, route):
-        for slot in type(obj).__slots__:
-            value = getattr(obj, slot, None)
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-    return route, cycle
+    return route_from_cycle(cycle, steps_mps), cycle
+
+
+def _own_arrays(obj: _T) -> _T:
+    """A shallow copy of a slotted dataclass with its own copies of its NumPy arrays (microseconds),
+    so that no request can change what the next one gets. Copies, not read-only views: a read-only
+    array is another type to Numba, so every compiled kernel it reached would load a second
+    specialisation on a worker's first such request (measured: 0.5-0.7 s on a warm worker)."""
+    out = _copy.copy(obj)
+    for slot in type(obj).__slots__:
+        value = getattr(obj, slot, None)
+        if isinstance(value, np.ndarray):
+            object.__setattr__(out, slot, value.copy())
+    return out
 
 
 def _segments_route(spec: RouteSpec, stops: list[Stop], limits: Limits) -> Route:

@@ -112,20 +112,26 @@ def test_named_tracks_are_the_solvers_and_reach_simulate(client: TestClient) -> 
 
 
 def test_a_shipped_cycles_route_is_built_once_and_cannot_be_changed() -> None:
+    from app.convert.route import _shipped_cycle_route
     from solvers import load_cycle, route_from_cycle
 
     first, cycle = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b"}))
+    hits = _shipped_cycle_route.cache_info().hits
     again, _ = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b"}))
-    assert again is first  # shared, like the shipped routes: no second conversion
+    assert _shipped_cycle_route.cache_info().hits == hits + 1  # built once: no second conversion
     fresh = route_from_cycle(load_cycle("wltc_class3b"))
     np.testing.assert_array_equal(first.breaks_m, fresh.breaks_m)
     np.testing.assert_array_equal(first.speed_limit_mps, fresh.speed_limit_mps)
     assert first.stops == fresh.stops
-    # No request can change what the next one gets.
-    with pytest.raises(ValueError, match="read-only"):
-        first.speed_limit_mps[0] = 1.0
-    with pytest.raises(ValueError, match="read-only"):
-        cycle.speed_mps[0] = 1.0
+    # No request can change what the next one gets: each gets its own, writable arrays (a read-only
+    # array is another type to Numba: a second compiled specialisation on a warm worker's first request).
+    assert first.speed_limit_mps.flags.writeable and cycle.speed_mps.flags.writeable
+    first.speed_limit_mps[0] = 1.0
+    cycle.speed_mps[0] = 1.0
+    third, cycle3 = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b"}))
+    np.testing.assert_array_equal(third.speed_limit_mps, fresh.speed_limit_mps)
+    np.testing.assert_array_equal(cycle3.speed_mps, load_cycle("wltc_class3b").speed_mps)
+    assert again.speed_limit_mps[0] == fresh.speed_limit_mps[0]
     # Other limit steps: another route (and an error is not cached as a route).
     steps, _ = route_from_spec(RouteSpec.model_validate({"cycle": "wltc_class3b", "speed_limit_steps_kmh": [50, 130]}))
     assert steps is not first and set(np.round(steps.speed_limit_mps * 3.6)) <= {50.0, 130.0}
