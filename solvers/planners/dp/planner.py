@@ -12,6 +12,7 @@ every path, the request is solved again on a speed grid of half the step (``refi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -26,7 +27,15 @@ from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import GridError
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
-from solvers.planners.dp.solve import CancelledError, Solution, Stages, backward, build_stages, stages_bytes
+from solvers.planners.dp.solve import (
+    CancelledError,
+    Solution,
+    Stages,
+    backward,
+    build_stages,
+    stages_bytes,
+    trip_time_s,
+)
 from solvers.planners.dp.timed import timed_bytes, timed_solve
 from solvers.planners.dp.tuning import WeightTuner
 from solvers.planners.options import parse_options
@@ -162,8 +171,7 @@ def _plan_on_grid(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | Non
         raise
     goal = trip_time_goal(problem, base)
     run.check_cancel()
-    tuner = run.tuner(st)
-    beta, sol, miss = _solve_for_goal(run, tuner, goal)
+    tuner, beta, sol, miss = _goal_solution(run, run.tuner(st), goal, [])
     return _finish_goal(run, st, tuner, base, goal, beta, sol, miss, dv_mps, dead_end)
 
 
@@ -232,6 +240,7 @@ def plan_goals(
     base = run.baseline()
     tuner = run.tuner(st)
     out: list[Plan | InfeasibleRouteError] = []
+    grid_only: list[WeightTuner] = []
     queue = GoalQueue(goals, then, out)
     for i, goal in queue:
         run.check_cancel()
@@ -240,8 +249,8 @@ def plan_goals(
             run.backward_s = run.fine_backward_s = run.tables_s = 0.0
         run.extras = {}
         try:
-            beta, sol, miss = _solve_for_goal(run, tuner, goal)
-            out.append(_finish_goal(run, st, tuner, base, goal, beta, sol, miss, opts.dv_mps, None))
+            used, beta, sol, miss = _goal_solution(run, tuner, goal, grid_only)
+            out.append(_finish_goal(run, st, used, base, goal, beta, sol, miss, opts.dv_mps, None))
         except InfeasibleRouteError as err:
             if err.constraint in ("speed_grid", "torque_envelope") and not out:
                 raise
@@ -319,6 +328,30 @@ def _plan_signals(run: _Run) -> Plan:
               f"{opts.time_step_s:g} s) through {len(problem.route.signals)} signals")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL, goal=goal,
                   warnings=_jerk_warning(problem), detail=detail)
+
+
+def _goal_solution(
+    run: _Run, tuner: WeightTuner, goal: TripTimeGoal, grid_only: list[WeightTuner]
+) -> tuple[WeightTuner, float, Solution, str | None]:
+    """(the tuner used, beta, solution, miss) for ``goal``. With the fastest profile's state a
+    plan's trip time can jump over a target (that state is one path per node, taken or not), so a
+    target the tuning misses is tuned again on the grid alone (the same tables, the coarse grids'
+    passes reused; ``grid_only`` keeps that tuner for a request's later goals), and its plan is
+    taken when it meets the target (measured: 1.6 km with a stop at ds 20 m, dv 0.5 m/s, +8 %:
+    +0.36 % off with the state, -0.12 % on the grid alone)."""
+    beta, sol, miss = _solve_for_goal(run, tuner, goal)
+    if tuner.fine.chain is None or goal.trip_time_s is None or not math.isfinite(beta) or goal.met_by(
+            trip_time_s(tuner.fine.layout, sol.speed_mps)):
+        return tuner, beta, sol, miss
+    if not grid_only:
+        grid = run.tuner(dataclasses.replace(tuner.fine, chain=None))
+        grid.levels.update({f: lv for f, lv in tuner.levels.items() if f > 1})
+        grid_only.append(grid)
+    b2, s2, m2 = _solve_for_goal(run, grid_only[0], goal)
+    if not goal.met_by(trip_time_s(tuner.fine.layout, s2.speed_mps)):
+        return tuner, beta, sol, miss
+    run.extras["fastest_profile_state"] = "not used: the plans with it missed the trip-time target"
+    return grid_only[0], b2, s2, m2
 
 
 def _solve_for_goal(run: _Run, tuner: WeightTuner, goal: TripTimeGoal) -> tuple[float, Solution, str | None]:

@@ -70,3 +70,19 @@ def test_a_coarser_grid_keeps_the_grids_paths_only() -> None:
     coarse, sub = subset(lay, 2)
     assert st.chain is not None
     assert gathered_stages(st, coarse, sub, key_bands(coarse, 1.5, 2.5)).chain is None
+
+
+def test_a_target_the_state_jumps_over_is_met_on_the_grid_alone() -> None:
+    # With the state, the plans' trip times jump from 129.48 s to 128.30 s across the target
+    # (129.02 s: the heuristic's plus 8 %); the grid alone meets it (measured 2026-12-17).
+    from solvers import baseline
+    from solvers.planners import plan
+
+    route = Route.from_segments([Segment(700, 50 * KMH), Segment(900, 70 * KMH, grade_rad=math.atan(0.01))],
+                                [Stop(700, 5.0)])
+    p = PlanningProblem(load_preset("compact-ev"), route, Preferences(extra_time=0.08))
+    target = baseline(p).summary.trip_time_s * 1.08
+    res = plan(p, "dp", {"ds_m": 20, "dv_mps": 0.5, "grid_error": False})
+    assert res.evaluation is not None and not res.warnings, res.warnings
+    assert res.evaluation.summary.trip_time_s == pytest.approx(target, rel=0.002)
+    assert res.solver.extras["fastest_profile_state"].startswith("not used")
