@@ -177,10 +177,10 @@ def test_a_simulated_trace_is_limited_by_its_samples(make_client: Callable[..., 
 def test_the_worker_checks_too_and_the_payload_carries_the_cost(spied: tuple[TestClient, Submitted]) -> None:
     # The worker refuses on its own (the CLI, a job resumed under lower limits): before the planner runs.
     req = {"vehicle": "compact-ev", "route": SMALL_ROUTE, "planner": "dp", "output_step_m": 50}
-    t0 = time.process_time()
+    t0 = time.thread_time()
     ok, body = run_task_safely("plan", {"request": req, "limits": {"max_memory_mb": 1.0}})
     assert not ok and body["type"].endswith("limit-exceeded") and body["setting"] == "ECOPLAN_MAX_MEMORY_MB"
-    assert time.process_time() - t0 < 1.0
+    assert time.thread_time() - t0 < 1.0
     compare = {"request": {**req, "planners": ["dp"]}, "limits": {"max_work_seconds": 1e-3}}
     ok, body = run_task_safely("compare", compare)
     assert not ok and body["setting"] == "ECOPLAN_MAX_WORK_SECONDS"

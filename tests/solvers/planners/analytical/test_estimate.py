@@ -4,7 +4,6 @@ plan() then does: its counts exactly or nearly, its seconds and bytes within a f
 from __future__ import annotations
 
 import math
-import statistics
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -40,14 +39,19 @@ def _hilly_route() -> Route:
     ])
 
 
-def _cpu_s(fn: Callable[[], object], repeat: int = 3) -> float:
+def _cpu_s(fn: Callable[[], object], repeat: int = 5) -> float:
+    """This thread's CPU seconds, the least of `repeat` warm runs.
+
+    thread_time, not process_time: the suite's process also holds live-server and cluster threads
+    whose work process_time would add (CI measured 14 ms for a 2.4 ms plan). The least run is the
+    one least disturbed by the other processes on the machine."""
     fn()  # warm: compiled code loaded, fit memoised
     times = []
     for _ in range(repeat):
-        t0 = time.process_time()
+        t0 = time.thread_time()
         fn()
-        times.append(time.process_time() - t0)
-    return statistics.median(times)
+        times.append(time.thread_time() - t0)
+    return min(times)
 
 
 @pytest.fixture(scope="module")
