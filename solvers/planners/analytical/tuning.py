@@ -27,7 +27,7 @@ from solvers.errors import InfeasibleRouteError, PlannerError
 from solvers.planners.analytical.cycle import EcoCycle
 from solvers.planners.analytical.fit import time_weight_from_mean_speed_w
 from solvers.planners.analytical.runner import CycleRunner
-from solvers.planners.trip_time import TRIP_TIME_RTOL, TripTimeGoal, TunedTimeWeight, tune_time_weight
+from solvers.planners.trip_time import TRIP_TIME_RTOL, TripTimeGoal, tune_time_weight
 from solvers.problem import PlanningProblem
 
 __all__ = [
@@ -134,8 +134,10 @@ def _tuned(run: CycleRunner, goal: TripTimeGoal, extras: dict[str, Any]) -> Time
         beta_prev = tuned.time_weight_w
         if tuned.warning is not None:  # a default goal out of reach: the nearest plan, said so
             fastest = tuned.trip_time_s > target
-            return TimeWeightChoice(cycle, source, None, _nearest_note(tuned, fastest), rounds,
-                                    {**extras, "fastest_fallback": fastest})
+            # The note states the sampled profile's time (what the plan reports), not the closed
+            # form's: coasting decelerations (an engine) can add minutes to it.
+            note = _nearest_note(goal, run.sampled_trip_time_s(cycle), fastest)
+            return TimeWeightChoice(cycle, source, None, note, rounds, {**extras, "fastest_fallback": fastest})
         t_eval = run.sampled_trip_time_s(cycle)
         err = t_eval / target - 1.0
         if abs(err) <= RETUNE_SHARE * TRIP_TIME_RTOL and (not goal.at_most or err <= 0):
@@ -157,10 +159,12 @@ def _log_slope(solved: dict[float, EcoCycle], beta_w: float) -> float | None:
     return slope if math.isfinite(slope) and slope < 0 else None
 
 
-def _nearest_note(tuned: TunedTimeWeight[EcoCycle], fastest: bool) -> str:
+def _nearest_note(goal: TripTimeGoal, trip_time_s: float, fastest: bool) -> str:
+    """The warning of a default goal out of reach, at the plan's own (sampled) trip time ``trip_time_s`` (s)."""
     if fastest:
         why = ("the default target cannot be met with one acceleration limit per sub-trip (the closed forms' "
                "simplification), so the fastest analytical plan is used")
     else:
         why = "the default target is slower than the most economical analytical plan, which is used"
-    return f"{tuned.warning}; {why}"
+    miss = goal.miss_warning(trip_time_s) or f"the plan takes {trip_time_s:.1f} s"
+    return f"{miss}: the nearest trip time this planner reaches; {why}"
