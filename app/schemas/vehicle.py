@@ -125,8 +125,8 @@ class ChassisSpec(StrictModel):
                                                 description="Cornering stiffness per axle load (1/rad).")
 
 
-class VehicleSpec(StrictModel):
-    """A vehicle, every dimensional field with its unit in the name (``GET /v1/vehicles/{id}`` shows presets)."""
+class _VehicleBody(StrictModel):
+    """What every vehicle has, whatever drives it: its description and its body on the road."""
 
     id: str | None = Field(None, max_length=200, description="Preset id (kept for reference).")
     name: str | None = Field(None, max_length=200)
@@ -141,6 +141,11 @@ class VehicleSpec(StrictModel):
         Annotated[PhysicalRoadLoadSpec, Tag("physical")] | Annotated[CoastDownRoadLoadSpec, Tag("coast_down")],
         Discriminator(key_tag("f0_n", "coast_down", "physical")),
     ]
+
+
+class VehicleSpec(_VehicleBody):
+    """A vehicle, every dimensional field with its unit in the name (``GET /v1/vehicles/{id}`` shows presets)."""
+
     powertrain: Literal["electric"] = Field("electric", description="`electric` (default) or `conventional`.")
     driveline: DrivelineSpec
     motor: MotorSpec
@@ -215,23 +220,10 @@ class RetarderSpec(StrictModel):
     max_power_kw: float = Field(ge=0, le=MAX_POWER_KW, description="Peak braking power (kW).")
 
 
-class ConventionalVehicleSpec(StrictModel):
+class ConventionalVehicleSpec(_VehicleBody):
     """A vehicle with a combustion engine and a multi-gear transmission (``powertrain: conventional``)."""
 
-    id: str | None = Field(None, max_length=200, description="Preset id (kept for reference).")
-    name: str | None = Field(None, max_length=200)
-    source: str | None = Field(None, max_length=10_000, description="Where the numbers come from.")
-    assumed: list[Annotated[str, Field(max_length=200)]] | None = Field(
-        None, max_length=100, description="Fields that are assumptions, not published data.")
-    notes: str | None = Field(None, max_length=10_000)
     powertrain: Literal["conventional"]
-    mass_kg: float = Field(ge=50, le=100_000, description="Test mass (kg), 50 to 100000.")
-    rotating_mass_kg: float = Field(0.0, ge=0, le=50_000,
-                                    description="Rotating inertia as equivalent mass (kg), at most half the mass.")
-    road_load: Annotated[
-        Annotated[PhysicalRoadLoadSpec, Tag("physical")] | Annotated[CoastDownRoadLoadSpec, Tag("coast_down")],
-        Discriminator(key_tag("f0_n", "coast_down", "physical")),
-    ]
     transmission: TransmissionSpec
     engine: EngineSpec
     retarder: RetarderSpec | None = None
