@@ -326,8 +326,17 @@ def _plan_signals(run: _Run) -> Plan:
     })
     detail = (f"optimal on its grid (ds_m={layout.ds_m:g}, dv_mps={layout.dv_mps:g}, time bins of "
               f"{opts.time_step_s:g} s) through {len(problem.route.signals)} signals")
+    warnings = _jerk_warning(problem)
+    target = goal.trip_time_s
+    if target is not None and not goal.met_by(sol.trip_time_s) and sol.trip_time_s > target:
+        # The coarse signal grid holds no slow full-power acceleration (a 40 t truck: +4.9 % over the
+        # heuristic driver's time at signal_dv_mps 0.25, +0.8 % at 0.1): say what gets nearer.
+        warnings.append(f"the fastest plan on the signal grid (signal_ds_m={layout.ds_m:g}, "
+                        f"signal_dv_mps={layout.dv_mps:g}, time_step_s={opts.time_step_s:g}) takes "
+                        f"{sol.trip_time_s:.1f} s, slower than the trip time {target:.1f} s; a finer signal_dv_mps "
+                        "or signal_ds_m gets nearer to it")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL, goal=goal,
-                  warnings=_jerk_warning(problem), detail=detail)
+                  warnings=warnings, detail=detail)
 
 
 def _goal_solution(

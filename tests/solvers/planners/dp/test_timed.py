@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from solvers import PlanningProblem, Preferences, ProblemError, Route, Segment, Vehicle, evaluate
+from solvers import PlanningProblem, Preferences, ProblemError, Route, Segment, Stop, Vehicle, evaluate, load_preset
 from solvers.errors import InfeasibleRouteError
 from solvers.planners import estimate, plan
 from solvers.signals import Signal
@@ -100,3 +100,26 @@ def test_a_user_target_the_windows_forbid_names_the_preference(compact_ev: Vehic
     with pytest.raises(ProblemError) as err:
         plan(_small(compact_ev, max_time_s=15.0), "dp", SMALL)
     assert err.value.loc == ("preferences", "max_trip_time_s") and "15" in str(err.value)
+
+
+def test_a_default_target_the_signal_grid_cannot_reach_says_what_gets_nearer() -> None:
+    """A 40 t diesel truck climbing 4 % behind a stop: the coarse signal grid's fastest plan is slower
+    than the heuristic driver's, and the plan says so and what to change; the finer speed grid gets
+    within about 1 % of the driver's time."""
+    route = Route.from_segments(
+        [Segment(800.0, 50 * KMH), Segment(1000.0, 70 * KMH, grade_rad=float(np.arctan(0.04))),
+         Segment(700.0, 50 * KMH, grade_rad=float(np.arctan(-0.03)))],
+        [Stop(1200.0, 20.0)],
+        signals=[Signal(500.0, cycle_s=60.0, green_s=25.0, offset_s=10.0),
+                 Signal(2000.0, green_windows_s=((100.0, 130.0), (200.0, 240.0)))],
+    )
+    problem = PlanningProblem(load_preset("diesel-truck-40t"), route)
+    coarse = plan(problem, "dp")
+    assert coarse.evaluation is not None and coarse.baseline is not None
+    target = coarse.baseline.summary.trip_time_s
+    assert coarse.evaluation.summary.trip_time_s > target * (1 + TRIP_TIME_RTOL)
+    assert any("fastest plan on the signal grid" in w and "finer signal_dv_mps" in w for w in coarse.warnings)
+    fine = plan(problem, "dp", {"signal_dv_mps": 0.1, "time_step_s": 0.5})
+    assert fine.evaluation is not None
+    assert fine.evaluation.summary.trip_time_s < coarse.evaluation.summary.trip_time_s
+    assert fine.evaluation.summary.trip_time_s == pytest.approx(target, rel=0.015)
