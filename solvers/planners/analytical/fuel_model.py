@@ -51,6 +51,7 @@ __all__ = [
     "coast_caps",
     "coast_end_speed_mps",
     "coast_force_n",
+    "coast_over_crests",
     "coast_then_brake",
     "let_descents_run",
     "smooth_cruise_table",
@@ -339,3 +340,161 @@ def _ceiling(v: FloatArray, lim: FloatArray, ds: FloatArray, decel: float) -> Fl
         if v[k] <= 1e-9:  # a stop
             c[k] = 0.0
     return c
+
+
+
+# Cut-off points tried per crest: every _CREST_STEP nodes back from the crest until _CREST_PAST
+# steps past the best (the cost is unimodal in the cut point), then halving steps around the best.
+_CREST_STEP = 32
+_CREST_PAST = 2
+_CREST_MIN_SPEED_MPS = 2.0  # a crest coasted over no slower than this
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _force(v0: float, v1: float, ds: float, sin_g: float, cos_g: float, f0: float, f1: float, f2: float,
+           mg: float, m_eff: float) -> float:  # pragma: no cover - compiled
+    """Wheel force (N) of an interval of constant acceleration from ``v0`` to ``v1`` over ``ds``."""
+    vm = 0.5 * (v0 + v1)
+    return m_eff * (v1 * v1 - v0 * v0) / (2.0 * ds) + f0 * cos_g + vm * (f1 + f2 * vm) + mg * sin_g
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cut_cost(
+    c: int, s: FloatArray, w: FloatArray, sin_g: FloatArray, cos_g: FloatArray, beta: FloatArray, fuel: FloatArray,
+    f0: float, f1: float, f2: float, mg: float, m_eff: float, aux_cut: float, amax: float, out: FloatArray,
+) -> tuple[float, int]:  # pragma: no cover - compiled
+    """Cost change (J) of cutting the fuel at node ``c`` of the plan ``w`` and coasting until the
+    coast is back on the plan: ``sum(beta dt_new - (fuel + beta) dt_old)`` over the coasted
+    intervals (the coast burns none; ``fuel`` per interval in W) and the node where it joins the
+    plan (speeds in ``out``); ``inf`` when it falls under the crest minimum, meets a stop or never
+    joins."""
+    n = s.size
+    vk = w[c]
+    out[c] = vk
+    dj = 0.0
+    for j in range(c, n - 1):
+        ds = s[j + 1] - s[j]
+        dt_old = 2.0 * ds / (w[j] + w[j + 1]) if w[j] + w[j + 1] > 0.0 else 0.0
+        vn = vk
+        for _ in range(2):  # coasting at cut-off at the interval's mean speed, as in _let_run
+            vm = max(0.5 * (vk + vn), 0.5)
+            f = -aux_cut / vm - 1.0 - (f0 * cos_g[j] + vm * (f1 + f2 * vm) + mg * sin_g[j])
+            e = vk * vk + 2.0 * min(f / m_eff, amax) * ds
+            vn = math.sqrt(e) if e > 0.0 else 0.0
+        if vn >= w[j + 1]:  # back on the plan (by a little braking at most: no fuel)
+            dj += beta[j] * (2.0 * ds / (vk + w[j + 1]) - dt_old) - fuel[j] * dt_old
+            out[j + 1] = w[j + 1]
+            return dj, j + 1
+        if vn < _CREST_MIN_SPEED_MPS or w[j + 1] <= 0.0:
+            return math.inf, j + 1
+        dj += beta[j] * (2.0 * ds / (vk + vn) - dt_old) - fuel[j] * dt_old
+        out[j + 1] = vn
+        vk = vn
+    return math.inf, n - 1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _crest_coasts(
+    s: FloatArray, v: FloatArray, sin_g: FloatArray, cos_g: FloatArray, beta: FloatArray, f0: float, f1: float,
+    f2: float, mg: float, m_eff: float, aux_cut: float, amax: float, b1: float, b2: float, b3: float,
+) -> FloatArray:  # pragma: no cover - compiled; the fuel-model tests cover it
+    """The pass of :func:`coast_over_crests` (nodes ``s``, plan speeds ``v``, per interval the
+    grade's ``sin``/``cos`` and beta (W); the fitted fuel power ``b1 v + b2 u v + b3 u^2``)."""
+    n = s.size
+    w = v.copy()
+    fuel = np.zeros(n - 1)
+    pull = np.zeros(n - 1, dtype=np.bool_)
+    brake = np.zeros(n - 1, dtype=np.bool_)
+    for j in range(n - 1):
+        ds = s[j + 1] - s[j]
+        vm = 0.5 * (w[j] + w[j + 1])
+        if ds <= 0.0 or vm <= 0.0:
+            continue
+        fw = _force(w[j], w[j + 1], ds, sin_g[j], cos_g[j], f0, f1, f2, mg, m_eff)
+        if fw > 0.0:
+            u = fw / m_eff
+            fuel[j] = max(b1 * vm + b2 * u * vm + b3 * u * u, 0.0)
+            pull[j] = True
+        # Braking on a descent (more than coasting at cut-off takes): energy the crest could keep.
+        brake[j] = sin_g[j] < 0.0 and fw < -aux_cut / max(vm, 0.5) - 1.0 - 100.0
+    trial = np.empty(n)
+    k = 0
+    while k < n - 1:
+        b = k
+        while b < n - 1 and not brake[b]:
+            b += 1
+        if b >= n - 1:
+            break
+        nxt = b  # past the braking run
+        while nxt < n - 1 and brake[nxt]:
+            nxt += 1
+        p1 = b - 1  # the engine's last pulling run before the braking: nodes p0..p1 may cut
+        while p1 >= k and not pull[p1]:
+            p1 -= 1
+        if p1 < k:
+            k = nxt
+            continue
+        p0 = p1
+        while p0 > k and pull[p0 - 1]:
+            p0 -= 1
+        best_dj, best_c = 0.0, -1
+        c = p1
+        while c >= p0:
+            dj, _ = _cut_cost(c, s, w, sin_g, cos_g, beta, fuel, f0, f1, f2, mg, m_eff, aux_cut, amax, trial)
+            if dj == math.inf:
+                break  # an earlier cut falls lower still
+            if dj < best_dj:
+                best_dj, best_c = dj, c
+            elif best_c >= 0 and c < best_c - _CREST_PAST * _CREST_STEP:
+                break
+            c -= _CREST_STEP
+        if best_c < 0:
+            k = nxt
+            continue
+        h = _CREST_STEP // 2
+        while h >= 1:  # halving steps around the best
+            for c in (best_c - h, best_c + h):
+                if p0 <= c <= p1:
+                    dj, _ = _cut_cost(c, s, w, sin_g, cos_g, beta, fuel, f0, f1, f2, mg, m_eff, aux_cut, amax,
+                                      trial)
+                    if dj < best_dj:
+                        best_dj, best_c = dj, c
+                        break
+            h //= 2
+        _, m = _cut_cost(best_c, s, w, sin_g, cos_g, beta, fuel, f0, f1, f2, mg, m_eff, aux_cut, amax, trial)
+        for j in range(best_c + 1, m):
+            w[j] = trial[j]
+        for j in range(best_c, m):  # the coasted intervals burn nothing now
+            fuel[j] = 0.0
+            pull[j] = False
+        k = max(m, nxt)
+    return w
+
+
+def coast_over_crests(problem: PlanningProblem, model: SimplifiedModel, cycle: EcoCycle, s: FloatArray,
+                      v: FloatArray) -> FloatArray:
+    """Speeds (m/s) at the nodes ``s`` where the fuel is cut before a crest: wherever the plan ``v``
+    brakes on a descent (after :func:`let_descents_run`, at the limit), the engine's last pulling
+    run before it (the climb's full-power arc, or a cruise) is cut at the point that minimises the
+    fitted fuel plus beta times the time, and the vehicle coasts from there over the crest and down
+    until it is back on the plan. The kinetic energy goes into the climb instead of being braked
+    away downhill; in the cut-off region the Hamiltonian is linear in ``u`` (module docstring), so
+    the control is at a bound: pull, then coast. This is what DP does at a crest (the speed dips to
+    gain it back downhill); the retune spends the time lost elsewhere."""
+    route, veh, pref = problem.route, problem.vehicle, problem.preferences
+    if s.size < 3 or not (route.grade_rad < 0).any():
+        return v
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
+    starts = np.array([leg.start_m for leg in cycle.legs])
+    leg_of = np.clip(np.searchsorted(starts, 0.5 * (s[:-1] + s[1:]), side="right") - 1, 0, len(cycle.legs) - 1)
+    beta = np.asarray(cycle.time_weight_w, dtype=float)[leg_of]
+    pt = veh.powertrain
+    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
+    tr = getattr(pt, "transmission", None)
+    eta = float(tr.efficiency) if tr is not None else 1.0
+    r = veh.road_load
+    return np.asarray(_crest_coasts(
+        s, v, np.ascontiguousarray(sin_g), np.ascontiguousarray(cos_g), np.ascontiguousarray(beta),
+        r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg,
+        _CUT_MARGIN * aux / eta, pref.max_accel_mps2 * (1.0 - 1e-3), model.b1, model.b2, model.b3,
+    ), dtype=float)

@@ -24,6 +24,7 @@ from solvers.planners.analytical.fit import (
 from solvers.planners.analytical.fuel_model import (
     apply_fuel_cut_decelerations,
     coast_caps,
+    coast_over_crests,
     let_descents_run,
     smooth_cruise_table,
 )
@@ -142,6 +143,7 @@ class CycleRunner:
             # No recuperation: decelerations coast at fuel cut-off, then brake (fuel_model.py).
             s, v, report = apply_fuel_cut_decelerations(self.problem, cycle, self.table, s, v, self.opts.ds_m)
             v = let_descents_run(self.problem, s, v)
+            v = coast_over_crests(self.problem, self.model, cycle, s, v)
         elif self.opts.braking == "dehkordi":
             s, v, report = apply_dehkordi_braking(self.problem, cycle, self.model, s, v)
         out = Profile(s, v, report)

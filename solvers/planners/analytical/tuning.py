@@ -128,6 +128,8 @@ def _tuned(run: CycleRunner, goal: TripTimeGoal, extras: dict[str, Any]) -> Time
         except InfeasibleRouteError:
             if cycle is None:
                 raise
+            if beta_prev is not None and _crests_shift_time(run):
+                cycle = _tuned_on_profile(run, goal, solve, solved, beta_prev) or cycle
             break  # a corrected aim just out of reach: keep the last plan
         rounds += 1
         cycle = tuned.result
@@ -144,6 +146,30 @@ def _tuned(run: CycleRunner, goal: TripTimeGoal, extras: dict[str, Any]) -> Time
     if cycle is None:
         raise PlannerError("the analytical planner produced no plan")
     return TimeWeightChoice(cycle, source, goal, None, rounds, extras)
+
+
+def _crests_shift_time(run: CycleRunner) -> bool:
+    """Whether the sampled profile's trip time moves with beta beyond the closed form's: an engine's
+    crest coasts (``fuel_model.coast_over_crests``), which only a route with a descent has."""
+    return not run.problem.vehicle.is_electric and bool((run.problem.route.grade_rad < 0).any())
+
+
+def _tuned_on_profile(run: CycleRunner, goal: TripTimeGoal, solve: Any, solved: dict[float, EcoCycle],
+                      beta_w: float) -> EcoCycle | None:
+    """Beta tuned on the sampled profile's trip time itself (None when that misses too). For an
+    engine the closed form saturates once every cap is at its limit, while the profile's crest
+    coasts (``fuel_model.coast_over_crests``) still shorten as beta grows: on the 50 km climb route
+    the closed form reaches no less than 2611 s, the profile 2604 s."""
+    def sampled(beta: float) -> tuple[float, EcoCycle]:
+        cycle = solve(beta)[1]
+        return run.sampled_trip_time_s(cycle), cycle
+
+    try:
+        tuned = tune_time_weight(sampled, goal, nearest_on_miss=False, beta_start_w=beta_w,
+                                 log_slope=_log_slope(solved, beta_w))
+    except InfeasibleRouteError:
+        return None
+    return tuned.result
 
 
 def _log_slope(solved: dict[float, EcoCycle], beta_w: float) -> float | None:

@@ -18,6 +18,7 @@ from solvers.planners.analytical.fuel_model import (
     apply_fuel_cut_decelerations,
     coast_end_speed_mps,
     coast_force_n,
+    coast_over_crests,
     coast_then_brake,
     let_descents_run,
 )
@@ -158,12 +159,46 @@ def test_a_descent_is_let_run_on_no_fuel() -> None:
     assert b.summary.friction_brake_j < a.summary.friction_brake_j
 
 
+def test_the_fuel_is_cut_before_a_crest() -> None:
+    """A 5 % climb that needs full power, then a 4 % descent braked at the limit: coast_over_crests
+    cuts the fuel before the crest and coasts over it and down until back on the plan. Never above
+    the plan, no lower than 2 m/s, cut-off all the way (no fuel where the speeds differ), so less
+    fuel and less braking; the cut is where fuel plus beta times the time is least, so the trip
+    takes longer by less than the fuel saved is worth at beta."""
+    veh = load_preset("diesel-truck-40t")
+    route = Route.from_segments([Segment(2000.0, 80 * KMH), Segment(1500.0, 80 * KMH, grade_rad=math.atan(0.05)),
+                                 Segment(1500.0, 80 * KMH, grade_rad=-math.atan(0.04)), Segment(2000.0, 80 * KMH)])
+    beta = 2e5
+    problem = PlanningProblem(veh, route, Preferences(time_weight_w=beta))
+    run = CycleRunner.build(problem, AnalyticalOptions())
+    cycle = run.solve(beta)
+    s, v = sample_profile(cycle, 1.0)
+    s, v, _ = apply_fuel_cut_decelerations(problem, cycle, run.table, s, v, 1.0)
+    v = let_descents_run(problem, s, v)
+    w = coast_over_crests(problem, run.model, cycle, s, v)
+    assert np.all(w <= v + 1e-12)
+    changed = np.nonzero(w < v - 1e-9)[0]
+    assert changed.size > 100
+    assert s[changed[0]] < 3500.0 < s[changed[-1]]  # cut on the climb, joined again on the descent
+    assert float(np.min(w[changed])) >= 2.0
+    a, b = (evaluate(veh, route, s, x, initial_speed_mps=0.0, final_speed_mps=0.0) for x in (v, w))
+    fuel_a, fuel_b = a.summary.fuel_kg, b.summary.fuel_kg
+    assert fuel_a is not None and fuel_b is not None and b.intervals.fuel_rate_kg_per_s is not None
+    on = changed[:-1]
+    assert float(np.max(b.intervals.fuel_rate_kg_per_s[on])) == 0.0  # coasting at cut-off
+    assert b.summary.friction_brake_j < a.summary.friction_brake_j
+    lhv = veh.powertrain.engine.fuel.lower_heating_value_j_per_kg
+    dt = b.summary.trip_time_s - a.summary.trip_time_s
+    assert 0.0 < beta * dt < (fuel_a - fuel_b) * lhv
+
+
 # DP's fuel (kg) on the 50 km climb route (bench/bench_analytical.py, climb_route) at its defaults,
-# tuned to the same trip time. Measured 2026-12-17 after the DP gained its fastest-profile state
-# (which lets it hold a full-power climb): 19.361 kg at 2700 s, 18.939 kg at 2800 s (grid only:
-# 19.805 and 19.065 kg); the analytical plans are 20.367 and 20.053 kg: +5.2 % and +5.9 % (against the
-# grid-only DP +2.8 % and +5.2 %; +6.0 % and +11.1 % before descents were let run).
-CLIMB_GAP = {2700.0: 0.065, 2800.0: 0.075}
+# tuned to the same trip time: 19.361 kg at 2700 s, 18.939 kg at 2800 s (measured 2026-12-17). The
+# analytical plans were 20.367 and 20.053 kg (+5.2 %, +5.9 %) while they held the climbs' full power
+# up to the crest and braked the descents at the limit; with the fuel cut before the crest
+# (coast_over_crests) they are 19.212 and 18.792 kg (-0.8 %, -0.8 %; not on DP's grid, so a little
+# below it). Issue 15's goal: within 5 %.
+CLIMB_GAP = {2700.0: 0.05, 2800.0: 0.05}
 
 
 @pytest.mark.slow
@@ -177,4 +212,4 @@ def test_diesel_plan_against_dp_on_the_climb_route(target: float) -> None:
     fa, fd = a.evaluation.summary.fuel_kg, d.evaluation.summary.fuel_kg
     assert fa is not None and fd is not None
     assert a.evaluation.summary.trip_time_s == pytest.approx(d.evaluation.summary.trip_time_s, rel=0.01)
-    assert fd < fa <= (1 + CLIMB_GAP[target]) * fd, (fa, fd)
+    assert abs(fa / fd - 1.0) <= CLIMB_GAP[target], (fa, fd)
