@@ -101,6 +101,7 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: Flo
     t_min = _T_MIN_FACTOR * lengths / v_cap + dwell + n_stops * (start + halt)
     t_min[0] += start[0] if problem.v0 < v_cap[0] else 0.0
     t_min[-1] += halt[-1] if problem.vf < v_cap[-1] else 0.0
+    lost = t_min - _T_MIN_FACTOR * lengths / v_cap - dwell  # what the starts and stops cost (s)
     if min_leg_s is not None:
         t_min = np.fmax(t_min, min_leg_s)
     aux = veh.source_auxiliary_power_w
@@ -161,6 +162,12 @@ def choose_crossings(problem: PlanningProblem, end_time_s: float, min_leg_s: Flo
         k = int(back[i][k])
     legs_t = np.diff(np.concatenate([[0.0], chosen, [end_time_s]]))
     v_mean = lengths / np.maximum(legs_t - dwell, 1e-9)
+    if not veh.is_electric:
+        # An engine brakes away all the speed a leg sheds at its crossing (no recuperation). A leg
+        # that starts from rest or stops cruises faster than its mean speed (by how much depends on
+        # its closed-form accelerations), so a crossing at that mean speed brakes, then pulls, for
+        # nothing: such a leg does not bound the crossing speed; its neighbour does.
+        v_mean = np.where(lost > 1e-9, np.inf, v_mean)
     v_cross = np.minimum(np.minimum(v_mean[:-1], v_mean[1:]), np.minimum(v_cap[:-1], v_cap[1:]))
     return Crossings(chosen, v_cross, bounds, end_time_s, float(total[j]))
 

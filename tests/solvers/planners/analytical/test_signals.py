@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solvers import InfeasibleRouteError, PlanningProblem, Preferences, Route, Segment, Stop, Vehicle
+from solvers import InfeasibleRouteError, PlanningProblem, Preferences, Route, Segment, Stop, Vehicle, load_preset
 from solvers.planners import estimate, plan
 from solvers.planners.analytical.signals import choose_crossings, leg_route
 from solvers.signals import Signal
@@ -82,3 +82,40 @@ def test_a_late_leg_floors_its_time_instead_of_widening_the_end(diesel_truck: Ve
     assert all(p.green and not p.stopped for p in ev.signals)
     assert ev.summary.trip_time_s == pytest.approx(base.summary.trip_time_s, rel=TRIP_TIME_RTOL)
     assert not any("nearest" in w for w in res.warnings)
+
+
+def test_an_engine_crosses_the_first_signal_at_the_next_legs_speed(diesel_truck: Vehicle) -> None:
+    """A leg from rest does not bound an engine's crossing speed (its mean speed is below its
+    cruise: crossing at it braked 1.47 MJ before the first signal of the coordinated corridor, then
+    pulled back up); the next leg's mean speed does. An EV keeps the lower of the two means."""
+    from bench.bench_signals import corridor
+
+    problem = PlanningProblem(diesel_truck, corridor("coordinated"))
+    cr = choose_crossings(problem, 406.3)
+    b = cr.bounds_m
+    t_leg = np.diff(np.concatenate([[0.0], cr.times_s, [cr.end_s]]))
+    v_mean = np.diff(b) / t_leg
+    assert cr.speeds_mps[0] == pytest.approx(min(v_mean[1], 50 * KMH))
+    assert cr.speeds_mps[0] > v_mean[0] + 0.5
+    assert cr.speeds_mps[-1] == pytest.approx(min(v_mean[-2], 50 * KMH))
+    ev_problem = PlanningProblem(load_preset("compact-ev"), corridor("coordinated"))
+    cr_ev = choose_crossings(ev_problem, 410.0)
+    t_ev = np.diff(np.concatenate([[0.0], cr_ev.times_s, [cr_ev.end_s]]))
+    assert cr_ev.speeds_mps[0] == pytest.approx(min(b[1] / t_ev[0], (b[2] - b[1]) / t_ev[1], 50 * KMH))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["coordinated", "uncoordinated"])
+def test_the_diesel_truck_within_five_percent_of_dp_on_the_corridor(diesel_truck: Vehicle, kind: str) -> None:
+    """Issue 16 (docs/validation.md part 6): the analytical plan's fuel within 5 % of DP's at the
+    baseline's trip time. Measured 2026-12-17: coordinated 1.032 against 1.060 kg (was 1.114, +5.1 %,
+    while the first crossing was at the first leg's mean speed), uncoordinated 1.031 against 1.072 kg."""
+    from bench.bench_signals import corridor
+
+    problem = PlanningProblem(diesel_truck, corridor(kind))
+    a, d = plan(problem, "analytical"), plan(problem, "dp")
+    assert a.evaluation is not None and d.evaluation is not None and a.status == "feasible"
+    fa, fd = a.evaluation.summary.fuel_kg, d.evaluation.summary.fuel_kg
+    assert fa is not None and fd is not None
+    assert a.evaluation.summary.trip_time_s == pytest.approx(d.evaluation.summary.trip_time_s, rel=0.01)
+    assert fa <= 1.05 * fd, (fa, fd)
