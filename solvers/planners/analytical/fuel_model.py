@@ -23,6 +23,11 @@ above ``v_x``). :func:`coast_then_brake` builds it on the true road (the coastin
 motion equation with the grade, compiled as in :mod:`.climbs`) and
 :func:`apply_fuel_cut_decelerations` puts it in place of every closed-form deceleration that
 follows a CS arc, or that is a whole sub-trip.
+
+On the sampled profile, :func:`let_descents_run` lets gravity speed the vehicle up on a descent
+(at cut-off) and :func:`coast_over_crests` cuts the fuel before a crest whose descent would be
+braked: the same bang-bang in ``u`` (pull, then coast), the cut point the one of least fitted fuel
+plus beta times the time, found by a compiled scan of the cut points.
 """
 
 from __future__ import annotations
