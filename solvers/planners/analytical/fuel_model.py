@@ -138,7 +138,11 @@ def coast_then_brake(
         return None
     # Coast backwards from (s_x, v_x) until the speed is back at v_entry: the coast start.
     s_c, v_c = _coast_nodes(vehicle, route, s_entry, s_x, v_x, False, v_entry, ds_m)
-    if v_c[0] < v_entry - 1e-6:
+    # Where the backward coast is back at the entry speed nearest the brake point; before it the
+    # plan cruises. (Its speed at s_entry says nothing: backwards through a descent it falls again,
+    # which sent a 100 m coast of a fastest plan down the forward branch: 5.2 km, +108 s.)
+    reached = np.nonzero(v_c >= v_entry - 1e-6)[0]
+    if reached.size == 0:
         # Not back at the entry speed before s_entry: coast from the entry forwards and brake
         # where it meets the braking curve (a shorter coast than the optimum asks).
         s_f, v_f = _coast_nodes(vehicle, route, s_entry, s_end, v_entry, True, 0.0, ds_m)
@@ -157,9 +161,9 @@ def coast_then_brake(
         s = np.concatenate([s_f[:k], s_b])
         v = np.minimum(np.concatenate([v_f[:k], v_b]), v_entry)
         return Coast(s - s_entry, v, 0.0, s_m - s_entry, float(v_b[0]))
-    if np.any(np.diff(v_c) > 1e-9):
+    start = int(reached[-1])  # the last node still at the entry speed
+    if np.any(np.diff(v_c[start:]) > 1e-9):
         return None  # the coast would speed up somewhere (a descent): keep the closed form
-    start = int(np.nonzero(v_c >= v_entry - 1e-6)[-1][-1])  # the last node still at the entry speed
     s_cs = float(s_c[start])
     s_b, v_b = _brake_nodes(s_x, s_end, v_final, decel_mps2, ds_m)
     n_cs = max(1, math.ceil((s_cs - s_entry) / ds_m))

@@ -134,6 +134,12 @@ def test_the_fastest_fallback_warns_with_the_plans_own_trip_time() -> None:
     t = result.evaluation.summary.trip_time_s
     (note,) = [w for w in result.warnings if "nearest trip time" in w]
     assert note.startswith(f"the plan takes {t:.1f} s against the baseline's trip time"), note
+    # The last stop's deceleration, entered on the descent, is a short coast then braking: the
+    # fastest plan is as fast as the closed forms (it coasted 5.2 km, +108 s, when the backward coast
+    # was judged by its speed back on the descent).
+    assert t <= 1.01 * result.solver.extras["closed_form_trip_time_s"]
+    (last,) = [d for d in result.solver.extras["decelerations"] if d["end_m"] == route.length_m]
+    assert route.length_m - last["coast_start_m"] < 200.0
 
 
 def test_reference_mean_speed_is_the_cycles_distance_over_its_duration(compact_ev: Vehicle) -> None:
