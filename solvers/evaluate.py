@@ -158,6 +158,21 @@ _LOSS_POLYNOMIAL = 1
 _N_ROWS = 13
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _interval_forces(
+    x0: float, x1: float, dt: float, sg: float, cg: float, m_eff: float, mg: float, f0: float, f1: float, f2: float,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """``interval_response``'s first expressions, for both fused kernels: (v_bar, accel, resistance,
+    wheel force, the powertrain's speed: v_bar moving, else 0); ``m_eff`` kg, ``mg`` N, road load
+    ``f0 + f1 v + f2 v^2`` (N)."""
+    v_bar = 0.5 * (x0 + x1)
+    moving = v_bar > STANDSTILL_MPS
+    accel = (x1 - x0) / dt if dt > 0 else 0.0
+    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
+    f_w = (m_eff * accel + f_res) if moving else 0.0
+    return v_bar, accel, f_res, f_w, (v_bar if moving else 0.0)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fused_intervals(
     v: FloatArray,
@@ -219,12 +234,8 @@ def _one_interval(
     p_cap: float, t_regen: float, p_regen: float, aux: float, loss_kind: int, loss_c: FloatArray,
     out: FloatArray, miss: BoolArray, o: int,
 ) -> None:  # pragma: no cover - compiled
-    v_bar = 0.5 * (x0 + x1)
-    moving = v_bar > STANDSTILL_MPS
-    accel = (x1 - x0) / dt if dt > 0 else 0.0
-    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
-    f_w = (m_eff * accel + f_res) if moving else 0.0
-    v = v_bar if moving else 0.0
+    v_bar, accel, f_res, f_w, v = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
+    moving = v > 0.0
     omega = v * omega_per_v
     t_req = f_w * scale / eff if f_w >= 0 else f_w * scale * eff
     w = max(omega, 1e-12)
@@ -310,58 +321,23 @@ def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def cv_one_interval(
-    x0: float, x1: float, dt: float, ds: float, sg: float, cg: float, road: FloatArray, lhv: float,
-    par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
-    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
-    ptr: IntArray, idx: IntArray, res: FloatArray, out: FloatArray, fuel: FloatArray, gear: IntArray,
-    miss: BoolArray, o: int,
-) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
-    """Interval ``o`` of a conventional vehicle into ``out`` (rows ``_R_*``), ``fuel``, ``gear``,
-    ``miss``; ``road = (m_eff, m g, f0, f1, f2)``, ``res`` a scratch of 7."""
-    m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
-    v_bar = 0.5 * (x0 + x1)
-    moving = v_bar > STANDSTILL_MPS
-    accel = (x1 - x0) / dt if dt > 0 else 0.0
-    f_res = (f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg) if moving else 0.0
-    f_w = (m_eff * accel + f_res) if moving else 0.0
-    v = v_bar if moving else 0.0
-    g, m = respond_one(v, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values,
-                       ptr, idx, res)
-    p_src = res[4] * lhv
-    p_batt = p_src + 0.0
-    out[0, o] = dt
-    out[1, o] = ds
-    out[2, o] = v_bar
-    out[3, o] = accel
-    out[4, o] = f_res
-    out[5, o] = f_w
-    out[6, o] = res[2] if moving else 0.0
-    out[7, o] = res[0]
-    out[8, o] = res[1]
-    out[9, o] = res[3]
-    out[10, o] = 0.0
-    out[11, o] = p_batt
-    out[12, o] = p_batt * dt
-    fuel[o] = res[4]
-    gear[o] = g
-    miss[o] = m and moving
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _cv_intervals(
     v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray,
     cos_in: FloatArray, from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, road: FloatArray,
     lhv: float, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
     offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
     ptr: IntArray, idx: IntArray, out: FloatArray, fuel: FloatArray, gear: IntArray, miss: BoolArray,
-) -> None:  # pragma: no cover - compiled
-    """:func:`_fused_intervals` for a conventional vehicle (same walk over the intervals and stops)."""
-    n = v.size - 1
-    m = ins_pos.size
+) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
+    """:func:`_fused_intervals` for a conventional vehicle (the same walk over the intervals and
+    stops) into ``out`` (rows ``_R_*``), ``fuel``, ``gear``, ``miss``; ``road = (m_eff, m g, f0, f1, f2)``."""
+    m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
     res = np.empty(7)
     q = 0
     i = 0
+    # The interval's writes stay in this loop: an inlined helper taking the output arrays made
+    # Numba count references on each of them per interval (~0.2 us each, 40 % of this pass).
+    n = v.size - 1
+    m = ins_pos.size
     for o in range(n + m):
         if q < m and ins_pos[q] == i:
             x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
@@ -380,8 +356,27 @@ def _cv_intervals(
             else:
                 sg, cg = sin_in[i], cos_in[i]
             i += 1
-        cv_one_interval(x0, x1, dt, ds, sg, cg, road, lhv, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
-                        transform, simplices, values, ptr, idx, res, out, fuel, gear, miss, o)
+        v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
+        g, over = respond_one(vm, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices,
+                           values, ptr, idx, res)
+        moving = vm > 0.0
+        p_batt = res[4] * lhv + 0.0
+        out[0, o] = dt
+        out[1, o] = ds
+        out[2, o] = v_bar
+        out[3, o] = accel
+        out[4, o] = f_res
+        out[5, o] = f_w
+        out[6, o] = res[2] if moving else 0.0
+        out[7, o] = res[0]
+        out[8, o] = res[1]
+        out[9, o] = res[3]
+        out[10, o] = 0.0
+        out[11, o] = p_batt
+        out[12, o] = p_batt * dt
+        fuel[o] = res[4]
+        gear[o] = g
+        miss[o] = over and moving
 
 
 def cv_params(vehicle: Vehicle) -> tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]] | None:
