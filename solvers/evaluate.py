@@ -149,6 +149,14 @@ def interval_response(
 # interval arrays are bit-identical; only the totals of ``Summary`` are summed in order instead of
 # NumPy's pairwise order (~1e-15 relative). Any other powertrain or loss model takes the NumPy path.
 _NO_STOPS = np.zeros(0, dtype=np.int64)
+# The engine arguments of the fused pass for an electric drive (never read; the types of
+# ConventionalPowertrain.kernel_args, so both powertrains share one compiled specialisation).
+_NO_ENGINE = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0),
+              np.zeros((0, 3, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64),
+              np.zeros(0, dtype=np.int64))
+_NO_FUEL = np.zeros(0)
+_NO_GEAR = np.zeros(0, dtype=np.int64)
+_NO_LOSS = np.zeros(4)
 _LOSS_QUADRATIC = 0
 _LOSS_POLYNOMIAL = 1
 # Rows of the kernel's float output block, one per IntervalResponse field (the kernel writes
@@ -175,35 +183,26 @@ def _interval_forces(
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fused_intervals(
-    v: FloatArray,
-    s_nodes: FloatArray,
-    dt_in: FloatArray,
-    ds_in: FloatArray,
-    sin_in: FloatArray,
-    cos_in: FloatArray,
-    from_nodes: bool,
-    flat: bool,
-    ins_pos: IntArray,
-    ins_dwell: FloatArray,
-    par: FloatArray,
-    loss_kind: int,
-    loss_c: FloatArray,
-    out: FloatArray,
-    miss: BoolArray,
+    v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray, cos_in: FloatArray,
+    from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, par: FloatArray, loss_kind: int,
+    loss_c: FloatArray, engine: bool, lhv: float, cv: tuple[npt.NDArray[Any], ...], out: FloatArray,
+    miss: BoolArray, fuel: FloatArray, gear: IntArray,
 ) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
-    """Interval physics of the node speeds ``v`` into ``out`` (rows ``_R_*``) and ``miss``; a
-    standing interval of ``ins_dwell[q]`` s is put before original interval ``ins_pos[q]``
-    (``np.insert`` order). ``from_nodes``: ``ds = diff(s_nodes)``, ``dt = 2 ds / (v_k + v_k+1)``
-    (as ``evaluate`` computes them) instead of ``dt_in``/``ds_in``; ``flat``: sin 0, cos 1."""
+    """Interval physics of the node speeds ``v`` into ``out`` (rows ``_R_*``) and ``miss`` (and, for
+    an ``engine``, ``fuel`` and ``gear``); a standing interval of ``ins_dwell[q]`` s is put before
+    original interval ``ins_pos[q]`` (``np.insert`` order). ``from_nodes``: ``ds = diff(s_nodes)``,
+    ``dt = 2 ds / (v_k + v_k+1)`` (as ``evaluate`` computes them) instead of ``dt_in``/``ds_in``;
+    ``flat``: sin 0, cos 1. ``par``: the electric drive's parameters (:func:`_fused_params`), or an
+    engine's road ``(m_eff, m g, f0, f1, f2)`` with ``cv`` its powertrain's kernel arrays."""
     n = v.size - 1
     m = ins_pos.size
     m_eff, mg, f0, f1, f2 = par[0], par[1], par[2], par[3], par[4]
-    omega_per_v, scale, eff, count = par[5], par[6], par[7], par[8]
-    t_cap, p_cap, t_regen, p_regen, aux = par[9], par[10], par[11], par[12], par[13]
+    cv_par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = cv
+    res = np.empty(7)
     q = 0
     i = 0
-    # One call site for _one_interval (half the code to compile): output o is either the next
-    # standing interval (inserted before original interval ins_pos[q]) or original interval i.
+    # One walk for both powertrains: output o is either the next standing interval (inserted before
+    # original interval ins_pos[q]) or original interval i.
     for o in range(n + m):
         if q < m and ins_pos[q] == i:
             # A standing interval: the same expressions with v = 0, ds = 0, flat.
@@ -223,8 +222,24 @@ def _fused_intervals(
             else:
                 sg, cg = sin_in[i], cos_in[i]
             i += 1
-        _one_interval(x0, x1, dt, ds, sg, cg, m_eff, mg, f0, f1, f2, omega_per_v, scale, eff, count, t_cap, p_cap,
-                      t_regen, p_regen, aux, loss_kind, loss_c, out, miss, o)
+        if not engine:
+            _one_interval(x0, x1, dt, ds, sg, cg, m_eff, mg, f0, f1, f2, par[5], par[6], par[7], par[8], par[9],
+                          par[10], par[11], par[12], par[13], loss_kind, loss_c, out, miss, o)
+            continue
+        # An engine's interval is written here, not in an inlined helper: one taking the output
+        # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
+        v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
+        g, over = respond_one(vm, f_w, 0, cv_par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
+                              simplices, values, ptr, idx, res)
+        moving = vm > 0.0
+        p_batt = res[4] * lhv + 0.0
+        row = (dt, ds, v_bar, accel, f_res, f_w, res[2] if moving else 0.0, res[0], res[1], res[3], 0.0, p_batt,
+               p_batt * dt)
+        for r in range(_N_ROWS):
+            out[r, o] = row[r]
+        fuel[o] = res[4]
+        gear[o] = g
+        miss[o] = over and moving
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -263,19 +278,10 @@ def _one_interval(
     else:
         p_el = 0.0 + 0.0
     p_batt = p_el + aux
-    out[0, o] = dt
-    out[1, o] = ds
-    out[2, o] = v_bar
-    out[3, o] = accel
-    out[4, o] = f_res
-    out[5, o] = f_w
-    out[6, o] = brake if moving else 0.0
-    out[7, o] = torque if moving else 0.0
-    out[8, o] = omega
-    out[9, o] = t_max
-    out[10, o] = p_el
-    out[11, o] = p_batt
-    out[12, o] = p_batt * dt
+    row = (dt, ds, v_bar, accel, f_res, f_w, brake if moving else 0.0, torque if moving else 0.0, omega, t_max, p_el,
+           p_batt, p_batt * dt)  # the rows _R_DT .. _R_E
+    for r in range(_N_ROWS):
+        out[r, o] = row[r]
     miss[o] = over and moving
 
 
@@ -315,68 +321,9 @@ def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None
 
 
 # --- fused kernel, conventional powertrain ---------------------------------------------------
-# The same interval expressions as ``interval_response`` with the engine's response from the one
-# compiled definition of the conventional powertrain (``respond_one``): bit-identical interval
-# arrays to the NumPy path, one pass instead of ~30 NumPy passes plus the powertrain's own.
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _cv_intervals(
-    v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray,
-    cos_in: FloatArray, from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, road: FloatArray,
-    lhv: float, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray, fl_mot: FloatArray,
-    offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray, values: FloatArray,
-    ptr: IntArray, idx: IntArray, out: FloatArray, fuel: FloatArray, gear: IntArray, miss: BoolArray,
-) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
-    """:func:`_fused_intervals` for a conventional vehicle (the same walk over the intervals and
-    stops) into ``out`` (rows ``_R_*``), ``fuel``, ``gear``, ``miss``; ``road = (m_eff, m g, f0, f1, f2)``."""
-    m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
-    res = np.empty(7)
-    q = 0
-    i = 0
-    # The interval's writes stay in this loop: an inlined helper taking the output arrays made
-    # Numba count references on each of them per interval (~0.2 us each, 40 % of this pass).
-    n = v.size - 1
-    m = ins_pos.size
-    for o in range(n + m):
-        if q < m and ins_pos[q] == i:
-            x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
-            q += 1
-        else:
-            x0 = v[i]
-            x1 = v[i + 1]
-            if from_nodes:
-                ds = s_nodes[i + 1] - s_nodes[i]
-                dt = 2 * ds / (x0 + x1)
-            else:
-                ds = ds_in[i]
-                dt = dt_in[i]
-            if flat:
-                sg, cg = 0.0, 1.0
-            else:
-                sg, cg = sin_in[i], cos_in[i]
-            i += 1
-        v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
-        g, over = respond_one(vm, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices,
-                           values, ptr, idx, res)
-        moving = vm > 0.0
-        p_batt = res[4] * lhv + 0.0
-        out[0, o] = dt
-        out[1, o] = ds
-        out[2, o] = v_bar
-        out[3, o] = accel
-        out[4, o] = f_res
-        out[5, o] = f_w
-        out[6, o] = res[2] if moving else 0.0
-        out[7, o] = res[0]
-        out[8, o] = res[1]
-        out[9, o] = res[3]
-        out[10, o] = 0.0
-        out[11, o] = p_batt
-        out[12, o] = p_batt * dt
-        fuel[o] = res[4]
-        gear[o] = g
-        miss[o] = over and moving
+# The same pass (``engine=True``) with the engine's response from the one compiled definition of
+# the conventional powertrain (``respond_one``): bit-identical interval arrays to the NumPy path,
+# one pass instead of ~30 NumPy passes plus the powertrain's own.
 
 
 def cv_params(vehicle: Vehicle) -> tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]] | None:
@@ -422,6 +369,14 @@ def _response_rows(out: FloatArray, miss: BoolArray) -> IntervalResponse:
     )
 
 
+def _per_interval(x: FloatArray, n: int) -> FloatArray:
+    """``x`` as a writable contiguous float64 array of ``n`` (a read-only broadcast view is another
+    Numba type: a second compiled specialisation of the fused pass to load)."""
+    if x.shape == (n,):
+        return np.ascontiguousarray(x, dtype=np.float64)
+    return np.array(np.broadcast_to(x, (n,)), dtype=np.float64)
+
+
 def _responses(
     vehicle: Vehicle,
     v: FloatArray,
@@ -450,10 +405,7 @@ def _responses(
     nodes = _NodeArrays(rows[0], rows[1], rows[2], rows[3], rows[4], buf[k + 5 * (n + 1) :])
     fused = _fused_params(vehicle)
     cv = cv_params(vehicle) if fused is None else None
-    if cv is not None:
-        return _cv_responses(cv, buf[:k].reshape(_N_ROWS, n), v, s_nodes, dt, ds, sin_g, cos_g, ins_pos,
-                             ins_dwell), nodes
-    if fused is None:
+    if fused is None and cv is None:
         if ds is None or dt is None:
             assert s_nodes is not None
             ds = np.diff(s_nodes)
@@ -469,9 +421,16 @@ def _responses(
             sin_g = np.insert(sin_g, ins_pos, 0.0)
             cos_g = np.insert(cos_g, ins_pos, 1.0)
         return interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g), nodes
-    par, kind, coef = fused
     out = buf[:k].reshape(_N_ROWS, n)
     miss = np.empty(n, dtype=np.bool_)
+    if cv is not None:
+        par, lhv, cv_arrays = cv
+        kind, coef = _LOSS_QUADRATIC, _NO_LOSS
+        fuel, gear = np.empty(n), np.empty(n, dtype=np.int64)
+    else:
+        assert fused is not None
+        par, kind, coef = fused
+        lhv, cv_arrays, fuel, gear = 0.0, _NO_ENGINE, _NO_FUEL, _NO_GEAR
     f64 = np.float64
     c = np.ascontiguousarray
     empty = np.zeros(0)
@@ -482,40 +441,13 @@ def _responses(
         c(s_nodes, dtype=f64) if s_nodes is not None else empty,
         empty if from_nodes else c(dt, dtype=f64),
         empty if from_nodes else c(ds, dtype=f64),
-        empty if sin_g is None or cos_g is None else c(np.broadcast_to(sin_g, (v.size - 1,)), dtype=f64),
-        empty if sin_g is None or cos_g is None else c(np.broadcast_to(cos_g, (v.size - 1,)), dtype=f64),
+        empty if sin_g is None or cos_g is None else _per_interval(sin_g, v.size - 1),
+        empty if sin_g is None or cos_g is None else _per_interval(cos_g, v.size - 1),
         from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64),
-        par, kind, coef, out, miss,
-    )
-    return _response_rows(out, miss), nodes
-
-
-def _cv_responses(
-    cv: tuple[FloatArray, float, tuple[npt.NDArray[Any], ...]], out: FloatArray, v: FloatArray,
-    s_nodes: FloatArray | None, dt: FloatArray | None, ds: FloatArray | None, sin_g: FloatArray | None,
-    cos_g: FloatArray | None, ins_pos: IntArray, ins_dwell: FloatArray,
-) -> IntervalResponse:
-    """The conventional vehicle's intervals through :func:`_cv_intervals` (arguments as :func:`_responses`)."""
-    road, lhv, (par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx) = cv
-    n = out.shape[1]
-    miss = np.empty(n, dtype=np.bool_)
-    fuel = np.empty(n)
-    gear = np.empty(n, dtype=np.int64)
-    f64 = np.float64
-    c = np.ascontiguousarray
-    empty = np.zeros(0)
-    from_nodes = dt is None or ds is None
-    flat = sin_g is None or cos_g is None
-    _cv_intervals(
-        c(v, dtype=f64), c(s_nodes, dtype=f64) if s_nodes is not None else empty,
-        empty if from_nodes else c(dt, dtype=f64), empty if from_nodes else c(ds, dtype=f64),
-        empty if sin_g is None or cos_g is None else c(np.broadcast_to(sin_g, (v.size - 1,)), dtype=f64),
-        empty if sin_g is None or cos_g is None else c(np.broadcast_to(cos_g, (v.size - 1,)), dtype=f64),
-        from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64), road, lhv, par, ratios, fl_w,
-        fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx, out, fuel, gear, miss,
+        par, kind, coef, cv is not None, lhv, cv_arrays, out, miss, fuel, gear,
     )
     r = _response_rows(out, miss)
-    return dataclasses.replace(r, gear=gear, fuel_rate_kg_per_s=fuel)
+    return r if cv is None else dataclasses.replace(r, gear=gear, fuel_rate_kg_per_s=fuel), nodes
 
 
 @dataclass(frozen=True, slots=True)
