@@ -31,7 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import ProblemError, TraceMissError
-from solvers.powertrain.conventional import ConventionalPowertrain, respond_one
+from solvers.powertrain.conventional import ConventionalPowertrain, respond_fast
 from solvers.route import Route
 from solvers.signals import SignalPassage, signal_passages
 from solvers.vehicle import GRAVITY_MPS2, ElectricPowertrain, PolynomialLoss, QuadraticLoss, Vehicle
@@ -197,7 +197,7 @@ def _fused_intervals(
     n = v.size - 1
     m = ins_pos.size
     m_eff, mg, f0, f1, f2 = par[0], par[1], par[2], par[3], par[4]
-    cv_par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = cv
+    cv_par, ratios, fl_w, fl_max, fl_mot, lookup = cv[0], cv[1], cv[2], cv[3], cv[4], cv[5]
     res = np.empty(7)
     q = 0
     i = 0
@@ -229,8 +229,7 @@ def _fused_intervals(
         # An engine's interval is written here, not in an inlined helper: one taking the output
         # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
         v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
-        g, over = respond_one(vm, f_w, 0, cv_par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
-                              simplices, values, ptr, idx, res)
+        g, over = respond_fast(vm, f_w, 0, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
         moving = vm > 0.0
         p_batt = res[4] * lhv + 0.0
         row = (dt, ds, v_bar, accel, f_res, f_w, res[2] if moving else 0.0, res[0], res[1], res[3], 0.0, p_batt,
@@ -322,7 +321,7 @@ def _fused_params(vehicle: Vehicle) -> tuple[FloatArray, int, FloatArray] | None
 
 # --- fused kernel, conventional powertrain ---------------------------------------------------
 # The same pass (``engine=True``) with the engine's response from the one compiled definition of
-# the conventional powertrain (``respond_one``): bit-identical interval arrays to the NumPy path,
+# the conventional powertrain (``respond_fast``): bit-identical interval arrays to the NumPy path,
 # one pass instead of ~30 NumPy passes plus the powertrain's own.
 
 

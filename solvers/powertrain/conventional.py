@@ -23,8 +23,9 @@ engine brake suffices, or, when none does, the one that brakes most. No usable g
 a miss (flagged, never clipped): the demanded torque is reported in the gear of least overload, and
 its fuel rate is the map's at that gear's full load (a lower bound).
 
-The one definition of these equations is the compiled :func:`_respond_kernel`;
-:meth:`ConventionalPowertrain.respond` and :meth:`ConventionalPowertrain.gear_options` call it.
+The one definition of these equations is the compiled :func:`respond_fast` (:func:`respond_one` takes
+the same with all of :meth:`ConventionalPowertrain.kernel_args`); :meth:`ConventionalPowertrain.respond`,
+:meth:`ConventionalPowertrain.gear_options` and the evaluation model's fused pass call it.
 """
 
 from __future__ import annotations
@@ -173,9 +174,8 @@ class ConventionalPowertrain:
         out = np.empty((7, n))
         gear = np.empty(n, dtype=np.int64)
         miss = np.empty(n, dtype=np.bool_)
-        par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, ptr, idx = self.kernel_args()
-        _respond_many(v, f, forced, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values,
-                      ptr, idx, out, gear, miss)
+        par, ratios, fl_w, fl_max, fl_mot, lookup = self.kernel_args()[:6]
+        _respond_many(v, f, forced, par, ratios, fl_w, fl_max, fl_mot, lookup, out, gear, miss)
         lhv = self.engine.fuel.lower_heating_value_j_per_kg
         fuel = out[4].reshape(shape)
         return PowertrainResponse(
@@ -247,11 +247,24 @@ def _engine_torque(f: float, k: float, eta: float, aux: float, w: float) -> floa
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def respond_one(
     v: float, f: float, forced: int, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray,
-    fl_mot: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray,
+    fl_mot: FloatArray, lookup: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray,
     values: FloatArray, ptr: IntArray, idx: IntArray, res: FloatArray,
 ) -> tuple[int, bool]:  # pragma: no cover - compiled; tested through respond()
+    """:func:`respond_fast` taking all of :meth:`ConventionalPowertrain.kernel_args` (the fuel map's
+    tables after its lookup are not read)."""
+    return respond_fast(v, f, forced, par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def respond_fast(
+    v: float, f: float, forced: int, par: FloatArray, ratios: FloatArray, fl_w: FloatArray, fl_max: FloatArray,
+    fl_mot: FloatArray, fm: FloatArray, res: FloatArray,
+) -> tuple[int, bool]:  # pragma: no cover - compiled; tested through respond()
     """One interval: writes (torque, omega, service brake, T_full, fuel rate, T_mot, slip/brake loss)
-    into ``res`` and returns (gear, miss). ``forced`` 0 lets the rule choose."""
+    into ``res`` and returns (gear, miss). ``forced`` 0 lets the rule choose; ``fm`` is the fuel
+    map's lookup (:attr:`~solvers.powertrain.fuel_map.FuelMap.lookup`). The one definition of the
+    rule: a hot loop calls it with these few arrays (each array argument costs a reference count
+    per call)."""
     r, gfd, eta, idle, wmax, aux = par[0], par[1], par[2], par[3], par[4], par[5]
     ret_t, ret_p, stop_start = par[6], par[7], par[8]
     n_g = ratios.size
@@ -261,8 +274,7 @@ def respond_one(
         res[1] = idle if stop_start == 0.0 else 0.0
         res[2] = 0.0
         res[3] = _lin(idle, fl_w, fl_max)
-        res[4] = 0.0 if stop_start != 0.0 else fuel_rate(idle, t_idle, offset, scale, transform, simplices, values,
-                                                          ptr, idx)
+        res[4] = 0.0 if stop_start != 0.0 else fuel_rate(idle, t_idle, fm)
         res[5] = _lin(idle, fl_w, fl_mot)
         res[6] = 0.0
         return 0, False
@@ -285,7 +297,7 @@ def respond_one(
         res[3] = t_full
         res[5] = _lin(idle, fl_w, fl_mot)
         over = torque > t_full * (1 + 1e-9) + 1e-9
-        res[4] = fuel_rate(idle, min(torque, t_full), offset, scale, transform, simplices, values, ptr, idx)
+        res[4] = fuel_rate(idle, min(torque, t_full), fm)
         return 1, over
     # Gears: the rule's choice, or the forced one.
     best = -1
@@ -315,7 +327,7 @@ def respond_one(
                 fb = g
             continue
         if t >= 0:
-            fuel = fuel_rate(w, t, offset, scale, transform, simplices, values, ptr, idx)
+            fuel = fuel_rate(w, t, fm)
             brake = 0.0
             t_eng = t
         else:
@@ -351,7 +363,7 @@ def respond_one(
     res[2] = 0.0
     # Beyond the speed range there is no torque at all; the flag shows against T_full there.
     res[3] = t_full if idle * (1 - 1e-12) <= w <= wmax * (1 + 1e-12) else 0.0
-    res[4] = fuel_rate(wq, min(max(t, 0.0), t_full), offset, scale, transform, simplices, values, ptr, idx) \
+    res[4] = fuel_rate(wq, min(max(t, 0.0), t_full), fm) \
         if t >= 0 else 0.0
     res[5] = _lin(wq, fl_w, fl_mot)
     res[6] = 0.0
@@ -361,14 +373,11 @@ def respond_one(
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _respond_many(
     v: FloatArray, f: FloatArray, forced: IntArray, par: FloatArray, ratios: FloatArray, fl_w: FloatArray,
-    fl_max: FloatArray, fl_mot: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray,
-    simplices: FloatArray, values: FloatArray, ptr: IntArray, idx: IntArray, out: FloatArray, gear: IntArray,
-    miss: BoolArray,
+    fl_max: FloatArray, fl_mot: FloatArray, fm: FloatArray, out: FloatArray, gear: IntArray, miss: BoolArray,
 ) -> None:  # pragma: no cover - compiled
     res = np.empty(7)
     for i in range(v.size):
-        g, m = respond_one(v[i], f[i], forced[i], par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
-                           simplices, values, ptr, idx, res)
+        g, m = respond_fast(v[i], f[i], forced[i], par, ratios, fl_w, fl_max, fl_mot, fm, res)
         for q in range(7):
             out[q, i] = res[q]
         gear[i] = g

@@ -49,6 +49,8 @@ class FuelMap:
     # Derived (not compared): the compiled lookup's arrays.
     tables: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
     buckets: tuple[IntArray, IntArray] = field(init=False, repr=False, compare=False)
+    # The same in one array (:func:`_pack`), what :func:`fuel_rate` reads.
+    lookup: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         w = np.asarray(self.speed_radps, dtype=float)
@@ -89,6 +91,7 @@ class FuelMap:
         object.__setattr__(self, "tables", (offset4, scale.astype(float), transform,
                                             simplices.astype(float), f.copy()))
         object.__setattr__(self, "buckets", (ptr, idx))
+        object.__setattr__(self, "lookup", _pack(offset4, scale.astype(float), transform, f[simplices], ptr, idx))
 
     @property
     def speed_range_radps(self) -> tuple[float, float]:
@@ -105,13 +108,15 @@ class FuelMap:
         """Fuel rate (kg/s) at the points given, NaN outside the map."""
         w, t = np.broadcast_arrays(np.asarray(speed_radps, dtype=float), np.asarray(torque_nm, dtype=float))
         out = np.empty(w.size)
-        _fuel_many(np.ascontiguousarray(w.ravel()), np.ascontiguousarray(t.ravel()), *self.kernel_args(), out)
+        _fuel_many(np.ascontiguousarray(w.ravel()), np.ascontiguousarray(t.ravel()), self.lookup, out)
         return out.reshape(w.shape)
 
     def kernel_args(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray]:
-        """The arrays :func:`fuel_rate` takes after the query point."""
-        offset, scale, transform, simplices, values = self.tables
-        return offset, scale, transform, simplices, values, self.buckets[0], self.buckets[1]
+        """The lookup (:attr:`lookup`, the one array :func:`fuel_rate` takes after the query point;
+        its first four entries are the offset and origin) and the tables it packs: scale,
+        barycentric transforms, triangles, values, bucket pointers and bucket triangles."""
+        _, scale, transform, simplices, values = self.tables
+        return self.lookup, scale, transform, simplices, values, self.buckets[0], self.buckets[1]
 
     def covers(self, speed_radps: FloatArray, torque_nm: FloatArray) -> npt.NDArray[np.bool_]:
         """Whether each point lies inside the map (on its triangulation)."""
@@ -139,39 +144,53 @@ def _build_buckets(c_lo: IntArray, c_hi: IntArray) -> tuple[IntArray, IntArray]:
     return ptr, idx
 
 
+# The lookup's layout: offset and origin (4), scale (2), where the triangles' rows start (1), the
+# bucket pointers (_BUCKETS^2 + 1), a row of 9 per triangle (its transform T00, T01, T10, T11, r0,
+# r1 and its vertices' fuel rates), the bucket triangles. One array, not seven: a compiled helper
+# inlined with seven array arguments counted references on each per call (2.5x the lookup's time).
+_L_ROWS_AT = 6
+_L_PTR = 7
+_L_TRI = _L_PTR + _BUCKETS * _BUCKETS + 1
+
+
+def _pack(offset4: FloatArray, scale: FloatArray, transform: FloatArray, vertex_fuel: FloatArray, ptr: IntArray,
+          idx: IntArray) -> FloatArray:
+    """The lookup array of :func:`fuel_rate` (layout above; indices as floats, exact below 2^53)."""
+    n_tri = transform.shape[0]
+    rows = np.column_stack([transform[:, 0, 0], transform[:, 0, 1], transform[:, 1, 0], transform[:, 1, 1],
+                            transform[:, 2, 0], transform[:, 2, 1], vertex_fuel]).ravel()
+    head = np.concatenate([offset4, scale, [float(_L_TRI + 9 * n_tri)]])
+    return np.ascontiguousarray(np.concatenate([head, ptr.astype(float), rows, idx.astype(float)]))
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def fuel_rate(
-    w: float, t: float, offset: FloatArray, scale: FloatArray, transform: FloatArray, simplices: FloatArray,
-    values: FloatArray, ptr: IntArray, idx: IntArray,
-) -> float:  # pragma: no cover - compiled; equality with LinearNDInterpolator is tested
-    """Fuel rate (kg/s) at engine speed ``w`` (rad/s) and torque ``t`` (N m); NaN outside the map."""
-    x = (w - offset[0]) / scale[0]
-    y = (t - offset[1]) / scale[1]
-    u = x - offset[2]
-    z = y - offset[3]
+def fuel_rate(w: float, t: float, lk: FloatArray) -> float:  # pragma: no cover - compiled; tested
+    """Fuel rate (kg/s) at engine speed ``w`` (rad/s) and torque ``t`` (N m) from the map's
+    :attr:`FuelMap.lookup` ``lk``; NaN outside the map (equality with LinearNDInterpolator is tested)."""
+    x = (w - lk[0]) / lk[4]
+    y = (t - lk[1]) / lk[5]
+    u = x - lk[2]
+    z = y - lk[3]
     if not (-1e-12 <= u <= 1 + 1e-12 and -1e-12 <= z <= 1 + 1e-12):
         return math.nan
     i = min(max(int(u * _BUCKETS), 0), _BUCKETS - 1)  # u >= -1e-12: truncation is floor here
     j = min(max(int(z * _BUCKETS), 0), _BUCKETS - 1)
-    cell = i * _BUCKETS + j
-    for p in range(ptr[cell], ptr[cell + 1]):
-        k = idx[p]
-        dx = x - transform[k, 2, 0]
-        dy = y - transform[k, 2, 1]
-        c0 = transform[k, 0, 0] * dx + transform[k, 0, 1] * dy
-        c1 = transform[k, 1, 0] * dx + transform[k, 1, 1] * dy
+    cell = _L_PTR + i * _BUCKETS + j
+    at = int(lk[_L_ROWS_AT])
+    for p in range(int(lk[cell]), int(lk[cell + 1])):
+        b = _L_TRI + 9 * int(lk[at + p])
+        dx = x - lk[b + 4]
+        dy = y - lk[b + 5]
+        c0 = lk[b] * dx + lk[b + 1] * dy
+        c1 = lk[b + 2] * dx + lk[b + 3] * dy
         c2 = 1.0 - c0 - c1
         if c0 >= -_INSIDE_EPS and c1 >= -_INSIDE_EPS and c2 >= -_INSIDE_EPS:
-            value: float = (c0 * values[int(simplices[k, 0])] + c1 * values[int(simplices[k, 1])]
-                            + c2 * values[int(simplices[k, 2])])
+            value: float = c0 * lk[b + 6] + c1 * lk[b + 7] + c2 * lk[b + 8]
             return value
     return math.nan
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _fuel_many(
-    w: FloatArray, t: FloatArray, offset: FloatArray, scale: FloatArray, transform: FloatArray,
-    simplices: FloatArray, values: FloatArray, ptr: IntArray, idx: IntArray, out: FloatArray,
-) -> None:  # pragma: no cover - compiled
+def _fuel_many(w: FloatArray, t: FloatArray, lk: FloatArray, out: FloatArray) -> None:  # pragma: no cover - compiled
     for q in range(w.size):
-        out[q] = fuel_rate(w[q], t[q], offset, scale, transform, simplices, values, ptr, idx)
+        out[q] = fuel_rate(w[q], t[q], lk)

@@ -106,3 +106,41 @@ def test_fused_conventional_path_equals_interval_response(diesel_truck: Vehicle)
                  "max_torque_nm", "battery_power_w", "energy_j", "fuel_rate_kg_per_s", "gear", "miss"):
         np.testing.assert_array_equal(getattr(r, name), getattr(ref, name), err_msg=name)
     assert (r.gear == 0).sum() == 1 and r.miss.any() and (~r.miss).any()
+
+
+def test_fused_trace_pass_equals_interval_response(diesel_truck: Vehicle) -> None:
+    """``evaluate_trace``'s compiled pass (times given, flat road) is the NumPy definition bit for bit."""
+    from solvers.evaluate import interval_response
+
+    cyc = load_cycle("wltc_class3b")
+    ev = evaluate_trace(diesel_truck, cyc.time_s, cyc.speed_mps)
+    v = cyc.speed_mps
+    dt, ds = np.diff(cyc.time_s), np.diff(cyc.distance_m)
+    ref = interval_response(diesel_truck, v[:-1], v[1:], dt, ds)
+    for name in ("dt_s", "ds_m", "v_bar_mps", "accel_mps2", "resistance_force_n", "wheel_force_n", "brake_force_n",
+                 "torque_nm", "omega_radps", "max_torque_nm", "battery_power_w", "energy_j", "fuel_rate_kg_per_s",
+                 "gear", "miss"):
+        np.testing.assert_array_equal(getattr(ev.intervals, name), getattr(ref, name), err_msg=name)
+    assert ev.intervals.gear is not None and {0, 1}.issubset(set(ev.intervals.gear.tolist()))  # stands, launches
+
+
+def test_rule_entry_points_agree(diesel_truck: Vehicle) -> None:
+    """``respond_one`` (the planners' entry, all of ``kernel_args``) gives what ``respond`` (the
+    compact ``respond_fast``) gives: standing, launch, every gear forced or free, braking, misses."""
+    from solvers.powertrain.conventional import respond_one
+
+    pt = _pt(diesel_truck)
+    rng = np.random.default_rng(11)
+    v = np.concatenate([[0.0, 0.5, 1.0], rng.uniform(0, 36, 400)])
+    f = rng.uniform(-80_000, 80_000, v.size)
+    gears = rng.integers(0, pt.gear_count + 1, v.size)
+    r = pt.respond_in_gears(v, f, gears)
+    assert r.gear is not None and r.fuel_rate_kg_per_s is not None
+    args = pt.kernel_args()
+    res = np.empty(7)
+    for i in range(v.size):
+        g, miss = respond_one(float(v[i]), float(f[i]), int(gears[i]), *args, res)
+        assert (g, miss) == (int(r.gear[i]), bool(r.miss[i]))
+        got = [r.torque_nm[i], r.omega_radps[i], r.brake_force_n[i], r.max_torque_nm[i], r.fuel_rate_kg_per_s[i]]
+        np.testing.assert_array_equal(res[:5], got)
+    assert r.miss.any() and (~r.miss).any() and (r.gear == 0).any()
