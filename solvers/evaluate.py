@@ -13,9 +13,10 @@ Both give ``a = dv/dt`` and ``a ds = (v_{k+1}^2 - v_k^2) / 2`` exactly, so the e
 vehicle-model.md holds to rounding. A demand beyond the torque envelope is never clipped: it is
 flagged (policy ``"flag"``) or raised (``"raise"``).
 
-Speed: for the single-gear electric powertrain with a quadratic or polynomial loss, both front
-doors run a fused compiled pass (Numba) that mirrors ``interval_response`` operation for operation
-(bit-identical interval arrays; see "fused kernel" below); other models take the NumPy path.
+Speed: for the single-gear electric powertrain with a quadratic or polynomial loss and for the
+conventional powertrain, both front doors run one fused compiled pass (Numba) that mirrors
+``interval_response`` operation for operation (bit-identical interval arrays; see "fused kernel"
+below); other models take the NumPy path.
 """
 
 from __future__ import annotations
