@@ -142,13 +142,15 @@ def estimate_tradeoff(
     trip_times_s: Sequence[float] | None = None,
 ) -> WorkEstimate:
     """What a trade-off would cost: the planner's estimate of one plan for each point plus the
-    fastest plan (seconds and work add; memory is one plan's: the points run one after another).
-    An upper bound where the planner shares work across points."""
+    fastest plan (seconds and work add; memory is one plan's, the points run one after another,
+    plus the planner's ``lanes_bytes`` detail where it solves several points in one pass, as the
+    DP does). An upper bound where the planner shares work across points."""
     one = planner_estimate(_fixed_weight(problem, FASTEST_TIME_WEIGHT_W), planner, options)
     tuned = planner_estimate(_at_time(problem, 1.0), planner, options)
     n = len(trip_times_s) if trip_times_s is not None else points - 1
+    lanes = int(tuned.details.get("lanes_bytes", 0.0)) if n > 1 else 0
     return WorkEstimate(
-        memory_bytes=max(one.memory_bytes, tuned.memory_bytes),
+        memory_bytes=max(one.memory_bytes, tuned.memory_bytes) + lanes,
         work=one.work + n * tuned.work,
         seconds=one.seconds + n * tuned.seconds,
         nodes=max(one.nodes, tuned.nodes),

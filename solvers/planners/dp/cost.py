@@ -50,6 +50,7 @@ from solvers.planners.dp import fastest, gears, kernel
 from solvers.planners.dp.gears import GearSearch
 from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
 from solvers.planners.dp.grid_error import COARSENING
+from solvers.planners.dp.lanes import LANES
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
 from solvers.planners.dp.timed import timed_estimate
 from solvers.planners.dp.tuning import ladder_factors
@@ -399,6 +400,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         "passes_coarse": float(req.passes - req.fine_passes),
         "table_bytes": 16.0 * fine.entries + 40.0 * fine.key_rows,
         "policy_bytes": fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize,
+        # A multi-goal request (a trade-off) solves LANES betas per pass: a policy and values per lane.
+        "lanes_bytes": float(LANES * (fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize
+                                      + 16 * (fine.speeds + 1) + 8 * fine.stages)),
         "transient_bytes": float(kernel.transient_bytes(int(fine.entries))) if chunked else 0.0,
         "grid_error_bytes": float(req.error.memory_bytes(evaluated=False)) if req.error is not None else 0.0,
         "coarse_bytes": coarse_bytes,

@@ -26,6 +26,7 @@ from solvers.plan import CancelCheck, Plan, ProgressCallback, SolverStats
 from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import GridError
+from solvers.planners.dp.lanes import backward_lanes, lanes_bytes
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
 from solvers.planners.dp.solve import (
     CancelledError,
@@ -65,6 +66,7 @@ class _Run:
     t_start: float = field(default_factory=time.perf_counter)
     passes: int = 0
     passes_fine: int = 0
+    lane_passes: int = 0
     backward_s: float = 0.0
     fine_backward_s: float = 0.0
     tables_s: float = 0.0
@@ -103,11 +105,26 @@ class _Run:
                 report = lambda x: cb(lo + width * x)  # noqa: E731
             return self.solve(stages, beta, report, fine=stages is st)
 
-        return WeightTuner(self.problem, st, one)
+        def lanes(stages: Stages, betas: list[float]) -> list[Solution]:
+            t0 = time.perf_counter()
+            fine = stages is st
+            self.passes += len(betas)
+            self.passes_fine += len(betas) * fine
+            self.lane_passes += 1
+            self.peak_bytes = max(self.peak_bytes, stages.memory_bytes + lanes_bytes(stages))
+            try:
+                return backward_lanes(self.problem, stages, betas, self.cancel)
+            finally:
+                dt = time.perf_counter() - t0
+                self.backward_s += dt
+                self.fine_backward_s += dt if fine else 0.0
+
+        return WeightTuner(self.problem, st, one, lanes)
 
     def stats(self) -> SolverStats:
         extras = {**self.extras, "passes": self.passes, "passes_fine": self.passes_fine,
-                  "passes_coarse": self.passes - self.passes_fine, "backward_ms": round(self.backward_s * 1e3, 2),
+                  "passes_coarse": self.passes - self.passes_fine, "lane_passes": self.lane_passes,
+                  "backward_ms": round(self.backward_s * 1e3, 2),
                   "fine_backward_ms": round(self.fine_backward_s * 1e3, 2),
                   "tables_ms": round(self.tables_s * 1e3, 2), "peak_memory_bytes": self.peak_bytes}
         return SolverStats(NAME, (time.perf_counter() - self.t_start) * 1e3, self.passes, extras)
@@ -245,9 +262,10 @@ def plan_goals(
     for i, goal in queue:
         run.check_cancel()
         if i:
-            run.t_start, run.passes, run.passes_fine = time.perf_counter(), 0, 0
+            run.t_start, run.passes, run.passes_fine, run.lane_passes = time.perf_counter(), 0, 0, 0
             run.backward_s = run.fine_backward_s = run.tables_s = 0.0
         run.extras = {}
+        tuner.upcoming = queue.todo[i + 1:]  # a trade-off's next points: planned ahead in lanes
         try:
             used, beta, sol, miss = _goal_solution(run, tuner, goal, grid_only)
             out.append(_finish_goal(run, st, used, base, goal, beta, sol, miss, opts.dv_mps, None))

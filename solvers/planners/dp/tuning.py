@@ -26,6 +26,13 @@ trade-off's next trip time) starts from the points the first one measured: one p
 grid at the beta extrapolated from the nearest of them, no ladder, when that meets it (WLTC, 10
 points: 1 fine pass and the grid-error pass per point from the third on, against a ladder of 2-3
 coarse passes, one fine and the grid-error pass before).
+
+A multi-goal request goes further (:meth:`WeightTuner._run_ahead`, with the caller's
+:attr:`WeightTuner.upcoming` goals and a lane solver, :mod:`~solvers.planners.dp.lanes`): from the
+second goal on, the goal and the next ones without a pass (up to ``LANES`` in all) are placed on the
+coarsest grid of the ladder (offset to the plan's grid at its nearest pass) and solved in one lane
+pass on the plan's grid, and their grid-error passes likewise (WLTC, 10 points: the 9 tuned points
+in 1 + 2 lane passes on the plan's grid, 2.8x one plan's CPU time against 3.6x one point at a time).
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from solvers.errors import InfeasibleRouteError
 from solvers.planners.analytical.fit import time_weight_from_mean_speed_w
 from solvers.planners.dp.grid import key_bands, subset
 from solvers.planners.dp.grid_error import COARSENING, GridError, grid_error_of
+from solvers.planners.dp.lanes import LANES
 from solvers.planners.dp.solve import Solution, Stages, gathered_stages, trip_time_s
 from solvers.planners.trip_time import DEFAULT_LOG_SLOPE, TripTimeGoal, tune_time_weight
 from solvers.problem import PlanningProblem
@@ -83,6 +91,16 @@ _GRID_ERRORS = ("speed_grid", "torque_envelope")
 
 Solver = Callable[[Stages, float], Solution]
 """One backward pass on a grid at a beta (counted and timed by the caller)."""
+LaneSolver = Callable[[Stages, list[float]], list[Solution]]
+"""One pass on a grid for up to :data:`~solvers.planners.dp.lanes.LANES` betas (counted and timed
+by the caller; :func:`~solvers.planners.dp.lanes.backward_lanes`)."""
+AHEAD_ROUNDS = 3
+"""Lane passes at most on the coarsest grid that place the betas of a batch of goals run ahead."""
+AHEAD_SHARE = 0.35
+"""A goal run ahead is placed on the coarsest grid within this share of its band's half-width
+(0.3 % for a trade-off of 10 points over 30 %): that grid's offset to the plan's, taken at the
+nearest pass on the plan's grid, leaves it within the band (measured on the WLTC: 0.03-0.26 % off
+the target at 0.15)."""
 
 
 def _centred(goal: TripTimeGoal, share: float) -> tuple[TripTimeGoal, float]:
@@ -162,11 +180,19 @@ class WeightTuner:
     gathered from the fine ones) and the passes run on them (module docstring). ``solve`` runs one
     backward pass; the caller counts and times it (and polls cancellation inside it)."""
 
-    def __init__(self, problem: PlanningProblem, fine: Stages, solve: Solver) -> None:
-        self.problem, self.fine, self._solve = problem, fine, solve
+    def __init__(self, problem: PlanningProblem, fine: Stages, solve: Solver,
+                 solve_lanes: LaneSolver | None = None) -> None:
+        self.problem, self.fine, self._solve, self._lanes = problem, fine, solve, solve_lanes
         lay = fine.layout
         self.levels: dict[int, Level] = {1: Level(1, fine)}
         self.factors = ladder_factors(lay.ds_m, lay.dv_mps)
+        self.upcoming: list[TripTimeGoal] = []
+        """The goals after the one being tuned (a trade-off's next points; the caller sets them)."""
+        # Target trip time (s) -> beta (W) of a pass on the plan's grid run ahead for that goal, and
+        # the grid-error passes run ahead (not the ladder's own).
+        self.ahead: dict[float, float] = {}
+        self._ahead_met: list[float] = []
+        self._ge_ahead: set[float] = set()
 
     def level(self, factor: int) -> Level:
         """The grid ``factor`` times coarser than the plan's (built on first use)."""
@@ -189,6 +215,19 @@ class WeightTuner:
             level.points[beta] = (trip_time_s(level.stages.layout, sol.speed_mps), sol)
         return level.points[beta]
 
+    def points_at(self, level: Level, betas: list[float]) -> None:
+        """The passes at ``betas`` on ``level`` not run yet, :data:`LANES` betas per pass where the
+        caller gave a lane solver (one pass each otherwise)."""
+        todo = [b for b in dict.fromkeys(betas) if b not in level.points]
+        if self._lanes is None or len(todo) < 2:
+            for b in todo:
+                self.point(level, b)
+            return
+        for at in range(0, len(todo), LANES):
+            chunk = todo[at: at + LANES]
+            for b, sol in zip(chunk, self._lanes(level.stages, chunk), strict=True):
+                level.points[b] = (trip_time_s(level.stages.layout, sol.speed_mps), sol)
+
     def at(self, beta: float) -> Solution:
         """The plan's grid at a fixed beta (W)."""
         return self.point(self.levels[1], beta)[1]
@@ -206,6 +245,14 @@ class WeightTuner:
         if done:  # a pass of an earlier goal meets this one
             b = min(done, key=lambda b: abs(fine.points[b][0] / centre - 1.0))
             return Tuned(b, fine.points[b][1], None, {})
+        b_ahead = self.ahead.get(target)
+        if b_ahead is not None and goal.met_by(fine.points[b_ahead][0]):  # run ahead with an earlier goal
+            return Tuned(b_ahead, fine.points[b_ahead][1], None, {})
+        if self._lanes is not None and self.upcoming and fine.points and self._alive_coarse() is not None:
+            b_ahead = self._run_ahead(goal)
+            if goal.met_by(fine.points[b_ahead][0]):
+                passes = {self._dv_key(f): len(lv.points) - counts.get(f, 0) for f, lv in self.levels.items()}
+                return Tuned(b_ahead, fine.points[b_ahead][1], None, passes)
         extrapolated = self._from_neighbours(fine, goal, centre)
         if extrapolated is not None:  # one pass from the earlier goals' passes met it: no ladder
             passes = {self._dv_key(f): len(lv.points) - counts.get(f, 0) for f, lv in self.levels.items()}
@@ -240,6 +287,85 @@ class WeightTuner:
             result = (tuned.time_weight_w, tuned.result, tuned.warning)
         passes = {self._dv_key(f): len(lv.points) - counts.get(f, 0) for f, lv in self.levels.items()}
         return Tuned(*result, passes)
+
+    def _alive_coarse(self) -> Level | None:
+        """The coarsest grid of the ladder with passes and a path (None when there is none)."""
+        for f in sorted(self.levels, reverse=True):
+            lv = self.levels[f]
+            if f > 1 and lv.points and not lv.dead:
+                return lv
+        return None
+
+    def _run_ahead(self, goal: TripTimeGoal) -> float:
+        """One lane pass on the plan's grid for ``goal`` and the next goals (a trade-off's points,
+        up to :data:`LANES` in all) that have no pass meeting them yet; its beta for ``goal``.
+
+        Extrapolating the plan's grid's passes misses a point two or more spacings away (its trip
+        time is a staircase in beta), so each goal's beta is placed on the coarsest grid of the
+        ladder (a sixteenth of a pass per beta, in lanes too), aimed at the goal's trip time offset
+        by that grid's against the plan's at the nearest pass on the plan's grid
+        (:data:`AHEAD_ROUNDS` lane passes at most, within :data:`AHEAD_SHARE` of the band)."""
+        fine = self.levels[1]
+        goals = [goal]
+        for g in self.upcoming:
+            if len(goals) == LANES:
+                break
+            t = g.trip_time_s
+            b = self.ahead.get(t) if t is not None else None
+            if g.kind == "exact" and t is not None and (b is None or not g.met_by(fine.points[b][0])):
+                goals.append(g)
+        lv = self._alive_coarse()
+        assert lv is not None
+        centres = [_centred(g, FINE_SHARE)[0].trip_time_s or 0.0 for g in goals]
+        near = [self._nearest(fine, c) for c in centres]
+        try:
+            self.points_at(lv, near)
+            aims = [c * lv.points[b][0] / fine.points[b][0] for c, b in zip(centres, near, strict=True)]
+            rtols = [AHEAD_SHARE * g.rtol for g in goals]
+            betas = [self._place(lv, a, b) for a, b in zip(aims, near, strict=True)]
+            for _ in range(AHEAD_ROUNDS):
+                open_ = [i for i, (a, r) in enumerate(zip(aims, rtols, strict=True))
+                         if not any(abs(t / a - 1.0) <= r for t, _ in lv.points.values())]
+                if not open_:
+                    break
+                self.points_at(lv, [betas[i] for i in open_])
+                for i in open_:
+                    betas[i] = self._place(lv, aims[i], betas[i])
+            for i, (a, r) in enumerate(zip(aims, rtols, strict=True)):
+                met = [b for b, (t, _) in lv.points.items() if abs(t / a - 1.0) <= r]
+                if met:
+                    betas[i] = min(met, key=lambda b: abs(lv.points[b][0] / aims[i] - 1.0))
+        except InfeasibleRouteError as err:
+            if err.constraint not in _GRID_ERRORS:
+                raise
+            lv.dead = True  # no path on this grid: the plan's grid's own extrapolation instead
+            betas = [self._place(fine, c, b) for c, b in zip(centres, near, strict=True)]
+        self.points_at(fine, betas)
+        for g, b in zip(goals, betas, strict=True):
+            assert g.trip_time_s is not None
+            self.ahead[g.trip_time_s] = b
+            if g.met_by(fine.points[b][0]) and b not in self._ahead_met:
+                self._ahead_met.append(b)
+        return betas[0]
+
+    @staticmethod
+    def _nearest(lv: Level, t_s: float) -> float:
+        """The beta (W) of ``lv``'s pass nearest the trip time ``t_s`` (in logs)."""
+        return min(lv.points, key=lambda b: abs(math.log(lv.points[b][0] / t_s)))
+
+    @staticmethod
+    def _place(lv: Level, aim_s: float, beta: float) -> float:
+        """Beta (W) for the trip time ``aim_s`` on ``lv`` from its passes: interpolated between the
+        two bracketing it, else a Newton step (at most a decade) from the pass nearest in trip time."""
+        inside = lv.interpolated(aim_s)
+        if inside is not None:
+            return inside
+        b1 = min(lv.points, key=lambda b: abs(math.log(lv.points[b][0] / aim_s)), default=beta)
+        if b1 not in lv.points:
+            return beta
+        step = (math.log(aim_s) - math.log(lv.points[b1][0])) / (lv.slope(b1) or DEFAULT_LOG_SLOPE)
+        step = min(max(step, -_MAX_STEP), _MAX_STEP)
+        return math.exp(min(max(math.log(b1) + step, _LOG_BETA_MIN), _LOG_BETA_MAX))
 
     def _from_neighbours(self, fine: Level, goal: TripTimeGoal, centre: float) -> float | None:
         """A trade-off's next point: where the plan's grid has passes of earlier goals but none
@@ -323,7 +449,22 @@ class WeightTuner:
         """The grid-error estimate at ``beta`` (:mod:`~solvers.planners.dp.grid_error`): the 2x
         subset's pass at ``beta``, the ladder's own when it ran one there."""
         lv = self.level(COARSENING)
-        reused = beta in lv.points
+        reused = beta in lv.points and beta not in self._ge_ahead
+        if not lv.dead and beta not in lv.points and self._lanes is not None:
+            # With the next goals' passes run ahead and met, their grid-error passes in the same lanes.
+            later = [b for b in self._ahead_met if b != beta and b not in lv.points]
+            if later:
+                batch = [beta, *later[: LANES - 1]]
+                try:
+                    t0 = time.perf_counter()
+                    self.points_at(lv, batch)
+                    ms = (time.perf_counter() - t0) * 1e3 / len(batch)
+                    self._ge_ahead.update(batch[1:])
+                    return grid_error_of(lv.stages, lv.points[beta][1], objective_j, ms, reused=False)
+                except InfeasibleRouteError as err:
+                    if err.constraint not in _GRID_ERRORS:
+                        raise
+                    lv.dead = True
         if lv.dead:
             return grid_error_of(lv.stages, None, objective_j, 0.0, reused=False,
                                  reason=f"the speed grid of {lv.stages.layout.dv_mps:g} m/s has no path")
