@@ -61,6 +61,8 @@ def _front(tr: Tradeoff, wall_s: float, cpu_s: float) -> dict[str, Any]:
         # fastest profile itself, no pass).
         "passes_fine": [None if p.plan is None else p.plan.solver.extras.get("passes_fine") for p in tr.points],
         "passes": [None if p.plan is None else p.plan.solver.iterations for p in tr.points],
+        # DP: passes of four betas at once (solvers/planners/dp/lanes.py), counted in the point that ran them.
+        "lane_passes": [None if p.plan is None else p.plan.solver.extras.get("lane_passes") for p in tr.points],
     }
 
 

@@ -42,10 +42,11 @@ import numpy.typing as npt
 from solvers.baselines import _envelope_force, _envelope_params
 from solvers.evaluate import STANDSTILL_MPS, interval_response
 from solvers.planners.dp.grid import SPEED_SLACK_MPS, Layout
+from solvers.planners.dp.kernel import ChainArgs
 from solvers.problem import PlanningProblem
 from solvers.vehicle import GRAVITY_MPS2
 
-__all__ = ["WINDOW_MPS", "Chain", "backward_pass", "build_chain", "chain_bytes", "fastest_speeds", "rollout"]
+__all__ = ["WINDOW_MPS", "Chain", "build_chain", "chain_bytes", "fastest_speeds", "pass_args", "rollout"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -263,93 +264,10 @@ def _costs(
     return np.where(r.miss | standing | ~comfort, np.inf, cost), dt
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def backward_pass(
-    k_stop: int, k_start: int, stage_key: IntArray, node_lo: IntArray, node_hi: IntArray, row_base: IntArray,
-    entry_ptr: IntArray, band_lo: IntArray, band_w: IntArray, cost: FloatArray, value: FloatArray,
-    scratch: FloatArray, policy: npt.NDArray[np.unsignedinteger], policy_off: IntArray, on: npt.NDArray[np.bool_],
-    ee_cost: FloatArray, ee_dt: FloatArray, ge_lo: IntArray, ge_w: IntArray, ge_ptr: IntArray, eg_lo: IntArray,
-    eg_w: IntArray, eg_ptr: IntArray, x_cost: FloatArray, x_dt: FloatArray, beta: float, policy_x: IntArray,
-) -> tuple[int, int]:  # pragma: no cover - compiled; checked against the grid's pass and enumeration
-    """:func:`solvers.planners.dp.kernel.backward_pass` with the chain's state at index ``x =
-    value.size - 1`` of every value vector: the grid rows' bands as there, then the grid-to-chain
-    entry of the row; the chain's row (``policy_x[k]``: its successor) over its chain-to-grid
-    columns and the chain. Same returns."""
-    x = value.size - 1
-    cur = scratch
-    nxt = value
-    transitions = 0
-    dead = -1
-    swapped = False
-    for k in range(k_stop - 1, k_start - 1, -1):
-        q = stage_key[k]
-        f_lo = node_lo[k]
-        f_hi = node_hi[k]
-        t_lo = node_lo[k + 1]
-        t_hi = node_hi[k + 1]
-        base = row_base[q]
-        off = policy_off[k] - f_lo
-        alive = False
-        vx = nxt[x]
-        g_lo = ge_lo[k]
-        g_hi = g_lo + ge_w[k]
-        for i in range(f_lo, f_hi):
-            g = base + i
-            j0 = band_lo[g]
-            a = max(j0, t_lo)
-            b = min(j0 + band_w[g], t_hi)
-            e = entry_ptr[g] - j0
-            best = np.inf
-            arg = a
-            for j in range(a, b):
-                c = cost[e + j] + nxt[j]
-                if c < best:  # strict: ties keep the lowest speed; nan never wins
-                    best = c
-                    arg = j
-            if b > a:
-                transitions += b - a
-            if g_lo <= i < g_hi:
-                p = ge_ptr[k] + i - g_lo
-                c = x_cost[p] + beta * x_dt[p] + vx
-                transitions += 1
-                if c < best:
-                    best = c
-                    arg = x
-            cur[i] = best
-            policy[off + i] = arg
-            if best < np.inf:
-                alive = True
-        best = np.inf
-        arg = -1
-        if on[k]:
-            for t in range(eg_w[k]):
-                p = eg_ptr[k] + t
-                j = eg_lo[k] + t
-                c = x_cost[p] + beta * x_dt[p] + nxt[j]
-                if c < best:
-                    best = c
-                    arg = j
-            transitions += eg_w[k]
-            if on[k + 1]:
-                c = ee_cost[k] + beta * ee_dt[k] + vx
-                transitions += 1
-                if c < best:
-                    best = c
-                    arg = x
-        cur[x] = best
-        policy_x[k] = arg
-        if best < np.inf:
-            alive = True
-        if not alive:  # stop with node k + 1's values in nxt
-            dead = k
-            break
-        tmp = cur
-        cur = nxt
-        nxt = tmp
-        swapped = not swapped
-    if swapped:  # the latest node's values are in scratch
-        value[:] = scratch
-    return dead, transitions
+def pass_args(chain: Chain) -> ChainArgs:
+    """The chain's arrays as :func:`solvers.planners.dp.kernel.backward_pass` takes them (after ``chain=True``)."""
+    return (chain.on, chain.ee_cost, chain.ee_dt, chain.ge_lo, chain.ge_w, chain.ge_ptr, chain.eg_lo, chain.eg_w,
+            chain.eg_ptr, chain.cost, chain.dt)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -39,6 +39,8 @@ from solvers.vehicle import Vehicle
 
 __all__ = [
     "EVALUATION_BYTES_PER_NODE",
+    "NO_CHAIN",
+    "ChainArgs",
     "TransitionTables",
     "backward_pass",
     "bands",
@@ -355,10 +357,31 @@ def backward_pass(
     scratch: FloatArray,
     policy: npt.NDArray[np.unsignedinteger],
     policy_off: IntArray,
+    chain: bool,
+    on: npt.NDArray[np.bool_],
+    ee_cost: FloatArray,
+    ee_dt: FloatArray,
+    ge_lo: IntArray,
+    ge_w: IntArray,
+    ge_ptr: IntArray,
+    eg_lo: IntArray,
+    eg_w: IntArray,
+    eg_ptr: IntArray,
+    x_cost: FloatArray,
+    x_dt: FloatArray,
+    beta: float,
+    policy_x: IntArray,
 ) -> tuple[int, int]:
     """Stages ``k_stop - 1 .. k_start`` with the tables' :func:`stage_costs`; ``value``: node ``k_stop`` in,
     ``k_start`` out. Returns (the first stage ``k`` with no finite value (``value`` then holds node
-    ``k + 1``) or -1, transitions)."""
+    ``k + 1``) or -1, transitions).
+
+    With ``chain`` the fastest profile's state (:class:`~solvers.planners.dp.fastest.Chain`'s
+    arrays, costs at ``beta``) is index ``x = value.size - 1`` of every value vector: a grid row's
+    grid-to-chain entry is taken after its band (ties keep the band's speed), and the chain's own row
+    (``policy_x[k]``: its successor) runs over its chain-to-grid columns, then along the chain.
+    Without it the chain's arrays are not read (any of length 1 do)."""
+    x = value.size - 1
     cur = scratch
     nxt = value
     transitions = 0
@@ -392,6 +415,38 @@ def backward_pass(
             policy[off + i] = arg
             if best < np.inf:
                 alive = True
+        if chain:
+            vx = nxt[x]
+            g_lo = ge_lo[k]
+            for i in range(max(g_lo, f_lo), min(g_lo + ge_w[k], f_hi)):  # grid -> chain, after the band
+                p = ge_ptr[k] + i - g_lo
+                c = x_cost[p] + beta * x_dt[p] + vx
+                transitions += 1
+                if c < cur[i]:
+                    cur[i] = c
+                    policy[off + i] = x
+                    alive = True
+            best = np.inf
+            arg = -1
+            if on[k]:
+                for t in range(eg_w[k]):
+                    p = eg_ptr[k] + t
+                    j = eg_lo[k] + t
+                    c = x_cost[p] + beta * x_dt[p] + nxt[j]
+                    if c < best:
+                        best = c
+                        arg = j
+                transitions += eg_w[k]
+                if on[k + 1]:
+                    c = ee_cost[k] + beta * ee_dt[k] + vx
+                    transitions += 1
+                    if c < best:
+                        best = c
+                        arg = x
+            cur[x] = best
+            policy_x[k] = arg
+            if best < np.inf:
+                alive = True
         if not alive:  # stop with node k + 1's values in nxt
             dead = k
             break
@@ -402,6 +457,16 @@ def backward_pass(
     if swapped:  # the latest node's values are in scratch
         value[:] = scratch
     return dead, transitions
+
+
+ChainArgs = tuple[npt.NDArray[np.bool_], FloatArray, FloatArray, IntArray, IntArray, IntArray, IntArray, IntArray,
+                  IntArray, FloatArray, FloatArray]
+"""The fastest profile's arrays :func:`backward_pass` takes after ``chain``: ``on, ee_cost, ee_dt,
+ge_lo, ge_w, ge_ptr, eg_lo, eg_w, eg_ptr, x_cost, x_dt``."""
+NO_CHAIN: ChainArgs = (np.zeros(1, dtype=np.bool_), np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64),
+            np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
+            np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1))
+"""The chain arguments of :func:`backward_pass` without a chain (never read)."""
 
 
 @numba.njit(cache=True, nogil=True)

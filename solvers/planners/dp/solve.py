@@ -132,6 +132,7 @@ def backward(
     scratch = np.full(size, np.inf)
     policy_x = np.full(n, -1, dtype=np.int64)
     kernel.stage_costs(st.tables, beta, st.cost)
+    chain_args = kernel.NO_CHAIN if ch is None else fastest.pass_args(ch)
     chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
     k = n
@@ -140,17 +141,10 @@ def backward(
             raise CancelledError
         k_start = max(0, k - chunk)
         t = st.tables
-        if ch is None:
-            dead, count = kernel.backward_pass(
-                k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
-                st.cost, value, scratch, st.policy, st.policy_off,
-            )
-        else:
-            dead, count = fastest.backward_pass(
-                k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
-                st.cost, value, scratch, st.policy, st.policy_off, ch.on, ch.ee_cost, ch.ee_dt, ch.ge_lo, ch.ge_w,
-                ch.ge_ptr, ch.eg_lo, ch.eg_w, ch.eg_ptr, ch.cost, ch.dt, float(beta), policy_x,
-            )
+        dead, count = kernel.backward_pass(
+            k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
+            st.cost, value, scratch, st.policy, st.policy_off, ch is not None, *chain_args, float(beta), policy_x,
+        )
         transitions += int(count)
         if dead >= 0:
             raise dead_end(problem, lay, int(dead), value[: lay.speeds.size])
