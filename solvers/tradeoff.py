@@ -18,10 +18,11 @@ trade-off answers it for a whole range at once:
    simplification) is flagged (``rises``) with a warning naming both points.
 
 Work is shared across points where a planner can: the DP builds its transition tables once (they
-do not depend on the time weight) and its tuning ladder carries the passes of one point to the
-next (:func:`solvers.planners.dp.planner.plan_goals`); the analytical planner fits its simplified
-model once (:func:`solvers.planners.analytical.planner.plan_goals`). Any other registered planner
-is called once per point through the registry (:func:`solvers.planners.plan`).
+do not depend on the time weight), its tuning ladder carries the passes of one point to the
+next, and from the second point on it solves four points per backward pass
+(:func:`solvers.planners.dp.planner.plan_goals`, :mod:`solvers.planners.dp.lanes`); the
+analytical planner fits its simplified model once (:func:`solvers.planners.analytical.planner.plan_goals`).
+Any other registered planner is called once per point through the registry (:func:`solvers.planners.plan`).
 """
 
 from __future__ import annotations

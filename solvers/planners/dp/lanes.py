@@ -6,7 +6,7 @@ pass), and that loop is latency-bound: each step of a row's argmin waits for the
 betas side by side give four independent argmin chains per transition read (energy and ``dt``
 read once): measured on the WLTC at the default grid, 365 ms of CPU for four betas against 150 ms
 for one, 0.6 of a pass per beta (eight lanes gain nothing more). A trade-off's points are planned
-so (:meth:`~solvers.planners.dp.tuning.WeightTuner.ahead`).
+so (:meth:`~solvers.planners.dp.tuning.WeightTuner._run_ahead`).
 
 Each lane is bit-identical to :func:`~solvers.planners.dp.solve.backward` at its beta: the stage
 cost ``energy + beta * dt`` is formed with the same ``dt = 2 ds / (v_i + v_j)`` in the same order,

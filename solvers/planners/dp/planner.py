@@ -245,7 +245,10 @@ def plan_goals(
     search). A goal out of the grid's reach is its :class:`InfeasibleRouteError` in the list.
 
     ``solver.solve_time_ms`` and ``iterations`` of each plan count its own work (the first also the
-    tables). Raises what :func:`plan` would before any goal (no path on the speed grid: the caller
+    tables); from the second goal on, the goal and the next ones are solved four betas per pass
+    (:meth:`~solvers.planners.dp.tuning.WeightTuner._run_ahead`), counted in the goal that ran the pass
+    (``extras["lane_passes"]``; a goal met by a pass run ahead counts none). Raises what
+    :func:`plan` would before any goal (no path on the speed grid: the caller
     plans each goal with :func:`plan`, which refines the grid). ``progress`` gets the share of the
     goals done; a cancelled request raises :class:`~solvers.planners.dp.solve.CancelledError`.
     ``then(plans)``, when given, is called once the goals are planned and returns more goals to

@@ -86,3 +86,18 @@ def test_a_trade_off_runs_its_later_points_ahead_in_lanes_and_meets_them() -> No
         assert ge is not None and ge >= 0  # the grid error is estimated for every point, lanes or not
     energies = [p.energy_j for p in tr.points]
     assert energies == sorted(energies, reverse=True)  # type: ignore[type-var]
+
+
+def test_a_trade_off_estimate_counts_the_lanes_memory() -> None:
+    from solvers.planners.dp import estimate
+    from solvers.tradeoff import estimate_tradeoff
+
+    problem = _hilly()
+    one = estimate(dataclasses.replace(problem, preferences=dataclasses.replace(
+        problem.preferences, target_trip_time_s=200.0)))
+    lanes = one.details["lanes_bytes"]
+    assert lanes >= LANES * one.details["policy_bytes"]
+    front = estimate_tradeoff(problem, "dp", points=6)
+    assert front.memory_bytes >= one.memory_bytes + lanes
+    # A single point shares no pass: no lanes.
+    assert estimate_tradeoff(problem, "dp", trip_times_s=[200.0]).memory_bytes < one.memory_bytes + lanes
