@@ -18,10 +18,11 @@ trade-off answers it for a whole range at once:
    simplification) is flagged (``rises``) with a warning naming both points.
 
 Work is shared across points where a planner can: the DP builds its transition tables once (they
-do not depend on the time weight) and its tuning ladder carries the passes of one point to the
-next (:func:`solvers.planners.dp.planner.plan_goals`); the analytical planner fits its simplified
-model once (:func:`solvers.planners.analytical.planner.plan_goals`). Any other registered planner
-is called once per point through the registry (:func:`solvers.planners.plan`).
+do not depend on the time weight), its tuning ladder carries the passes of one point to the
+next, and from the second point on it solves four points per backward pass
+(:func:`solvers.planners.dp.planner.plan_goals`, :mod:`solvers.planners.dp.lanes`); the
+analytical planner fits its simplified model once (:func:`solvers.planners.analytical.planner.plan_goals`).
+Any other registered planner is called once per point through the registry (:func:`solvers.planners.plan`).
 """
 
 from __future__ import annotations
@@ -142,13 +143,15 @@ def estimate_tradeoff(
     trip_times_s: Sequence[float] | None = None,
 ) -> WorkEstimate:
     """What a trade-off would cost: the planner's estimate of one plan for each point plus the
-    fastest plan (seconds and work add; memory is one plan's: the points run one after another).
-    An upper bound where the planner shares work across points."""
+    fastest plan (seconds and work add; memory is one plan's, the points run one after another,
+    plus the planner's ``lanes_bytes`` detail where it solves several points in one pass, as the
+    DP does). An upper bound where the planner shares work across points."""
     one = planner_estimate(_fixed_weight(problem, FASTEST_TIME_WEIGHT_W), planner, options)
     tuned = planner_estimate(_at_time(problem, 1.0), planner, options)
     n = len(trip_times_s) if trip_times_s is not None else points - 1
+    lanes = int(tuned.details.get("lanes_bytes", 0.0)) if n > 1 else 0
     return WorkEstimate(
-        memory_bytes=max(one.memory_bytes, tuned.memory_bytes),
+        memory_bytes=max(one.memory_bytes, tuned.memory_bytes) + lanes,
         work=one.work + n * tuned.work,
         seconds=one.seconds + n * tuned.seconds,
         nodes=max(one.nodes, tuned.nodes),
