@@ -81,7 +81,7 @@ def _fill(
     pair_j: npt.NDArray[np.int32], env: tuple[Any, ...], out: FloatArray,
 ) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
     """The stage costs of every key's transitions, pair by pair in :func:`transition_speeds`' order:
-    ``cv_one_interval``'s force and energy, the fuel rate from the rule (``exhaustive``) or from
+    ``solvers.evaluate._interval_forces``' force and energy, the fuel rate from the rule (``exhaustive``) or from
     the envelope of the pair's mean speed (walked in increasing force)."""
     m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
     par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, fptr, fidx = kargs
@@ -111,7 +111,7 @@ def _fill(
                     out[o] = np.inf
                     continue
                 dt = 2.0 * ds / v_sum
-                # The expressions of solvers.evaluate.cv_one_interval, so the energies match it bit for bit.
+                # The expressions of solvers.evaluate._interval_forces, so the energies match it bit for bit.
                 v_bar = 0.5 * (va + vb)
                 accel = (vb - va) / dt
                 f_res = f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg
