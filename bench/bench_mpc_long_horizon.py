@@ -285,32 +285,43 @@ def truck_update_times(intervals: int = 400) -> dict[str, Any]:
     }
 
 
-def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 1 / 18) -> dict[str, Any]:
-    """Fuel of the truck's MPC plan against the DP at the MPC's trip time on the 118 km route
-    (goal: within 2 %); ``dv`` of 1/18 m/s puts the 80 km/h cruise on the grid (at 0.25 m/s the
-    DP's fastest plan is 0.4 % slower than the MPC's). The DP here is this checkout's: its stage
-    cost is the evaluation model's, the gear chosen per interval by the optimal-gear rule (no gear
-    state)."""
+def truck_vs_dp(ds_m: float = 50.0, dv_mps: float = 0.05) -> dict[str, Any]:
+    """Fuel of the truck's MPC plan (N = 400, Case 1) against the DP on the same problem (goal:
+    within 2 %): the same route, the same speed limits, the same comfort limits and the MPC's trip
+    time as the DP's target. The MPC's grid takes the route's limits (90 km/h, 70 in the town); the
+    preferences' ``speed_reduction`` (cruise 80 km/h) only sets the heuristic's, hence the trip time.
+    So the DP gets ``speed_reduction = 0``: with the MPC's 1 - 80/90 it was capped at 80 km/h where
+    the MPC may drive 90, had no slack at the heuristic's time and burnt what the heuristic burns
+    (38.14 l, until this bench's fix). The DP's stage cost is the evaluation model's with the gear
+    chosen per interval by the optimal-gear rule (no gear state)."""
     pb = _truck_problem()
+    c0 = time.process_time()
     p = plan(pb, "mpc", {"intervals": 400, "record_updates": False})
+    mpc_cpu = time.process_time() - c0
     assert p.evaluation is not None, p.message
     t_mpc = p.evaluation.summary.trip_time_s
-    pt = PlanningProblem(pb.vehicle, pb.route, Preferences(speed_reduction=1 - 80 / 90, max_accel_mps2=0.5,
-                                                           max_decel_mps2=1.0, target_trip_time_s=t_mpc))
+    pref = pb.preferences
+    pt = PlanningProblem(pb.vehicle, pb.route, Preferences(speed_reduction=0.0, max_accel_mps2=pref.max_accel_mps2,
+                                                           max_decel_mps2=pref.max_decel_mps2,
+                                                           target_trip_time_s=t_mpc))
     c0 = time.process_time()
     dp = plan(pt, "dp", {"ds_m": ds_m, "dv_mps": dv_mps})
     cpu = time.process_time() - c0
-    out: dict[str, Any] = {"mpc_fuel_l": p.evaluation.summary.fuel_l, "mpc_trip_time_s": t_mpc,
+    out: dict[str, Any] = {"mpc_fuel_l": p.evaluation.summary.fuel_l, "mpc_trip_time_s": t_mpc, "mpc_cpu_s": mpc_cpu,
+                           "mpc_max_speed_kmh": float(np.max(p.evaluation.speed_mps)) * 3.6,
+                           "same_problem": "route limits for both (no speed_reduction cap), comfort limits "
+                                           f"{pref.max_accel_mps2:g}/{pref.max_decel_mps2:g} m/s^2, DP target = "
+                                           "the MPC's trip time",
                            "dp_status": dp.status.value, "dp_cpu_s": cpu,
                            "dp_options": {"ds_m": ds_m, "dv_mps": dv_mps}}
     if dp.evaluation is not None:
         out["dp_fuel_l"] = dp.evaluation.summary.fuel_l
         out["dp_trip_time_s"] = dp.evaluation.summary.trip_time_s
-        out["mpc_over_dp_pct"] = 100 * (out["mpc_fuel_l"] / out["dp_fuel_l"] - 1)
-        out["goal_met"] = bool(abs(out["mpc_over_dp_pct"]) <= 2.0)
-        # Far below the DP means the DP is no optimum for this vehicle (measured: this checkout's DP
-        # burns what the heuristic burns), not that the MPC beats an optimum.
-        out["dp_not_a_reference"] = bool(out["mpc_over_dp_pct"] < -2.0)
+        out["dp_max_speed_kmh"] = float(np.max(dp.evaluation.speed_mps)) * 3.6
+        out["fuel_over_dp_pct"] = 100 * (out["mpc_fuel_l"] / out["dp_fuel_l"] - 1)
+        out["trip_time_diff_pct"] = 100 * (t_mpc / out["dp_trip_time_s"] - 1)
+        out["goal_pct"] = 2.0
+        out["goal_met"] = bool(out["fuel_over_dp_pct"] <= 2.0)
     else:
         out["dp_message"] = dp.message
     return out

@@ -15,9 +15,13 @@ that brakes most), the service brake taking the rest. The top level (the MPC mod
   gears' full-load envelope found by the linear program of Appendix B over ``[v0, v_max]`` with
   the paper's ``v0 = 8 km/h`` for the CV; ``F_bar`` is the least envelope force below ``v0``, so
   the bound is inside the envelope at every speed of the fit;
-- ``F_gamma_min = 0``: an engine gives no negative traction. Braking is one non-negative force
-  ``b`` of the planner; the evaluation model splits it into engine brake, retarder and service
-  brake (:func:`braking_split` reports the split).
+- the lower limit (:func:`fuel_cut_limit`): the paper's ``F_gamma_min = 0`` for car following;
+  for the long horizon ``F >= max(F_cut, -p0 / (p2 v))``, down to where eq. (37)'s idle and
+  load terms cancel, so the fitted fuel power falls towards ``p1 v^3`` when the plan brakes with
+  the engine (the evaluation model's fuel cut-off: no fuel at negative engine torque) and is never
+  negative (no recuperation). Braking beyond it is one non-negative force ``b`` of the planner;
+  the evaluation model splits all braking into engine brake, retarder and service brake
+  (:func:`braking_split` reports the split).
 
 The plan that the MPC drives is scored by the evaluation model with the exact rule, so the fit's
 error changes the plan's optimality, never its reported fuel.
@@ -48,6 +52,7 @@ __all__ = [
     "fit_conventional",
     "fit_fuel_power",
     "fit_traction_limit",
+    "fuel_cut_limit",
     "fuel_fit_accuracy",
     "gear_distribution",
     "peak_fuel_power_w",
@@ -195,6 +200,22 @@ def fit_conventional(vehicle: Vehicle, fit_min_speed_mps: float, top_speed_mps: 
     hi = fit_traction_limit(vehicle, min(1.0, v_lo), v_top)
     lo = ForceLimit(0.0, 0.0, 0.0, False, (min(1.0, v_lo), v_top))
     return VehicleFit(fit_fuel_power(vehicle, v_lo, v_top), lo, hi)
+
+
+def fuel_cut_limit(power: BatteryPowerFit) -> ForceLimit:
+    """The long horizon's lower force limit for an engine (N): ``F >= max(cap, -p0 / (p2 v))``,
+    ``cap`` the hyperbola's value at the fit's lowest speed. At the limit eq. (37) gives
+    ``p1 v^3 + p3 v F^2 >= 0`` (W), so the fitted fuel power stays non-negative; the 1/v tangent
+    of the QP only raises the bound. Why: with ``F >= 0`` every metre of engine braking or coasting
+    was charged ``p0 + p1 v^3`` (about 19 kW at 80 km/h for diesel-truck-40t) where the evaluation
+    model cuts the fuel off, and the plan burnt 6.8 % more than the DP on the 118 km route at equal
+    trip time; with this limit 1.5 % (bench/bench_mpc_long_horizon.py, ``truck_vs_dp``). A lower
+    bound a further ``(p1 / p2) v^2`` down (the fuel power 0 there) was measured worse (+0.5 %
+    fuel): the fit then undercharges the partial-load range."""
+    if power.p2 <= 0:  # no load term: nothing to cancel the idle term against
+        return ForceLimit(0.0, 0.0, 0.0, False, power.speed_range_mps)
+    c1 = -power.p0_w / power.p2
+    return ForceLimit(c1 / power.speed_range_mps[0], 0.0, c1, False, power.speed_range_mps)
 
 
 def peak_fuel_power_w(vehicle: Vehicle, v_hi_mps: float) -> float:

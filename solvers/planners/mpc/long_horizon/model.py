@@ -3,8 +3,9 @@
 States per node: kinetic energy ``E = m_eff v^2 / 2`` and acceleration ``a``; per interval the
 spatial jerk ``j = da/ds``, the brake force and the powertrain's force ``F`` at the wheel (an electric
 drive: eq. 40-43, ``F < 0`` regenerates, the brake is friction; an engine: eq. 37-39 fitted by
-:mod:`solvers.planners.mpc.fuel_fit`, ``F >= 0``, the brake is engine brake, retarder and service
-brake together). An
+:mod:`solvers.planners.mpc.fuel_fit`, ``F`` down to the fuel cut-off limit of
+:func:`~solvers.planners.mpc.fuel_fit.fuel_cut_limit`, the brake is engine brake, retarder and
+service brake together). An
 interval's time is ``2 ds / (v_i + v_{i+1})`` (convex in the energies, exact for the evaluation
 model); its road load and power use the mean energy ``(E_i + E_{i+1}) / 2``.
 """
@@ -17,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.mpc.fit import BatteryPowerFit, ForceLimit, fit_vehicle
-from solvers.planners.mpc.fuel_fit import CV_STARTUP_EPS, fit_conventional
+from solvers.planners.mpc.fuel_fit import CV_STARTUP_EPS, fit_conventional, fuel_cut_limit
 from solvers.planners.mpc.long_horizon.grid import Grid, make_grid
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.problem import PlanningProblem
@@ -90,9 +91,11 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
     veh, pref = problem.vehicle, problem.preferences
     grid = make_grid(problem, options.intervals, options.min_speed_mps)
     v_top = float(max(grid.v_max_mps.max(), options.fit_min_speed_mps * 2))
-    # An engine: eq. (37) over the optimal-gear rule and eq. (39), F >= 0 (Sec. V-A); else eq. (40)-(43).
+    # An engine: eq. (37) over the optimal-gear rule, eq. (39) and the fuel cut-off limit (Sec. V-A);
+    # else eq. (40)-(43).
     fitter = fit_vehicle if veh.is_electric else fit_conventional
     fit = fitter(veh, options.fit_min_speed_mps, v_top)
+    force_lo = fit.force_lo if veh.is_electric else fuel_cut_limit(fit.power)
     jw = pref.jerk_weight if options.jerk_weight is None else options.jerk_weight
     return Model(
         grid=grid,
@@ -102,7 +105,7 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
         f2_n_per_mps2=veh.road_load.f2_n_per_mps2,
         mass_kg=veh.mass_kg,
         power=fit.power,
-        force_lo=fit.force_lo,
+        force_lo=force_lo,
         force_hi=fit.force_hi,
         force_margin=options.force_margin,
         max_accel_mps2=pref.max_accel_mps2,

@@ -122,7 +122,8 @@ def plan(
     extras = _extras(opts, run)
     pt = problem.vehicle.powertrain
     if isinstance(pt, ConventionalPowertrain):
-        extras["fuel_model"] = "eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 (Sec. V-A)"
+        extras["fuel_model"] = ("eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= -p0 / (p2 v) "
+                                "(fuel cut-off; Sec. V-A, fuel_fit.fuel_cut_limit)")
         if ev is not None:
             extras.update(conventional_extras(ev, pt.gear_count))
     stats = SolverStats(

@@ -13,6 +13,7 @@ from solvers.planners.mpc.fuel_fit import (
     fit_conventional,
     fit_fuel_power,
     fit_traction_limit,
+    fuel_cut_limit,
     fuel_fit_accuracy,
     gear_distribution,
     time_costate_max_w,
@@ -66,6 +67,22 @@ def test_vehicle_fit_has_no_negative_traction(diesel: Vehicle) -> None:
             v_max_mps = np.array([25.0])
     lam_max = time_costate_max_w(diesel, _M)
     assert lam_max > 2 * 325e3
+
+
+def test_fuel_cut_limit_keeps_the_fitted_fuel_power_non_negative(diesel: Vehicle) -> None:
+    fit = fit_conventional(diesel, 2.0, 25.0).power
+    lim = fuel_cut_limit(fit)
+    assert not lim.upper
+    v = np.linspace(0.5, 25.0, 500)
+    f_lo = lim.value_n(v)
+    assert np.all(f_lo < 0)  # engine braking is allowed: the fuel is cut off there
+    at_limit = fit.power_w(v, f_lo)
+    assert float(at_limit.min()) >= 0.0  # never below zero: an engine recovers nothing
+    above = v >= 2.0  # the hyperbola's part: the idle and load terms cancel, p1 v^3 + p3 v F^2 is left
+    expected = fit.p1_w_per_mps3 * v[above] ** 3 + fit.p3_per_n * v[above] * f_lo[above] ** 2
+    assert at_limit[above] == pytest.approx(expected, rel=1e-9, abs=1e-6)
+    # The fuel power falls from F = 0 to the limit: braking with the engine is cheaper than coasting.
+    assert np.all(at_limit < fit.power_w(v, np.zeros_like(v)))
 
 
 def test_the_fits_refuse_an_electric_vehicle(compact_ev: Vehicle) -> None:

@@ -49,7 +49,9 @@ def test_truck_plan_is_feasible_with_no_interval_above_full_load(truck_plan) -> 
     assert p.solver.extras["plant_misses"] == 0
     assert p.solver.extras["unconverged_steps"] == 0
     assert p.solver.extras["power_fit"]["p2"] > 0
-    assert p.solver.extras["force_limits"]["lower"]["cap_n"] == 0.0  # F >= 0: no regeneration
+    # The lower limit is the fuel cut-off line F = -p0 / (p2 v): the fitted fuel power stays >= 0.
+    lo, fit = p.solver.extras["force_limits"]["lower"], p.solver.extras["power_fit"]
+    assert lo["cap_n"] < 0 and lo["x1_nmps"] == pytest.approx(-fit["p0_w"] / fit["p2"])
     share = p.solver.extras["gear_distance_share"]
     assert len(share) == 13 and sum(share) == pytest.approx(1.0)
 
