@@ -322,6 +322,20 @@ class _PersistentOSQP:
             raise PlannerError(f"the QP solver {PERSISTENT_OSQP!r} could not be set up: {err}") from None
         self._y: FloatArray | None = None
 
+    def _csc_maps(self) -> None:
+        """Index and scale maps from the caller's triplet values to the scaled CSC arrays."""
+        assert self._h_scale is not None and self._a_scale is not None
+        hu, ak = self._hu, self._ak
+        self._px_src = self._h_upper[hu.order]
+        self._px_scale = self._h_scale[hu.order]
+        n_a = ak.rows.size - self._n
+        src = ak.order
+        from_a = src < n_a
+        self._ax_pos = np.flatnonzero(from_a)
+        self._ax_src = src[from_a]
+        self._ax_scale = self._a_scale[src[from_a]]
+        self._ax_const = np.where(from_a, 0.0, self._a_scale[src] * 1.0)
+
     def solve(self, d: QPData) -> QPResult:
         import osqp
 
@@ -338,24 +352,31 @@ class _PersistentOSQP:
         if bad:
             raise PlannerError(f"the QP solver {PERSISTENT_OSQP!r} failed: " + "; ".join(bad))
         t0, c0 = time.perf_counter(), time.process_time()
-        hv = np.asarray(h_values, dtype=float)[self._h_upper]
-        av = np.concatenate([np.asarray(a_values, dtype=float), self._a_tail])
         q = np.asarray(g, dtype=float)
         lo = np.concatenate([lba, lbx])
         up = np.concatenate([uba, ubx])
         if self._equilibrate and self._d is None:
+            hv = np.asarray(h_values, dtype=float)[self._h_upper]
+            av = np.concatenate([np.asarray(a_values, dtype=float), self._a_tail])
             self._d, self._e, self._c = _equilibration(self._hu, self._ak, hv, av, q, self._equilibrate)
             hu, ak = self._hu, self._ak
             # The scaling per stored entry, once (fancy indexing on every update cost ~0.1 ms).
             self._h_scale = self._c * self._d[hu.rows] * self._d[hu.cols]
             self._a_scale = self._e[ak.rows] * self._d[ak.cols]
             self._q_scale = self._c * self._d
+            self._csc_maps()
         col_s, row_s = self._d, self._e
         if col_s is not None and row_s is not None:
-            hv, av = hv * self._h_scale, av * self._a_scale
+            # Straight into CSC order: the Hessian's upper entries from the caller's triplets, A's
+            # from its values and the identity rows' constant scaled ones (the same numbers as
+            # scaling per triplet and reordering, a third fewer array passes per update).
+            px = np.asarray(h_values, dtype=float)[self._px_src] * self._px_scale
+            ax = self._ax_const.copy()
+            ax[self._ax_pos] = np.asarray(a_values, dtype=float)[self._ax_src] * self._ax_scale
             q, lo, up = q * self._q_scale, lo * row_s, up * row_s
-        px = self._hu.csc_values(hv)
-        ax = self._ak.csc_values(av)
+        else:
+            px = self._hu.csc_values(np.asarray(h_values, dtype=float)[self._h_upper])
+            ax = self._ak.csc_values(np.concatenate([np.asarray(a_values, dtype=float), self._a_tail]))
         eps = self._eps if d_eps is None else (d_eps, d_eps)
         try:
             if eps != self._eps_now:

@@ -120,6 +120,12 @@ class QPBuilder:
         self._h_sc = sc[self.h_pattern.rows] * sc[self.h_pattern.cols] / e_ref
         self._a_sc = sc[self.a_pattern.cols]
         self._g_sc = sc / e_ref
+        # Index arrays and constant pieces every update uses (made once, not per update).
+        self._ie, self._ie1, self._ia, self._ij, self._ib, self._if = ie, ie1, ia, ij, ib, i_f
+        self._e_nodes = NV * np.arange(n + 1)
+        self._one, self._zeros = np.ones(n), np.zeros(n)
+        self._inf = np.full(n, np.inf)
+        self._bounds_w0: tuple[int, FloatArray, FloatArray] | None = None  # the static bounds of a window
 
     def _linearise(self, w0: int, lin: Trajectory) -> _Linearisation:
         m = self.model
@@ -149,14 +155,13 @@ class QPBuilder:
                                2.0 * m.jerk_weight * p.v_hat_mean * ds, 2.0 * pw.p3_per_n * ds])
         h_vals = np.bincount(self._h_inv, weights=trip, minlength=self.h_pattern.rows.size).astype(float)
         gvec = np.zeros(self.nv)
-        i = np.arange(self.n)
-        ie, ie1 = NV * i, NV * (i + 1)
+        ie, ie1 = self._ie, self._ie1
         # Linear part of the quadratic model: g = grad - H x_hat for the E terms of time; and
         # p1 v^3 dt = p1 (2 E_mean / m) ds. (Each index array holds distinct entries: no np.add.at.)
         p1 = pw.p1_w_per_mps3 * ds / mass
         gvec[ie] += grad_a - (h_aa * p.e_hat[:-1] + h_ab * p.e_hat[1:]) + p1
         gvec[ie1] += grad_b - (h_bb * p.e_hat[1:] + h_ab * p.e_hat[:-1]) + p1
-        gvec[NV * i + 4] += pw.p2 * ds
+        gvec[self._if] += pw.p2 * ds
         return h_vals, gvec
 
     def _rows(self, w0: int, p: _Linearisation) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -175,7 +180,7 @@ class QPBuilder:
         d_inv_v = -inv_v / (2.0 * np.maximum(p.e_hat_mean, m.energy_j(np.array(V_CLAMP_MPS))))
         inv_v0 = inv_v - d_inv_v * p.e_hat_mean  # intercept of the tangent
         hi, lo, mg = m.force_hi, m.force_lo, m.force_margin
-        one = np.ones(n)
+        one = self._one
         a_vals = np.concatenate([
             one, -one, -mass * ds,  # E_{i+1} - E_i - m ds a_i = 0
             one, -one, -ds,  # a_{i+1} - a_i - ds j_i = 0
@@ -183,9 +188,9 @@ class QPBuilder:
             one, -0.5 * hi.c1_nmps * d_inv_v * mg, -0.5 * hi.c1_nmps * d_inv_v * mg,
             one, -0.5 * lo.c1_nmps * d_inv_v * mg, -0.5 * lo.c1_nmps * d_inv_v * mg,
         ])
-        zeros = np.zeros(n)
-        lba = np.concatenate([zeros, zeros, f_const, -np.inf * one, (lo.c0_n + lo.c1_nmps * inv_v0) * mg])
-        uba = np.concatenate([zeros, zeros, f_const, (hi.c0_n + hi.c1_nmps * inv_v0) * mg, np.inf * one])
+        zeros, inf = self._zeros, self._inf
+        lba = np.concatenate([zeros, zeros, f_const, -inf, (lo.c0_n + lo.c1_nmps * inv_v0) * mg])
+        uba = np.concatenate([zeros, zeros, f_const, (hi.c0_n + hi.c1_nmps * inv_v0) * mg, inf])
         return a_vals, lba, uba
 
     def _time_rows(self, w0: int, p: _Linearisation, fix_upto: int, free_a0: bool,
@@ -226,22 +231,13 @@ class QPBuilder:
                 fixed_traj: Trajectory) -> tuple[FloatArray, FloatArray]:
         """Variable bounds: node speeds, comfort and jerk limits, force caps, the fixed past."""
         m = self.model
-        n, nv, g = self.n, self.nv, m.grid
-        nodes = slice(w0, w0 + n + 1)
-        lbx = np.full(nv, -np.inf)
-        ubx = np.full(nv, np.inf)
-        lbx[NV * np.arange(n + 1)] = m.energy_j(g.v_min_mps[nodes])
-        ubx[NV * np.arange(n + 1)] = m.energy_j(g.v_max_mps[nodes])
-        a_nodes = NV * np.arange(n + 1) + 1
-        lbx[a_nodes], ubx[a_nodes] = -m.max_decel_mps2, m.max_accel_mps2
-        i = np.arange(n)
-        ij, ib, i_f = NV * i + 2, NV * i + 3, NV * i + 4
+        if self._bounds_w0 is None or self._bounds_w0[0] != w0:
+            self._bounds_w0 = (w0, *self._static_bounds(w0))
+        lbx, ubx = self._bounds_w0[1].copy(), self._bounds_w0[2].copy()
         if m.max_jerk_mps3 is not None:
             # Time jerk = v * da/ds; bound with the linearisation speed and a small margin.
             jmax = 0.95 * m.max_jerk_mps3 / np.maximum(np.maximum(p.v_hat[:-1], p.v_hat[1:]), V_CLAMP_MPS)
-            lbx[ij], ubx[ij] = -jmax, jmax
-        lbx[ib], ubx[ib] = 0.0, np.inf
-        lbx[i_f], ubx[i_f] = m.force_lo.cap_n * m.force_margin, m.force_hi.cap_n * m.force_margin
+            lbx[self._ij], ubx[self._ij] = -jmax, jmax
         # Nodes < fix_upto (global) and node fix_upto are the executed past: fixed; ``a`` at node
         # fix_upto too unless ``free_a0``.
         k_loc = fix_upto - w0
@@ -255,13 +251,28 @@ class QPBuilder:
                 lbx[idx_j] = ubx[idx_j] = fixed_traj.j_per_s2[w0:fix_upto]
         return lbx, ubx
 
+    def _static_bounds(self, w0: int) -> tuple[FloatArray, FloatArray]:
+        """The variable bounds of the window at ``w0`` that no update changes: node speeds, comfort
+        limits, the brake's sign, the force caps."""
+        m = self.model
+        n, nv, g = self.n, self.nv, m.grid
+        nodes = slice(w0, w0 + n + 1)
+        lbx = np.full(nv, -np.inf)
+        ubx = np.full(nv, np.inf)
+        lbx[self._e_nodes] = m.energy_j(g.v_min_mps[nodes])
+        ubx[self._e_nodes] = m.energy_j(g.v_max_mps[nodes])
+        a_nodes = self._e_nodes + 1
+        lbx[a_nodes], ubx[a_nodes] = -m.max_decel_mps2, m.max_accel_mps2
+        lbx[self._ib], ubx[self._ib] = 0.0, np.inf
+        lbx[self._if], ubx[self._if] = m.force_lo.cap_n * m.force_margin, m.force_hi.cap_n * m.force_margin
+        return lbx, ubx
+
     def _x_hat(self, w0: int, lin: Trajectory) -> FloatArray:
         n = self.n
         sl = slice(w0, w0 + n)
-        i = np.arange(n)
         x_hat = np.zeros(self.nv)
-        x_hat[NV * i], x_hat[NV * i + 1], x_hat[NV * i + 2] = lin.e_j[sl], lin.a_mps2[sl], lin.j_per_s2[sl]
-        x_hat[NV * i + 3], x_hat[NV * i + 4] = lin.brake_n[sl], lin.force_n[sl]
+        x_hat[self._ie], x_hat[self._ia], x_hat[self._ij] = lin.e_j[sl], lin.a_mps2[sl], lin.j_per_s2[sl]
+        x_hat[self._ib], x_hat[self._if] = lin.brake_n[sl], lin.force_n[sl]
         x_hat[NV * n], x_hat[NV * n + 1] = lin.e_j[w0 + n], lin.a_mps2[w0 + n]
         return x_hat
 
@@ -291,8 +302,6 @@ class QPBuilder:
         if not res.success:
             return WindowSolution(None, record)
         x = res.x * sc
-        n = self.n
-        i = np.arange(n)
-        e = np.concatenate([x[NV * i], [x[NV * n]]])
-        acc = np.concatenate([x[NV * i + 1], [x[NV * n + 1]]])
-        return WindowSolution(Trajectory(e, acc, x[NV * i + 2], x[NV * i + 3], x[NV * i + 4]), record)
+        e = x[self._e_nodes]
+        acc = x[self._e_nodes + 1]
+        return WindowSolution(Trajectory(e, acc, x[self._ij], x[self._ib], x[self._if]), record)
