@@ -67,8 +67,9 @@ Eq. (37) is nearly affine in ``F`` with ``F >= 0`` and a free brake, so the QP i
 program (coast or pull), on which OSQP converges slowly: on the 118 km route at N = 400 the
 lambda_t = 0 start-up QP needs more than 20 000 iterations at 1e-5, 10 000 at 1e-4 and 2 400 at
 1e-3. At 1e-3 the arrival times are off by up to 1e-4 and on a 6 km hilly road the costate then
-started wrong (the plan arrived 2.4 % early); 1e-4 met it. The updates keep 1e-6 and, warm-started,
-take 10 iterations (median) on the 118 km route."""
+started wrong (the plan arrived 2.4 % early); 1e-4 met it (all measured with ``F >= 0``; with the
+fuel cut-off limit of :func:`fuel_cut_limit` the 15 start-up QPs of that route take 2.5 s CPU in
+all). The updates keep 1e-6 and, warm-started, take 10 iterations (median) on the 118 km route."""
 CV_LIMIT_MIN_SPEED_MPS = 8.0 / 3.6  # Appendix B: v0 = 8 km/h for the CV
 _FIT_SPEEDS = 80
 _FIT_FORCES = 41

@@ -38,11 +38,14 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-STARTUP_EPS = 1e-5
-"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (to 1e-4 of
-the arrival time): a tenth of the updates' 1e-6, 40 % fewer iterations, the plans unchanged
-(measured: energies within 1e-5 on the WLTC, EUDC and the 118 km route). An engine's QPs take
-:data:`~solvers.planners.mpc.fuel_fit.CV_STARTUP_EPS` (:attr:`Model.startup_eps`)."""
+STARTUP_EPS = 1e-4
+"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (the closed
+loop's Newton steps take it on): 1e-4 against the updates' 1e-6. Measured against 1e-5 (compact-ev
+from the cycles, N = 400, CPU least of 3): the 16 WLTC start-up QPs take 3 900 OSQP iterations
+instead of 6 700 (the request 1.24 -> 1.21 s; its first lambda_t 0.1 % higher and its updates a
+few more iterations), EUDC 0.92 -> 0.81 s; energies within 0.04 % (WLTC +0.041 %, EUDC and the
+118 km route ev-truck-40t within 1e-6). An engine's QPs take
+:data:`~solvers.planners.mpc.fuel_fit.CV_STARTUP_EPS` (:attr:`Model.startup_eps`), the same 1e-4."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)

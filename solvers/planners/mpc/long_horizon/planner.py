@@ -150,7 +150,9 @@ def plan(
 _S_FIXED = 0.1  # fits, the heuristic guess, the grid, the evaluation
 _S_PER_SOLVE = 0.4e-3  # the QP's numbers, the plant and the records of one solve
 _S_PER_VAR = 1.2e-6
-_S_PER_VAR_CV_STARTUP = 2e-4  # diesel-truck-40t, 118 km, N = 400: 16 start-up QPs ~6.5 s CPU (under load)
+# diesel-truck-40t, 118 km, N = 400, with the fuel cut-off limit (fuel_fit.fuel_cut_limit): 15 start-up
+# QPs 2.5 s CPU, the whole plan 4.9 s (estimated 5.1 s); with F >= 0 they took ~6.5 s (2e-4 here).
+_S_PER_VAR_CV_STARTUP = 1.2e-4
 _S_PER_SIGNAL_ENTRY = 0.4e-6  # per entry of the dense signal rows (8 signals x 407 nodes: +1.2 ms an update,
 # measured on the 5 km corridor against WLTC's updates, both under load)
 _BYTES_FIXED = 10 * 2**20  # the solver's and the evaluation's workspace (measured peak RSS growth)
@@ -163,7 +165,7 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     ``updates`` = the grid's intervals ``N`` (speed-limit changes and stops add a few), each one
     QP of ``5 n + 2`` variables (``n`` = the window's intervals: ``N`` for the shrinking horizon),
     plus ``2 + initial_costate_iterations`` start-up QPs when the time costate is tuned (for an
-    engine each costs 0.4 ms + variables x 0.2 ms: near-linear programs, see ``fuel_fit``);
+    engine each costs 0.4 ms + variables x 0.12 ms: near-linear programs, see ``fuel_fit``);
     ``work`` = QP solves x variables. ``seconds`` = 0.1 s + solves x (0.4 ms + variables x
     1.2 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
     Artemis urban requests with compact-ev at N = 400, WLTC at N = 1600 and the 118 km truck closed
