@@ -4,9 +4,10 @@ Hamednia et al., Appendix A: ``f(lambda_t) = t_predicted_end - t_allowed`` (eq. 
 lambda_t grows. At the first update the root is bracketed by ``lambda_min = 0`` and
 ``lambda_max`` (eq. 49-52) and, because ``f`` is very convex near ``lambda_min`` (a cost that
 ignores time lets the vehicle crawl), refined by bisections in ``log lambda_t`` on the same
-linearisation; the final bracket's chord is ``f'_max`` of eq. (47). Every update then takes one
-Newton step (eq. 46) with the secant slope (eq. 48), never flatter than ``f'_max`` and never
-changing lambda_t by more than a factor of 2.
+linearisation; the final bracket's chord places the first lambda_t. ``f'_max`` of eq. (47) is
+eq. (49)'s chord of the whole bracket, or the final bracket's when that is flatter. Every update
+then takes one Newton step (eq. 46) with the secant slope (eq. 48), never flatter than ``f'_max``
+and never changing lambda_t by more than a factor of 2.
 """
 
 from __future__ import annotations
@@ -93,8 +94,14 @@ class TimeCostate:
                 if abs(f_mid) <= COSTATE_TOL * t_allow:
                     break
             if math.isfinite(lo_pt[1]) and hi_pt[1] < lo_pt[1]:
-                self.slope_max = self._negative((hi_pt[1] - lo_pt[1]) / (hi_pt[0] - lo_pt[0]), t_allow)
-                self.lam = lo_pt[0] - lo_pt[1] / self.slope_max
+                tight = self._negative((hi_pt[1] - lo_pt[1]) / (hi_pt[0] - lo_pt[0]), t_allow)
+                self.lam = lo_pt[0] - lo_pt[1] / tight
+                # The Newton steps' bound: eq. (49)'s chord unless the final bracket's is flatter. The
+                # bracket's alone is the local slope at the first linearisation, often on the steep side
+                # of an active-set kink; as the bound it held lambda_t to steps of a few % while the
+                # linearisation moved away (NEDC: 41 800 OSQP iterations, 2.6 s; with this 9 200, 0.9 s;
+                # WLTC 1.20 -> 1.07 s; energies within 0.03 %; EUDC, where the bracket's is flatter, unchanged).
+                self.slope_max = max(tight, self.slope_max)
         return solves
 
     def _check_reach(self, slowest: float, fastest: float, t_allow: float, goal: TripTimeGoal, grid: str) -> None:
