@@ -149,7 +149,9 @@ def plan(
 # 17 m and the 118 km route at 294 m cost about the same per variable).
 _S_FIXED = 0.1  # fits, the heuristic guess, the grid, the evaluation
 _S_PER_SOLVE = 0.4e-3  # the QP's numbers, the plant and the records of one solve
-_S_PER_VAR = 1.2e-6
+# 1.2 us until the start-up's f'_max followed eq. (49) (costate.py): re-measured then (CPU, median of 3,
+# shared machine) WLTC 1.05 s, EUDC 0.86 s, NEDC 0.89 s, the 118 km EV 0.9 s and truck 4.9-5.1 s at N = 400.
+_S_PER_VAR = 1.0e-6
 # diesel-truck-40t, 118 km, N = 400, with the fuel cut-off limit (fuel_fit.fuel_cut_limit): 15 start-up
 # QPs 2.5 s CPU, the whole plan 4.9 s (estimated 5.1 s); with F >= 0 they took ~6.5 s (2e-4 here).
 _S_PER_VAR_CV_STARTUP = 1.2e-4
@@ -167,9 +169,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     plus ``2 + initial_costate_iterations`` start-up QPs when the time costate is tuned (for an
     engine each costs 0.4 ms + variables x 0.12 ms: near-linear programs, see ``fuel_fit``);
     ``work`` = QP solves x variables. ``seconds`` = 0.1 s + solves x (0.4 ms + variables x
-    1.2 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
+    1.0 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
     Artemis urban requests with compact-ev at N = 400, WLTC at N = 1600 and the 118 km truck closed
-    loops at N = 100, 400 and 800: within 0.9x to 1.3x. ``memory_bytes`` = 10 MB + 1.6 kB per QP
+    loops at N = 100, 400 and 800 (last re-measured at N = 400: 1.0x to 1.35x). ``memory_bytes`` = 10 MB + 1.6 kB per QP
     variable (peak RSS growth measured at N = 400 and 1600). A route with signals adds one dense row
     per signal to each QP: 0.4 us per entry and solve (measured on the 5 km corridor). Computed in
     well under a millisecond (no fit, no QP).
