@@ -77,3 +77,16 @@ def test_a_failed_start_up_solve_stops_the_run() -> None:
         c.start(lambda lam: failed, lambda tr: 0.0, 400.0, 14, TripTimeGoal("exact", "baseline", trip_time_s=400.0),
                 "a test grid")
     assert stop.value.status is Status.ITERATION_LIMIT and "primal infeasible" in stop.value.detail
+
+
+def test_the_newton_bound_is_the_whole_brackets_chord_when_the_final_one_is_steeper() -> None:
+    # The model's slope at its root (lambda_t = 3000 W) is -0.029 s/W; the chord of eq. (49) over
+    # [0, lambda_max] -0.007 s/W. The bound is the flatter: the Newton steps may be as long as the
+    # whole bracket says (the final bracket alone held lambda_t to small steps after the start-up).
+    c = TimeCostate(LAM_MAX)
+    solve, arrival = _solver([])
+    c.start(solve, arrival, 400.0, 14, TripTimeGoal("exact", "baseline", trip_time_s=400.0),  # type: ignore[arg-type]
+            "a test grid")
+    eq49 = (_model_arrival(LAM_MAX) - _model_arrival(0.0)) / LAM_MAX
+    assert c.slope_max == pytest.approx(eq49, rel=1e-12)
+    assert c.lam == pytest.approx(3000.0, rel=1e-3)  # the final bracket still places lambda_t
