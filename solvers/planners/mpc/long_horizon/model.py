@@ -3,8 +3,9 @@
 States per node: kinetic energy ``E = m_eff v^2 / 2`` and acceleration ``a``; per interval the
 spatial jerk ``j = da/ds``, the brake force and the powertrain's force ``F`` at the wheel (an electric
 drive: eq. 40-43, ``F < 0`` regenerates, the brake is friction; an engine: eq. 37-39 fitted by
-:mod:`solvers.planners.mpc.fuel_fit`, ``F >= 0``, the brake is engine brake, retarder and service
-brake together). An
+:mod:`solvers.planners.mpc.fuel_fit`, ``F`` down to the fuel cut-off limit of
+:func:`~solvers.planners.mpc.fuel_fit.fuel_cut_limit`, the brake is engine brake, retarder and
+service brake together). An
 interval's time is ``2 ds / (v_i + v_{i+1})`` (convex in the energies, exact for the evaluation
 model); its road load and power use the mean energy ``(E_i + E_{i+1}) / 2``.
 """
@@ -17,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.planners.mpc.fit import BatteryPowerFit, ForceLimit, fit_vehicle
-from solvers.planners.mpc.fuel_fit import CV_STARTUP_EPS, fit_conventional
+from solvers.planners.mpc.fuel_fit import CV_STARTUP_EPS, fit_conventional, fuel_cut_limit
 from solvers.planners.mpc.long_horizon.grid import Grid, make_grid
 from solvers.planners.mpc.long_horizon.options import LongHorizonOptions
 from solvers.problem import PlanningProblem
@@ -37,11 +38,14 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-STARTUP_EPS = 1e-5
-"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (to 1e-4 of
-the arrival time): a tenth of the updates' 1e-6, 40 % fewer iterations, the plans unchanged
-(measured: energies within 1e-5 on the WLTC, EUDC and the 118 km route). An engine's QPs take
-:data:`~solvers.planners.mpc.fuel_fit.CV_STARTUP_EPS` (:attr:`Model.startup_eps`)."""
+STARTUP_EPS = 1e-4
+"""OSQP's tolerance for the time costate's start-up QPs, which only locate lambda_t (the closed
+loop's Newton steps take it on): 1e-4 against the updates' 1e-6. Measured against 1e-5 (compact-ev
+from the cycles, N = 400, CPU least of 3): the 16 WLTC start-up QPs take 3 900 OSQP iterations
+instead of 6 700 (the request 1.24 -> 1.21 s; its first lambda_t 0.1 % higher and its updates a
+few more iterations), EUDC 0.92 -> 0.81 s; energies within 0.04 % (WLTC +0.041 %, EUDC and the
+118 km route ev-truck-40t within 1e-6). An engine's QPs take
+:data:`~solvers.planners.mpc.fuel_fit.CV_STARTUP_EPS` (:attr:`Model.startup_eps`), the same 1e-4."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -90,9 +94,11 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
     veh, pref = problem.vehicle, problem.preferences
     grid = make_grid(problem, options.intervals, options.min_speed_mps)
     v_top = float(max(grid.v_max_mps.max(), options.fit_min_speed_mps * 2))
-    # An engine: eq. (37) over the optimal-gear rule and eq. (39), F >= 0 (Sec. V-A); else eq. (40)-(43).
+    # An engine: eq. (37) over the optimal-gear rule, eq. (39) and the fuel cut-off limit (Sec. V-A);
+    # else eq. (40)-(43).
     fitter = fit_vehicle if veh.is_electric else fit_conventional
     fit = fitter(veh, options.fit_min_speed_mps, v_top)
+    force_lo = fit.force_lo if veh.is_electric else fuel_cut_limit(fit.power)
     jw = pref.jerk_weight if options.jerk_weight is None else options.jerk_weight
     return Model(
         grid=grid,
@@ -102,7 +108,7 @@ def build_model(problem: PlanningProblem, options: LongHorizonOptions) -> Model:
         f2_n_per_mps2=veh.road_load.f2_n_per_mps2,
         mass_kg=veh.mass_kg,
         power=fit.power,
-        force_lo=fit.force_lo,
+        force_lo=force_lo,
         force_hi=fit.force_hi,
         force_margin=options.force_margin,
         max_accel_mps2=pref.max_accel_mps2,

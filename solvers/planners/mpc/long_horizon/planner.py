@@ -122,7 +122,8 @@ def plan(
     extras = _extras(opts, run)
     pt = problem.vehicle.powertrain
     if isinstance(pt, ConventionalPowertrain):
-        extras["fuel_model"] = "eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= 0 (Sec. V-A)"
+        extras["fuel_model"] = ("eq. (37) over the optimal-gear rule, eq. (39) traction limit, F >= -p0 / (p2 v) "
+                                "(fuel cut-off; Sec. V-A, fuel_fit.fuel_cut_limit)")
         if ev is not None:
             extras.update(conventional_extras(ev, pt.gear_count))
     stats = SolverStats(
@@ -148,8 +149,12 @@ def plan(
 # 17 m and the 118 km route at 294 m cost about the same per variable).
 _S_FIXED = 0.1  # fits, the heuristic guess, the grid, the evaluation
 _S_PER_SOLVE = 0.4e-3  # the QP's numbers, the plant and the records of one solve
-_S_PER_VAR = 1.2e-6
-_S_PER_VAR_CV_STARTUP = 2e-4  # diesel-truck-40t, 118 km, N = 400: 16 start-up QPs ~6.5 s CPU (under load)
+# 1.2 us until the start-up's f'_max followed eq. (49) (costate.py): re-measured then (CPU, median of 3,
+# shared machine) WLTC 1.05 s, EUDC 0.86 s, NEDC 0.89 s, the 118 km EV 0.9 s and truck 4.9-5.1 s at N = 400.
+_S_PER_VAR = 1.0e-6
+# diesel-truck-40t, 118 km, N = 400, with the fuel cut-off limit (fuel_fit.fuel_cut_limit): 15 start-up
+# QPs 2.5 s CPU, the whole plan 4.9 s (estimated 5.1 s); with F >= 0 they took ~6.5 s (2e-4 here).
+_S_PER_VAR_CV_STARTUP = 1.2e-4
 _S_PER_SIGNAL_ENTRY = 0.4e-6  # per entry of the dense signal rows (8 signals x 407 nodes: +1.2 ms an update,
 # measured on the 5 km corridor against WLTC's updates, both under load)
 _BYTES_FIXED = 10 * 2**20  # the solver's and the evaluation's workspace (measured peak RSS growth)
@@ -162,11 +167,11 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | LongHorizonO
     ``updates`` = the grid's intervals ``N`` (speed-limit changes and stops add a few), each one
     QP of ``5 n + 2`` variables (``n`` = the window's intervals: ``N`` for the shrinking horizon),
     plus ``2 + initial_costate_iterations`` start-up QPs when the time costate is tuned (for an
-    engine each costs 0.4 ms + variables x 0.2 ms: near-linear programs, see ``fuel_fit``);
+    engine each costs 0.4 ms + variables x 0.12 ms: near-linear programs, see ``fuel_fit``);
     ``work`` = QP solves x variables. ``seconds`` = 0.1 s + solves x (0.4 ms + variables x
-    1.2 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
+    1.0 us), fitted on the reference machine (CPU time, warm process) to the EUDC, WLTC, NEDC and
     Artemis urban requests with compact-ev at N = 400, WLTC at N = 1600 and the 118 km truck closed
-    loops at N = 100, 400 and 800: within 0.9x to 1.3x. ``memory_bytes`` = 10 MB + 1.6 kB per QP
+    loops at N = 100, 400 and 800 (last re-measured at N = 400: 1.0x to 1.35x). ``memory_bytes`` = 10 MB + 1.6 kB per QP
     variable (peak RSS growth measured at N = 400 and 1600). A route with signals adds one dense row
     per signal to each QP: 0.4 us per entry and solve (measured on the 5 km corridor). Computed in
     well under a millisecond (no fit, no QP).
