@@ -3,7 +3,8 @@
 The responses are built as the response models of ``app/schemas/plan.py`` with
 ``model_construct`` (no validation: ~0.05 ms instead of ~0.6 ms for a WLTC profile; the tests
 validate real responses against the committed OpenAPI document) and encoded by
-``app.pool.tasks.encode`` (orjson; NaN becomes null). SI becomes the API's units here (kWh, km/h,
+``app.pool.tasks.encode`` (orjson; NaN becomes null); the profile's float columns stay NumPy
+arrays, which orjson writes as the lists they would be. SI becomes the API's units here (kWh, km/h,
 %, rpm), the profile is resampled to ``output_step_m``, and the planners' extras renamed to SI
 are given back their api.md names by one table, :data:`EXTRAS_TO_API`.
 """
@@ -241,18 +242,14 @@ def _profile_core(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) 
     return _Core(pos, k, v_x, t_x, e_x, soc_x, fuel_x)
 
 
-def _finite_list(values: Any) -> list[float | None]:
-    """A float array as a JSON-safe list: NaN and inf become None (vectorised)."""
-    a = np.asarray(values, dtype=float)
-    finite = np.isfinite(a)
-    if finite.all():
-        return a.tolist()  # type: ignore[no-any-return]
-    out = a.astype(object)
-    out[~finite] = None
-    return out.tolist()  # type: ignore[no-any-return]
+def _column(values: Any) -> Any:
+    """A float column as a contiguous float64 array, which orjson (``OPT_SERIALIZE_NUMPY``) writes
+    with the same bytes as the list of its floats (the same formatting, NaN and inf as null)
+    without making a Python float per value (a WLTC plan has ~8,000)."""
+    return np.ascontiguousarray(values, dtype=np.float64)
 
 
-def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, list[Any]]:
+def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, Any]:
     signals = route.signals if route is not None else ()
     core = _profile_core(ev, step_m, [sg.s_m for sg in signals])
     pos, k = core.pos, core.k
@@ -279,16 +276,17 @@ def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, li
         "energy_kwh": core.e / J_PER_KWH,
         "soc": core.soc,
     }
-    cols: dict[str, list[Any]] = {key: _finite_list(val) for key, val in out.items()}
+    # Arrays, not lists: encode (orjson) writes them as JSON arrays with the same bytes.
+    cols: dict[str, Any] = {key: _column(val) for key, val in out.items()}
     if r.gear is not None and r.fuel_rate_kg_per_s is not None and core.fuel_l is not None:
         # An engine: the electric-only columns are null, the engine's are added.
         nulls: list[Any] = [None] * pos.size
         cols.update({"motor_torque_nm": nulls, "motor_speed_rpm": nulls, "soc": nulls})
         cols["gear"] = r.gear[k].tolist()
-        cols["engine_speed_rpm"] = _finite_list(r.omega_radps[k] * RPM_PER_RADPS)
-        cols["engine_torque_nm"] = _finite_list(r.torque_nm[k])
-        cols["fuel_rate_g_per_s"] = _finite_list(r.fuel_rate_kg_per_s[k] * 1e3)
-        cols["fuel_l"] = _finite_list(core.fuel_l)
+        cols["engine_speed_rpm"] = _column(r.omega_radps[k] * RPM_PER_RADPS)
+        cols["engine_torque_nm"] = _column(r.torque_nm[k])
+        cols["fuel_rate_g_per_s"] = _column(r.fuel_rate_kg_per_s[k] * 1e3)
+        cols["fuel_l"] = _column(core.fuel_l)
     if signals:
         cols["signal_state"] = signal_states(signals, core.pos, core.t)
     return cols
@@ -334,8 +332,8 @@ def _mode_profile(extras: Mapping[str, Any], pos: Sequence[float | None]) -> dic
 
 def _trace_profile(ev: Evaluation, step_m: float) -> TraceProfileResponse:
     core = _profile_core(ev, step_m)
-    return TraceProfileResponse.model_construct(s_m=_finite_list(core.pos), t_s=_finite_list(core.t),
-                                                speed_kmh=_finite_list(core.v * KMH_PER_MPS))
+    return TraceProfileResponse.model_construct(s_m=_column(core.pos), t_s=_column(core.t),
+                                                speed_kmh=_column(core.v * KMH_PER_MPS))
 
 
 # --- solver block, violations -------------------------------------------------------------
