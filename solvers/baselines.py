@@ -233,7 +233,8 @@ def cycle_baseline(problem: PlanningProblem) -> Evaluation:
     """The reference cycle driven as recorded (needs ``problem.reference_*``)."""
     if problem.reference_time_s is None or problem.reference_speed_mps is None:
         raise ValueError("the problem has no reference cycle")
-    return evaluate_trace(problem.vehicle, problem.reference_time_s, problem.reference_speed_mps, route=problem.route)
+    t_s, v_mps = problem.reference_arrays()
+    return evaluate_trace(problem.vehicle, t_s, v_mps, route=problem.route)
 
 
 def baseline(problem: PlanningProblem) -> Evaluation:

@@ -5,11 +5,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+import numpy.typing as npt
+
 from solvers.cycles import DriveCycle, load_cycle, route_from_cycle
 from solvers.errors import ProblemError
 from solvers.route import Route
 from solvers.signals import check_margin
 from solvers.vehicle import Vehicle
+
+FloatArray = npt.NDArray[np.float64]
 
 __all__ = ["MAX_EXTRA_TIME", "TIME_PREFERENCES", "PlanningProblem", "Preferences"]
 
@@ -94,6 +99,10 @@ class PlanningProblem:
     final_speed_mps: float | None = None
     reference_time_s: tuple[float, ...] | None = None
     reference_speed_mps: tuple[float, ...] | None = None
+    # The reference tuples as arrays, made on first use (a WLTC's two tuples take ~0.15 ms to convert,
+    # and a plan read them several times); ``dataclasses.replace`` starts a new problem without them.
+    _reference_arrays: tuple[FloatArray, FloatArray] | None = field(default=None, init=False, repr=False,
+                                                                     compare=False)
 
     def __post_init__(self) -> None:
         v0 = self.route.initial_speed_mps if self.initial_speed_mps is None else self.initial_speed_mps
@@ -126,6 +135,19 @@ class PlanningProblem:
             reference_time_s=tuple(cyc.time_s.tolist()),
             reference_speed_mps=tuple(cyc.speed_mps.tolist()),
         )
+
+    def reference_arrays(self) -> tuple[FloatArray, FloatArray]:
+        """The reference cycle as new float arrays: times (s) and speeds (m/s), converted from the
+        tuples once per problem (copies handed out: the caller may keep or change them).
+        ValueError without a reference cycle."""
+        if self.reference_time_s is None or self.reference_speed_mps is None:
+            raise ValueError("the problem has no reference cycle")
+        if self._reference_arrays is None:
+            arrays = (np.asarray(self.reference_time_s, dtype=float), np.asarray(self.reference_speed_mps, dtype=float))
+            object.__setattr__(self, "_reference_arrays", arrays)
+        assert self._reference_arrays is not None
+        t, v = self._reference_arrays
+        return t.copy(), v.copy()
 
     @property
     def v0(self) -> float:

@@ -65,10 +65,7 @@ class TimeWeightChoice:
 
 def reference_mean_speed_mps(problem: PlanningProblem) -> float:
     """Mean speed (m/s) of the problem's reference cycle (trapezoidal distance over duration)."""
-    if problem.reference_time_s is None or problem.reference_speed_mps is None:
-        raise ValueError("the problem has no reference cycle")
-    ref_t = np.asarray(problem.reference_time_s)
-    ref_v = np.asarray(problem.reference_speed_mps)
+    ref_t, ref_v = problem.reference_arrays()
     duration = float(ref_t[-1] - ref_t[0])
     return float(np.sum(0.5 * (ref_v[1:] + ref_v[:-1]) * np.diff(ref_t))) / duration
 
