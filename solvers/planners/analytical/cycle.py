@@ -54,10 +54,12 @@ class EcoCycle:
 def caps_for(legs: Sequence[Leg], speed_reduction: float, cruise_speed_mps: float | None) -> list[float]:
     """Speed caps (m/s per leg): each leg's limit times ``1 - speed_reduction``, and no higher
     than the optimal cruise speed of eq. (22) when one is given."""
-    caps = [leg.limit_mps * (1.0 - speed_reduction) for leg in legs]
+    # On the legs' arrays (the same products and minima as per leg: every tuning solve calls this).
+    caps = leg_arrays(legs).limit_mps * (1.0 - speed_reduction)
     if cruise_speed_mps is not None:
-        caps = [min(c, cruise_speed_mps) for c in caps]
-    return caps
+        caps = np.minimum(caps, cruise_speed_mps)
+    out: list[float] = caps.tolist()
+    return out
 
 
 def solve_eco_cycle(
