@@ -88,6 +88,19 @@ def _fields(cls: type) -> list[dataclasses.Field[Any]]:
     return [f for f in dataclasses.fields(cls) if f.init]
 
 
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, once per options class: it evaluates every annotation's
+    string (~0.1 ms for the analytical options), and every request's estimate and plan parse the
+    options (read only: the dict is shared)."""
+    hints = _HINTS.get(cls)
+    if hints is None:
+        hints = _HINTS[cls] = typing.get_type_hints(cls)
+    return hints
+
+
 def _split_optional(hint: Any) -> tuple[Any, bool]:
     """``(X, True)`` for ``X | None``, else ``(hint, False)``."""
     origin = typing.get_origin(hint)
@@ -212,7 +225,7 @@ def parse_options(cls: type[T], options: Mapping[str, Any] | T | None, *, loc: L
         raise ProblemError(
             f"unknown option {unknown[0]!r}; valid: {sorted(names)}", (*loc, str(unknown[0])), valid=sorted(names)
         )
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     kwargs = {f.name: _value(hints[f.name], _info(f), options[f.name], (*loc, f.name))
               for f in fields if f.name in options}
     try:
@@ -270,7 +283,7 @@ def _type_schema(hint: Any, info: OptionInfo) -> dict[str, Any]:
 
 def options_schema(cls: type) -> dict[str, Any]:
     """The JSON schema (draft 2020-12 / OpenAPI 3.1) of an options object of ``cls``."""
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     props: dict[str, Any] = {}
     for f in _fields(cls):
         info = _info(f)
@@ -288,7 +301,7 @@ def options_schema(cls: type) -> dict[str, Any]:
 
 def describe_options(cls: type) -> list[dict[str, Any]]:
     """One row per option: name, type, unit, default, doc, bounds and choices (``GET /v1/planners``)."""
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     rows = []
     for f in _fields(cls):
         info = _info(f)
