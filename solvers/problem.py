@@ -143,7 +143,8 @@ class PlanningProblem:
         if self.reference_time_s is None or self.reference_speed_mps is None:
             raise ValueError("the problem has no reference cycle")
         if self._reference_arrays is None:
-            arrays = (np.asarray(self.reference_time_s, dtype=float), np.asarray(self.reference_speed_mps, dtype=float))
+            t_s, v_mps = self.reference_time_s, self.reference_speed_mps  # fromiter: ~2x np.asarray on a tuple
+            arrays = (np.fromiter(t_s, dtype=float, count=len(t_s)), np.fromiter(v_mps, dtype=float, count=len(v_mps)))
             object.__setattr__(self, "_reference_arrays", arrays)
         assert self._reference_arrays is not None
         t, v = self._reference_arrays
