@@ -150,3 +150,30 @@ def test_encoding_writes_the_fields_given_and_null_for_nan() -> None:
     assert "warnings" not in jsonable(sim)
     plan = PlanResponse.model_construct(planner="x", solver={"name": "x", "n": np.int64(3)})
     assert jsonable(plan) == {"planner": "x", "solver": {"name": "x", "n": 3}}
+
+
+def test_profile_columns_encode_as_the_lists_of_their_floats() -> None:
+    # The profile's float columns are NumPy arrays that orjson writes itself: the bytes must be those
+    # of the list of Python floats, with NaN and inf as null (what the list-based encoding gave).
+    from app.convert.response import evaluation_profile
+    from solvers import Route, Segment, evaluate, load_preset
+
+    route = Route.from_segments([Segment(300.0, 50 * KMH), Segment(200.0, 30 * KMH, grade_rad=0.02)])
+    s = np.linspace(0.0, 500.0, 51)
+    v = np.minimum(np.sqrt(2 * 1.0 * s), np.sqrt(2 * 1.0 * (500.0 - s)))
+    v = np.minimum(v, np.where(s < 300, 50 * KMH, 30 * KMH))
+    ev = evaluate(load_preset("compact-ev"), route, s, v)
+    prof = evaluation_profile(ev, 7.0, route)
+    cols = {k: val for k, val in prof.__dict__.items() if k in prof.model_fields_set}
+    assert any(isinstance(val, np.ndarray) for val in cols.values())
+
+    def as_list(val: Any) -> Any:
+        if not isinstance(val, np.ndarray):
+            return val
+        return [x if math.isfinite(x) else None for x in val.tolist()]
+
+    assert encode(prof) == orjson.dumps({k: as_list(val) for k, val in cols.items()})
+    odd = np.array([0.1 + 0.2, -0.0, 1e-320, 1e300, math.nan, math.inf, -math.inf, 2.5e-7])
+    tail = ProfileResponse.model_construct(s_m=odd)
+    assert encode(tail) == orjson.dumps({"s_m": as_list(odd)})
+    assert orjson.loads(encode(tail))["s_m"][4:7] == [None, None, None]
