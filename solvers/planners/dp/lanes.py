@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from solvers.errors import PlannerError
 from solvers.plan import CancelCheck
+from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.feasibility import dead_end
 from solvers.planners.dp.solve import PROGRESS_CHUNKS, CancelledError, Solution, Stages
 from solvers.problem import PlanningProblem
@@ -211,12 +212,7 @@ def backward_lanes(problem: PlanningProblem, st: Stages, betas: list[float], can
     policy = np.zeros(LANES * st.policy.size, dtype=st.policy.dtype)
     policy_x = np.full(LANES * n, -1, dtype=np.int64)
     _fill_dt(t.entry_ptr, t.band_lo, t.band_w, t.row_base, t.key_rows, t.speeds_mps, t.key_ds_m, st.cost)
-    if ch is None:
-        none_b, none_f, none_i = np.zeros(1, dtype=np.bool_), np.zeros(1), np.zeros(1, dtype=np.int64)
-        chain_args = (none_b, none_f, none_f, none_i, none_i, none_i, none_i, none_i, none_i, none_f, none_f)
-    else:
-        chain_args = (ch.on, ch.ee_cost, ch.ee_dt, ch.ge_lo, ch.ge_w, ch.ge_ptr, ch.eg_lo, ch.eg_w, ch.eg_ptr, ch.cost,
-                      ch.dt)
+    chain_args = kernel.NO_CHAIN if ch is None else fastest.pass_args(ch)
     chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
     k = n
