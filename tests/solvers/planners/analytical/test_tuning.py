@@ -8,17 +8,7 @@ from typing import Any
 
 import pytest
 
-from solvers import (
-    InfeasibleRouteError,
-    PlanningProblem,
-    Preferences,
-    Route,
-    Segment,
-    Status,
-    Vehicle,
-    load_preset,
-    plan,
-)
+from solvers import InfeasibleRouteError, PlanningProblem, Preferences, Route, Segment, Status, Vehicle, plan
 from solvers.planners.analytical.tuning import reference_mean_speed_mps
 from tests.conftest import KMH, TRIP_TIME_RTOL
 from tests.solvers.planners.analytical import cycle_problem
@@ -124,12 +114,12 @@ def test_the_fastest_fallback_counts_every_solve(truck: Vehicle) -> None:
     assert sum("nearest trip time" in w for w in result.warnings) == 1  # one warning, not the tail's too
 
 
-def test_the_fastest_fallback_warns_with_the_plans_own_trip_time() -> None:
+def test_the_fastest_fallback_warns_with_the_plans_own_trip_time(diesel_truck: Vehicle) -> None:
     """The diesel's decelerations coast (no recuperation), so its sampled profile is minutes slower
     than the closed forms' time: the warning states the time the plan reports, not the closed form's
     (it said 707.7 s for a plan of 815.9 s on this route)."""
     route = Route.from_segments([Segment(3000.0, 80 * KMH, grade_rad=math.atan(g / 100)) for g in (0, 6, -6, 0)])
-    result = plan(PlanningProblem(load_preset("diesel-truck-40t"), route), "analytical")
+    result = plan(PlanningProblem(diesel_truck, route), "analytical")
     assert result.evaluation is not None and result.solver.extras["fastest_fallback"] is True
     t = result.evaluation.summary.trip_time_s
     (note,) = [w for w in result.warnings if "nearest trip time" in w]
