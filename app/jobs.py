@@ -430,7 +430,7 @@ class JobManager:
         With ``request`` (the validated request model), it is checked first (:meth:`check_request`,
         on the check threads): an invalid or too costly request is answered without queueing
         anything. Returns the result as JSON bytes (serialised in the worker). Without
-        ``keep_as_job`` (simulate, compare), a timeout cancels the task instead.
+        ``keep_as_job`` (simulate: bounded, cheap work), a timeout cancels the task instead.
         """
         cost = None
         if request is not None:
@@ -450,7 +450,9 @@ class JobManager:
             if not keep_as_job:
                 self.executor.cancel(task_id)
                 self._forget(task_id)
-                raise ApiProblem.of("sync-timeout", f"not done within {self.settings.sync_timeout_s:g} s") from None
+                raise ApiProblem.of(
+                    "timeout-cancelled", f"not done within sync_timeout_s={self.settings.sync_timeout_s:g} s, so it "
+                    "was cancelled (it does not continue as a job)") from None
             try:
                 row, _ = await self.db(
                     self.store.create, tenant=tenant, kind=job_kind, planner=planner, request=request_json,

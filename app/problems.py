@@ -55,6 +55,7 @@ PROBLEM_TYPES: dict[str, tuple[int, str]] = {
     "worker-crashed": (500, "The worker process died"),
     "time-limit": (504, "The planner ran past its time limit"),
     "sync-timeout": (504, "Still running: follow the job"),
+    "timeout-cancelled": (504, "Not done in time: cancelled"),
     "queue-full": (429, "Too much work queued"),
     "too-large": (413, "The request is too large"),
     "unauthorized": (401, "Missing or wrong API key"),

@@ -16,8 +16,10 @@ router = APIRouter(tags=["plans"], route_class=JSONBodyRoute,
 @router.post("/compare", response_model=CompareResponse, operation_id="compare_planners")
 async def compare_planners(body: CompareRequest, manager: JobManagerDep, tenant: TenantDep) -> Response:
     """Run each planner of `planners` on the same problem: summaries side by side, each against the
-    same baseline; a planner that fails has its problem in its row."""
+    same baseline; a planner that fails has its problem in its row. Past `sync_timeout_s` the answer
+    is 504 with `job_id`/`Location`: the comparison continues as a job of kind `compare`, whose
+    result is this response."""
     # The worker already serialised the result (shape: the response model above); pass the bytes on.
     data = await manager.run_now("compare", body.model_dump(mode="json"), tenant=tenant, planner="compare",
-                                 keep_as_job=False, request=body)
+                                 keep_as_job=True, request=body, job_kind="compare")
     return Response(data, media_type="application/json")

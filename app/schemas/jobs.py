@@ -34,7 +34,7 @@ class JobResponse(BaseModel):
 
     id: str
     status: JobStatus
-    kind: Literal["plan", "batch", "tradeoff"]
+    kind: Literal["plan", "batch", "tradeoff", "compare"]
     planner: str | None = None
     progress: float = Field(ge=0, le=1)
     created_at: datetime

@@ -27,7 +27,7 @@ class JobRow(Base):
     seq: Mapped[int] = mapped_column(BigInteger().with_variant(Integer, "sqlite"), primary_key=True, autoincrement=True)
     id: Mapped[str] = mapped_column(String(36), unique=True, nullable=False)
     tenant: Mapped[str] = mapped_column(String(200), nullable=False)
-    kind: Mapped[str] = mapped_column(String(16), nullable=False)  # plan | batch | tradeoff
+    kind: Mapped[str] = mapped_column(String(16), nullable=False)  # plan | batch | tradeoff | compare
     planner: Mapped[str | None] = mapped_column(String(100))
     status: Mapped[str] = mapped_column(String(16), nullable=False)
     progress: Mapped[float] = mapped_column(Float, nullable=False, default=0.0)

@@ -66,6 +66,20 @@ def test_sync_timeout_continues_as_job(make_client: Callable[..., TestClient]) -
     assert c.get(f"/v1/jobs/{body['job_id']}/result").json()["planner"] == "probe"
 
 
+def test_a_compare_past_the_sync_timeout_continues_as_a_job(make_client: Callable[..., TestClient]) -> None:
+    # It was cancelled and answered "Still running: follow the job" with no job to follow.
+    c = make_client(sync_timeout_s=0.5)
+    req = {**probe_request(sleep_s=2.0), "planners": ["probe"]}
+    r = c.post("/v1/compare", json=req)
+    assert r.status_code == 504, r.text
+    body = r.json()
+    assert body["type"].endswith("sync-timeout") and r.headers["location"] == body["job_url"]
+    done = wait_for(c, body["job_id"], timeout_s=30)
+    assert done["status"] == "succeeded" and done["kind"] == "compare"
+    rows = c.get(f"/v1/jobs/{body['job_id']}/result").json()["rows"]
+    assert [row["planner"] for row in rows] == ["probe"] and rows[0]["status"] != "failed"
+
+
 @pytest.mark.parametrize(("status", "code", "slug"), [
     ("iteration_limit", 422, "planner-status"), ("infeasible", 422, "planner-status"),
     ("cancelled", 409, "planner-cancelled"), ("numerical_error", 500, "planner-failed"),
