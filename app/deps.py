@@ -11,10 +11,11 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from app.jobs import JobManager
 from app.pool import Executor
 from app.problems import ApiProblem
+from app.render import PlotRenderer
 from app.settings import Settings
 from app.store.jobs import JobStore
 
-__all__ = ["JobManagerDep", "JobStoreDep", "SettingsDep", "TenantDep", "WorkerPoolDep"]
+__all__ = ["JobManagerDep", "JobStoreDep", "PlotsDep", "SettingsDep", "TenantDep", "WorkerPoolDep"]
 
 # Every dependency is ``async def`` although none awaits: FastAPI runs a plain ``def`` dependency
 # in a worker thread, a hand-off (and GIL switch) per dependency per request that cost more CPU than
@@ -41,6 +42,11 @@ async def get_pool(request: Request) -> Executor:
 async def get_manager(request: Request) -> JobManager:
     manager: JobManager = request.app.state.manager
     return manager
+
+
+async def get_plots(request: Request) -> PlotRenderer:
+    plots: PlotRenderer = request.app.state.plots
+    return plots
 
 
 _bearer = HTTPBearer(auto_error=False, description="An API key, when the service has keys configured.")
@@ -74,3 +80,4 @@ JobStoreDep = Annotated[JobStore, Depends(get_store)]
 WorkerPoolDep = Annotated[Executor, Depends(get_pool)]
 JobManagerDep = Annotated[JobManager, Depends(get_manager)]
 TenantDep = Annotated[str, Depends(get_tenant)]
+PlotsDep = Annotated[PlotRenderer, Depends(get_plots)]

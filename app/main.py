@@ -24,6 +24,7 @@ from app.jobs import JobManager
 from app.logs import configure as configure_logs
 from app.metrics import Metrics
 from app.pool import Executor
+from app.render import PlotRenderer
 from app.routes import ops, playground, v1
 from app.schemas.common import finish_openapi
 from app.settings import Settings, SettingsError, get_settings
@@ -190,7 +191,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         executor = make_executor(settings)
         executor.start()
         manager = JobManager(store=store, executor=executor, settings=settings, metrics=metrics)
-        app.state.store, app.state.executor, app.state.manager = store, executor, manager
+        # SVGs are drawn in a process of their own (matplotlib holds the GIL for ~0.3 s a plot).
+        plots = PlotRenderer(nice=settings.slow_nice)
+        app.state.store, app.state.executor, app.state.manager, app.state.plots = store, executor, manager, plots
         metrics.jobs_by_status = store.count_by_status
         metrics.queue_depth = executor.pending
         metrics.running = executor.running
@@ -201,6 +204,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             await manager.stop()
+            plots.close()
             executor.close()
             store.close()
 

@@ -2,7 +2,8 @@
 
 Status and list calls read a job's state columns only (never its request or result); results are
 the JSON bytes the workers encoded, passed through (a batch streamed item by item), so no route
-here decodes or re-encodes a plan except the plot.
+here decodes or re-encodes a plan (a plot's plan is decoded and drawn in the plot process:
+:mod:`app.render`).
 """
 
 from __future__ import annotations
@@ -10,12 +11,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated, Any, Literal
 
-import orjson
 from fastapi import APIRouter, Body, Header, Query, Response
 from fastapi.responses import StreamingResponse
 from pydantic import Discriminator, Tag
 
-from app.deps import JobManagerDep, JobStoreDep, SettingsDep, TenantDep
+from app.deps import JobManagerDep, JobStoreDep, PlotsDep, SettingsDep, TenantDep
 from app.pool.tasks import encode
 from app.problems import ApiProblem
 from app.routes.body import JSONBodyRoute
@@ -175,18 +175,35 @@ async def cancel_job(job_id: str, manager: JobManagerDep, tenant: TenantDep) -> 
 
 @router.get("/{job_id}/plot.svg", operation_id="get_job_plot",
             responses={200: {"content": {"image/svg+xml": {}}, "description": "Speed, power and SOC along the route"},
-                       **problem_responses(401, 404, 409, 422, 503, d404="Unknown job, or no such batch item",
-                                           d409="Not finished, or the job (batch item) failed: `error` says why")})
-def get_job_plot(job_id: str, store: JobStoreDep, tenant: TenantDep,
-                 index: Annotated[int, Query(ge=0, le=100_000)] = 0) -> Response:
+                       **problem_responses(401, 404, 409, 422, 500, 503, d404="Unknown job, or no such batch item",
+                                           d409="Not finished, or the job (batch item) failed: `error` says why",
+                                           d500="The process drawing the plot died twice")})
+async def get_job_plot(job_id: str, manager: JobManagerDep, plots: PlotsDep, tenant: TenantDep,
+                       index: Annotated[int, Query(ge=0, le=100_000)] = 0) -> Response:
     """An SVG of the plan: speed vs distance with the limit and the baseline, battery power, SOC
     (`index` picks the plan of a batch)."""
-    from app.plot import describe_request, plan_svg  # matplotlib loads only when someone asks for a plot
+    kind, data, request = await manager.db(_plot_input, manager.store, job_id, tenant, index)
+    job = job_id[:100]
+    if data is None:
+        raise ApiProblem.of("not-found", f"job {job!r} has no stored plan")
+    # Decoded and drawn in the plot process: the stored bytes go there as they are.
+    svg = await plots.svg(kind, data, request)
+    if svg is None:
+        raise ApiProblem.of("not-found", f"job {job!r} has no stored plan")
+    return Response(svg, media_type="image/svg+xml")
 
+
+def _plot_input(store: JobStore, job_id: str, tenant: str, index: int
+                ) -> tuple[Literal["plan", "tradeoff"], bytes | Any, dict[str, Any] | None]:
+    """What the plot of a job (of batch item ``index``) is drawn from: the kind of figure, the stored
+    plan or front (JSON bytes, or the decoded value of a job stored before results had a table of
+    their own; None when there is none) and, for a plan, its request (for the title); the problem
+    when there is no plot."""
     row = _get(store, job_id, tenant)
     if row.status != "succeeded" and not (row.kind == "batch" and row.status == "failed" and row.items):
         raise _no_result(row, "plot")
     parts, legacy = store.result_parts(job_id=row.id)
+    data: bytes | Any
     if row.kind == "batch":
         items: list[Any] = list(row.items or [])
         if index >= len(items):
@@ -198,22 +215,15 @@ def get_job_plot(job_id: str, store: JobStoreDep, tenant: TenantDep,
                                 f"plot: {err.get('detail', '')}".strip(), job_id=row.id, index=index,
                                 item_status=item.get("status"), error=err)
         part = parts[index] if index < len(parts) else None
-        if part:
-            plan = orjson.loads(part)
-        else:
-            plan = legacy[index] if isinstance(legacy, list) and index < len(legacy) else None
+        data = part or (legacy[index] if isinstance(legacy, list) and index < len(legacy) else None)
     else:
-        first = parts[0] if parts else None
-        plan = orjson.loads(first) if first else legacy
-    if not isinstance(plan, dict):
-        raise ApiProblem.of("not-found", f"job {row.id} has no stored plan")
+        data = (parts[0] if parts else None) or legacy
+    if not data:
+        return "plan", None, None
     if row.kind == "tradeoff":
-        from app.plot import tradeoff_svg
-
-        return Response(tradeoff_svg(plan), media_type="image/svg+xml")
+        return "tradeoff", data, None
     request = store.request_of(job_id=row.id)
     if row.kind == "batch" and isinstance(request, dict):
         reqs = request.get("requests") or []
         request = reqs[index] if index < len(reqs) else None
-    title = describe_request(request) if isinstance(request, dict) else None
-    return Response(plan_svg(plan, title), media_type="image/svg+xml")
+    return "plan", data, request if isinstance(request, dict) else None

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import orjson
 from fastapi import APIRouter, Response
-from starlette.concurrency import run_in_threadpool
 
-from app.deps import JobManagerDep, TenantDep
+from app.deps import JobManagerDep, PlotsDep, TenantDep
+from app.problems import ApiProblem
 from app.routes.body import JSONBodyRoute
 from app.schemas.common import problem_responses
 from app.schemas.plan import PlanRequest, PlanResponse
@@ -28,13 +27,14 @@ async def create_plan(body: PlanRequest, manager: JobManagerDep, tenant: TenantD
 @router.post("/plans/plot.svg", operation_id="plot_plan",
              responses={200: {"content": {"image/svg+xml": {}},
                               "description": "Speed, elevation and grade, power, SOC along the route"}})
-async def plot_plan(body: PlanRequest, manager: JobManagerDep, tenant: TenantDep) -> Response:
+async def plot_plan(body: PlanRequest, manager: JobManagerDep, plots: PlotsDep, tenant: TenantDep) -> Response:
     """Plan the request (as `POST /v1/plans`) and answer its plot: speed against distance with the
     limit and the baseline, elevation and grade, battery power (fuel rate), SOC (fuel used), stops and
     signals marked, vehicle and route in the title (the figure `GET /v1/jobs/{id}/plot.svg` draws)."""
-    from app.plot import describe_request, plan_svg  # matplotlib loads only when someone asks for a plot
-
     request = body.model_dump(mode="json")
     data = await manager.run_now("plan", request, tenant=tenant, planner=body.planner, keep_as_job=True)
-    svg = await run_in_threadpool(plan_svg, orjson.loads(data), describe_request(request))
+    # Decoded and drawn in the plot process (app.render), not on this process's threads.
+    svg = await plots.svg("plan", data, request)
+    if svg is None:  # a worker's plan is always an object; kept so that a change there is not a blank 200
+        raise ApiProblem.of("internal", "the plan could not be drawn")
     return Response(svg, media_type="image/svg+xml")

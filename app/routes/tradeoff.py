@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import orjson
 from fastapi import APIRouter, Query, Response
 from fastapi.encoders import jsonable_encoder
 from fastapi.responses import JSONResponse
@@ -12,9 +11,10 @@ from starlette.concurrency import run_in_threadpool
 
 from app.convert.limits import Limits
 from app.convert.tradeoff import check_tradeoff_cost
-from app.deps import JobManagerDep, SettingsDep, TenantDep
+from app.deps import JobManagerDep, PlotsDep, SettingsDep, TenantDep
 from app.jobs import worker_limits
 from app.pool.tasks import register_planner_modules
+from app.problems import ApiProblem
 from app.routes.body import JSONBodyRoute
 from app.routes.jobs import job_body
 from app.schemas.common import problem_responses
@@ -68,12 +68,13 @@ async def create_tradeoff(
 
 @router.post("/tradeoff/plot.svg", operation_id="plot_tradeoff",
              responses={200: {"content": {"image/svg+xml": {}}, "description": "Energy against trip time"}})
-async def plot_tradeoff(body: TradeoffRequest, manager: JobManagerDep, settings: SettingsDep,
+async def plot_tradeoff(body: TradeoffRequest, manager: JobManagerDep, plots: PlotsDep, settings: SettingsDep,
                         tenant: TenantDep) -> Response:
     """The trade-off of the request drawn: energy against trip time, the baseline marked (the same
     figure as `GET /v1/jobs/{id}/plot.svg` of a trade-off job)."""
-    from app.plot import tradeoff_svg
-
     await _checked(body, settings)
-    front = orjson.loads(await _front(body, manager, tenant))
-    return Response(await run_in_threadpool(tradeoff_svg, front), media_type="image/svg+xml")
+    # Decoded and drawn in the plot process (app.render), not on this process's threads.
+    svg = await plots.svg("tradeoff", await _front(body, manager, tenant))
+    if svg is None:
+        raise ApiProblem.of("internal", "the trade-off could not be drawn")
+    return Response(svg, media_type="image/svg+xml")
