@@ -11,8 +11,10 @@ routes from the cycles, trip time matched to the cycle as by default):
 - **mixed** (issue 14): 16 keep-alive clients for ``duration_s`` (default 40 s), each request drawn
   at random: 5 % DP (WLTC, default grid), 5 % MPC long horizon (WLTC), 45 % short analytical
   plans, 45 % ``/v1/simulate`` (ECE-15); analytical and simulate p50/p99 (goal p99 <= 100 ms)
-  and completed counts per kind. The clients wait for each answer (closed loop), so the fast
-  requests completed are bounded by about 9x the slow ones (a client that drew a DP waits for it).
+  and completed counts per kind, and the same figures for the requests sent after the first
+  ``START_S`` (``after_start``: the start is a race of 16 clients sending fast requests at once).
+  The clients wait for each answer (closed loop), so the fast requests completed are bounded by
+  about 9x the slow ones (a client that drew a DP waits for it).
   ``variants`` adds servers with other pool settings for comparison: ``no_classes``
   (``ECOPLAN_FAST_WORKERS=0``: one FIFO) and ``lend`` (``ECOPLAN_FAST_WORKERS_TAKE_SLOW=true``).
 - **throughput** (issue 7): analytical plans and ``/v1/simulate`` at 16 clients for 20 s each,
@@ -55,6 +57,7 @@ DURATION_S = 20.0
 MIXED_DURATION_S = 40.0
 WARMUP_REQUESTS = 16
 P99_GOAL_MS = 100.0
+START_S = 5.0  # the mixed load's start: every client sends fast requests until it draws a slow one
 PLAN_REQUEST: dict[str, Any] = {
     "vehicle": "compact-ev",
     "route": {"segments": [{"length_m": 600, "speed_limit_kmh": 50}]},
@@ -135,6 +138,7 @@ async def _raw_load(url: str, scenarios: list[dict[str, Any]], clients: int, dur
                              f"\r\nContent-Length: {len(sc['body'])}\r\n\r\n").encode() + sc["body"].encode()
                 for sc in scenarios}
     latencies: dict[str, list[float]] = {n: [] for n in names}
+    started_s: dict[str, list[float]] = {n: [] for n in names}  # when each answered request was sent
     solve_ms: dict[str, list[float]] = {n: [] for n in names}
     errors: dict[str, dict[str, int]] = {n: {} for n in names}
 
@@ -174,6 +178,7 @@ async def _raw_load(url: str, scenarios: list[dict[str, Any]], clients: int, dur
                 dt = (time.perf_counter() - t0) * 1e3
                 if status == 200:
                     latencies[name].append(dt)
+                    started_s[name].append(t0 - window["start"])
                     # Only the solve time is read, without parsing the whole answer.
                     k = data.find(b'"solve_time_ms":')
                     if k >= 0:
@@ -188,7 +193,15 @@ async def _raw_load(url: str, scenarios: list[dict[str, Any]], clients: int, dur
 
     await asyncio.gather(*(client(i, max(1, WARMUP_REQUESTS // clients)) for i in range(clients)))
     elapsed = time.perf_counter() - window["start"]
-    return {n: _figures(latencies[n], solve_ms[n], errors[n], elapsed) for n in names}
+    out = {n: _figures(latencies[n], solve_ms[n], errors[n], elapsed) for n in names}
+    for n in names:
+        # The same figures for the requests sent after the first START_S of the window, and how many
+        # were sent within it (the mixed load's start: see _mixed).
+        late = [dt for dt, t in zip(latencies[n], started_s[n], strict=True) if t >= START_S]
+        out[n]["after_start"] = {"after_s": START_S, "requests_ok": len(late), "latency_ms_p50": _pct(late, 50),
+                                 "latency_ms_p99": _pct(late, 99), "latency_ms_max": max(late, default=float("nan"))}
+        out[n]["requests_ok_in_start"] = len(latencies[n]) - len(late)
+    return out
 
 
 def _client_main(argv: list[str]) -> int:
@@ -374,6 +387,7 @@ def _one_by_one(url: str, repeats: int | None = None) -> dict[str, Any]:
 def _mixed(url: str, server: psutil.Process, duration_s: float) -> dict[str, Any]:
     figures, cpu = _cpu_figures(server, _raw_client(url, list(MIXED), duration_s, single=False))
     fast = [figures[n]["latency_ms_p99"] for n in ("analytical", "simulate")]
+    after = [figures[n]["after_start"]["latency_ms_p99"] for n in ("analytical", "simulate")]
     return {
         "clients": CLIENTS,
         "duration_s": duration_s,
@@ -383,6 +397,14 @@ def _mixed(url: str, server: psutil.Process, duration_s: float) -> dict[str, Any
         "fast_p99_ms": max(fast),
         "p99_goal_ms": P99_GOAL_MS,
         "p99_goal_met": max(fast) <= P99_GOAL_MS,
+        # The clients wait for each answer, so within the first seconds all 16 send fast requests at
+        # once (a client leaves that race when it draws a DP or MPC request, which holds it up to
+        # sync_timeout_s); over half the fast requests of a run are sent then (measured: 316 of 557
+        # in the first 5 s of a 30 s run, 215 of 417 in the first second of another). Their queueing
+        # at up to 16-fold concurrency, not waiting behind dear work, sets the p99 above (the 12
+        # longest waits of a traced run all began within 0.2 s of the start): the figures after
+        # START_S say what the rest saw.
+        "fast_p99_ms_after_start": max(after),
         **cpu,
     }
 
