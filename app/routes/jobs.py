@@ -148,7 +148,7 @@ def get_job_result(job_id: str, store: JobStoreDep, tenant: TenantDep) -> Respon
     parts, legacy = store.result_parts(job_id=row.id)
     if not parts:  # a job finished before results had a table of their own
         return Response(encode(legacy), media_type="application/json")
-    if row.kind != "batch":  # a plan, or a trade-off's front
+    if row.kind != "batch":  # a plan, a trade-off's front or a comparison
         return Response(parts[0] or b"null", media_type="application/json")
     n = row.n_items
     parts += [None] * (n - len(parts))
@@ -200,6 +200,9 @@ def _plot_input(store: JobStore, job_id: str, tenant: str, index: int
     their own; None when there is none) and, for a plan, its request (for the title); the problem
     when there is no plot."""
     row = _get(store, job_id, tenant)
+    if row.kind == "compare":
+        raise ApiProblem.of("not-found", f"job {row.id!r} is a comparison, which has no plot: draw each planner's "
+                            "plan with POST /v1/plans/plot.svg")
     if row.status != "succeeded" and not (row.kind == "batch" and row.status == "failed" and row.items):
         raise _no_result(row, "plot")
     parts, legacy = store.result_parts(job_id=row.id)

@@ -78,6 +78,8 @@ def test_a_compare_past_the_sync_timeout_continues_as_a_job(make_client: Callabl
     assert done["status"] == "succeeded" and done["kind"] == "compare"
     rows = c.get(f"/v1/jobs/{body['job_id']}/result").json()["rows"]
     assert [row["planner"] for row in rows] == ["probe"] and rows[0]["status"] != "failed"
+    plot = c.get(f"/v1/jobs/{body['job_id']}/plot.svg")
+    assert plot.status_code == 404 and "comparison" in plot.json()["detail"], plot.text
 
 
 @pytest.mark.parametrize(("status", "code", "slug"), [
