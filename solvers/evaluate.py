@@ -100,12 +100,15 @@ def interval_response(
     ds_m: FloatArray,
     sin_grade: FloatArray | float = 0.0,
     cos_grade: FloatArray | float = 1.0,
+    gears: IntArray | None = None,
 ) -> IntervalResponse:
     """Battery energy (J) and the powertrain state over intervals of constant acceleration.
 
     ``v_start``/``v_end`` in m/s, ``dt`` in s, ``ds`` in m (``ds = (v_start + v_end) dt / 2``).
     An interval with ``v_bar <= STANDSTILL_MPS`` is standing still: no traction, only auxiliary power. Planners
-    that need the evaluation model's cost of a transition (the DP stage cost) call this.
+    that need the evaluation model's cost of a transition (the DP stage cost) call this. ``gears``
+    (conventional powertrain only): the gear of each interval (1-based; 0 = the optimal-gear rule's);
+    a gear that cannot deliver is a miss (:func:`_gears_for`).
     """
     v0 = np.asarray(v_start_mps, dtype=float)
     v1 = np.asarray(v_end_mps, dtype=float)
@@ -117,7 +120,12 @@ def interval_response(
     accel = np.where(dt > 0, (v1 - v0) / safe_dt, 0.0)
     f_res = np.where(moving, vehicle.resistance_force_n(v_bar, sin_grade, cos_grade), 0.0)
     f_w = np.where(moving, vehicle.effective_mass_kg * accel + f_res, 0.0)
-    pt = vehicle.powertrain.respond(np.where(moving, v_bar, 0.0), f_w)
+    if gears is None:
+        pt = vehicle.powertrain.respond(np.where(moving, v_bar, 0.0), f_w)
+    else:
+        cvp = vehicle.powertrain
+        assert isinstance(cvp, ConventionalPowertrain)  # _gears_for refuses the others
+        pt = cvp.respond_in_gears(np.where(moving, v_bar, 0.0), f_w, gears)
     # The energy source's power: the battery's (motors + its auxiliaries), or the engine's fuel power.
     p_batt = pt.source_power_w + vehicle.source_auxiliary_power_w
     engine = pt.gear is not None  # an idling engine has a torque (its auxiliaries) standing still
@@ -187,14 +195,16 @@ def _fused_intervals(
     v: FloatArray, s_nodes: FloatArray, dt_in: FloatArray, ds_in: FloatArray, sin_in: FloatArray, cos_in: FloatArray,
     from_nodes: bool, flat: bool, ins_pos: IntArray, ins_dwell: FloatArray, par: FloatArray, loss_kind: int,
     loss_c: FloatArray, engine: bool, lhv: float, cv: tuple[npt.NDArray[Any], ...], out: FloatArray,
-    miss: BoolArray, fuel: FloatArray, gear: IntArray,
+    miss: BoolArray, fuel: FloatArray, gear: IntArray, forced: IntArray,
 ) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
     """Interval physics of the node speeds ``v`` into ``out`` (rows ``_R_*``) and ``miss`` (and, for
     an ``engine``, ``fuel`` and ``gear``); a standing interval of ``ins_dwell[q]`` s is put before
     original interval ``ins_pos[q]`` (``np.insert`` order). ``from_nodes``: ``ds = diff(s_nodes)``,
     ``dt = 2 ds / (v_k + v_k+1)`` (as ``evaluate`` computes them) instead of ``dt_in``/``ds_in``;
     ``flat``: sin 0, cos 1. ``par``: the electric drive's parameters (:func:`_fused_params`), or an
-    engine's road ``(m_eff, m g, f0, f1, f2)`` with ``cv`` its powertrain's kernel arrays."""
+    engine's road ``(m_eff, m g, f0, f1, f2)`` with ``cv`` its powertrain's kernel arrays. ``forced``
+    (an engine only; empty: the rule everywhere): the gear of each original interval (0: the rule's);
+    a standing interval takes the rule's (neutral)."""
     n = v.size - 1
     m = ins_pos.size
     m_eff, mg, f0, f1, f2 = par[0], par[1], par[2], par[3], par[4]
@@ -202,14 +212,18 @@ def _fused_intervals(
     res = np.empty(7)
     q = 0
     i = 0
+    has_forced = forced.size > 0
     # One walk for both powertrains: output o is either the next standing interval (inserted before
     # original interval ins_pos[q]) or original interval i.
     for o in range(n + m):
+        g_in = 0
         if q < m and ins_pos[q] == i:
             # A standing interval: the same expressions with v = 0, ds = 0, flat.
             x0, x1, dt, ds, sg, cg = 0.0, 0.0, ins_dwell[q], 0.0, 0.0, 1.0
             q += 1
         else:
+            if has_forced:
+                g_in = forced[i]
             x0 = v[i]
             x1 = v[i + 1]
             if from_nodes:
@@ -230,7 +244,7 @@ def _fused_intervals(
         # An engine's interval is written here, not in an inlined helper: one taking the output
         # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
         v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
-        g, over = respond_fast(vm, f_w, 0, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+        g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
         moving = vm > 0.0
         p_batt = res[4] * lhv + 0.0
         row = (dt, ds, v_bar, accel, f_res, f_w, res[2] if moving else 0.0, res[0], res[1], res[3], 0.0, p_batt,
@@ -387,10 +401,12 @@ def _responses(
     cos_g: FloatArray | None,
     ins_pos: IntArray,
     ins_dwell: FloatArray,
+    gears: IntArray | None = None,
 ) -> tuple[IntervalResponse, _NodeArrays]:
     """:func:`interval_response` over the intervals between the node speeds ``v`` (m/s), with
     standing intervals of ``ins_dwell`` (s) inserted before ``ins_pos`` (sorted), through the
     fused kernel when the vehicle's model allows it, and the node output arrays to fill.
+    ``gears``: the forced gear of each original interval (:func:`_gears_for`), None the rule's.
 
     ``dt``/``ds`` None: derived from ``s_nodes`` as :func:`evaluate` does; ``sin_g``/``cos_g``
     None: a flat road. All outputs share one allocation: a 23 000-node profile needs ~4 MB of
@@ -413,6 +429,7 @@ def _responses(
         if sin_g is None or cos_g is None:
             sin_g, cos_g = np.zeros(ds.size), np.ones(ds.size)
         v_a, v_b = v[:-1], v[1:]
+        g_all = gears
         if ins_pos.size:
             v_a = np.insert(v_a, ins_pos, 0.0)
             v_b = np.insert(v_b, ins_pos, 0.0)
@@ -420,7 +437,8 @@ def _responses(
             ds = np.insert(ds, ins_pos, 0.0)
             sin_g = np.insert(sin_g, ins_pos, 0.0)
             cos_g = np.insert(cos_g, ins_pos, 1.0)
-        return interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g), nodes
+            g_all = None if gears is None else np.insert(gears, ins_pos, 0)
+        return interval_response(vehicle, v_a, v_b, dt, ds, sin_g, cos_g, g_all), nodes
     out = buf[:k].reshape(_N_ROWS, n)
     miss = np.empty(n, dtype=np.bool_)
     if cv is not None:
@@ -445,6 +463,7 @@ def _responses(
         empty if sin_g is None or cos_g is None else _per_interval(cos_g, v.size - 1),
         from_nodes, flat, c(ins_pos, dtype=np.int64), c(ins_dwell, dtype=f64),
         par, kind, coef, cv is not None, lhv, cv_arrays, out, miss, fuel, gear,
+        _NO_GEAR if gears is None else c(gears, dtype=np.int64),
     )
     r = _response_rows(out, miss)
     return r if cv is None else dataclasses.replace(r, gear=gear, fuel_rate_kg_per_s=fuel), nodes
@@ -456,7 +475,7 @@ class Violation:
 
     ``constraint``: ``speed_limit``, ``stop``, ``initial_speed``, ``final_speed``, ``max_accel``,
     ``max_decel``, ``max_jerk``, ``torque_envelope``, ``engine_speed`` (an engine beyond its maximum
-    speed in every gear), ``soc``. ``value``/``limit`` in ``unit``, an
+    speed in every gear, or in the gear given), ``soc``. ``value``/``limit`` in ``unit``, an
     SI unit (speeds in m/s).
     """
 
@@ -842,6 +861,28 @@ def _node_attributes(
         grade_nodes[i] = grade_rad[seg]
 
 
+def _gears_for(vehicle: Vehicle, gears: Sequence[int] | IntArray | None, n: int) -> IntArray | None:
+    """The forced gears of ``n`` intervals checked (None: the optimal-gear rule's everywhere).
+
+    One gear per interval, numbered as the profile's gear column (1 = first gear; 0 = the rule's
+    choice, as a standing interval always has). Only a conventional powertrain has gears. A gear
+    that cannot deliver the interval's force (above full load, the engine below idle or above its
+    maximum speed) is a miss like any other: flagged or raised, never clipped."""
+    if gears is None:
+        return None
+    pt = vehicle.powertrain
+    if not isinstance(pt, ConventionalPowertrain):
+        raise ProblemError("gears are given for a powertrain without a gearbox (only a conventional one has gears)",
+                           ("profile", "gear"))
+    g = np.asarray(gears)
+    if g.shape != (n,) or not (g.size == 0 or np.issubdtype(g.dtype, np.integer)):
+        raise ProblemError(f"needs one integer gear per interval ({n}); got shape {g.shape}", ("profile", "gear"))
+    if g.size and (int(g.min()) < 0 or int(g.max()) > pt.gear_count):
+        raise ProblemError(f"gears must be 0 (the rule's) or 1..{pt.gear_count}; got {int(g.min())}..{int(g.max())}",
+                           ("profile", "gear"))
+    return np.ascontiguousarray(g, dtype=np.int64)
+
+
 def _check_policy(policy: str) -> None:
     if policy not in ("flag", "raise"):
         raise ProblemError(f"must be 'flag' or 'raise'; got {policy!r}", ("trace_miss_policy",))
@@ -860,6 +901,7 @@ def evaluate(
     max_jerk_mps3: float | None = None,
     trace_miss_policy: TraceMissPolicy = "flag",
     signal_margin_s: float = 0.0,
+    gears: Sequence[int] | IntArray | None = None,
 ) -> Evaluation:
     """Evaluate a distance profile: speeds ``speed_mps`` (m/s) at positions ``s_m`` (m) on ``route``.
 
@@ -873,6 +915,11 @@ def evaluate(
     waits there until the next green window shrunk by ``signal_margin_s`` (s); a crossing outside
     every green window (no margin) is a ``signal`` violation (value: the crossing time, limit: the
     next green start, s). ``Evaluation.signals`` has each passage.
+
+    ``gears`` (a conventional powertrain only): the gear of each interval ``s_m[k]..s_m[k+1]``
+    (1-based as ``intervals.gear``; 0 = the optimal-gear rule's), e.g. a planner's gear state;
+    None: the rule everywhere. A gear that cannot deliver is a ``torque_envelope`` or
+    ``engine_speed`` miss, never clipped. Standing intervals (dwell, signal waits) are in neutral.
     """
     _check_policy(trace_miss_policy)
     s = np.asarray(s_m, dtype=float)
@@ -939,7 +986,7 @@ def evaluate(
     ins = sorted((k, d) for k, d in stop_idx if d > 0)
     pos = np.array([k for k, _ in ins], dtype=np.int64)
     dwell = np.array([d for _, d in ins], dtype=float)
-    r, nodes = _responses(vehicle, v, s, None, None, sin_g, cos_g, pos, dwell)
+    r, nodes = _responses(vehicle, v, s, None, None, sin_g, cos_g, pos, dwell, _gears_for(vehicle, gears, s.size - 1))
     if ins:
         s_nodes = np.insert(s, pos, s[pos])
         v_nodes = np.insert(v, pos, 0.0)
