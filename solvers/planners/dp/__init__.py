@@ -21,7 +21,8 @@ state: ``max_jerk_mps3`` and ``jerk_weight`` are not honoured (a warning says so
 Modules: :mod:`~.options` (:class:`DPOptions`), :mod:`~.grid` (stages, caps, speed grid, admitted
 speeds), :mod:`~.feasibility` (what no profile can do, dead ends), :mod:`~.kernel` (Numba: tables,
 backward pass, rollout, envelopes, memory accounting), :mod:`~.solve` (one pass on a grid),
-:mod:`~.tuning` (the time weight on a ladder of coarse grids), :mod:`~.grid_error`,
+:mod:`~.tuning` (the time weight on a ladder of coarse grids), :mod:`~.grid_error`, :mod:`~.shift`
+(an engine's gear as a state with a shift cost),
 :mod:`~.planner` (:func:`plan`), :mod:`~.cost` (:func:`estimate`), :mod:`~.warm` (``warm_up``).
 """
 

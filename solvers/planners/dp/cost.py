@@ -31,6 +31,8 @@ at most ``(n(c) - n(lo))^2``. A table key (stages of the same ``ds`` and grade) 
   route with the 40 t EV truck and a 1.8 km route with a stop: within 0.73 to 1.55x of the
   measured CPU time of the request (docs/dp.md lists them). A speed-grid refinement is not in
   ``seconds`` (``details["refinement_seconds"]`` bounds it).
+- The gear state (``shift_penalty_g``): per-gear tables and one pass over (speed, gear), i.e. the
+  gear count times a pass's transitions and cells, and :func:`~solvers.planners.dp.shift.shift_bytes`.
 
 An estimate takes 2 to 5 ms, also for a 100 km route at ds 0.01 m, dv 0.001 m/s (arithmetic per
 piece; the only array of speeds is the speed grid itself).
@@ -52,12 +54,13 @@ from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_S
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.lanes import LANES
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
+from solvers.planners.dp.shift import shift_bytes, shift_options
 from solvers.planners.dp.timed import timed_estimate
 from solvers.planners.dp.tuning import ladder_factors
 from solvers.planners.options import parse_options
 from solvers.problem import PlanningProblem
 
-__all__ = ["COARSEST_PASSES_EXPECTED", "LEVEL_PASSES_EXPECTED", "TUNING_PASSES", "estimate"]
+__all__ = ["COARSEST_PASSES_EXPECTED", "GEAR_STATE_PASSES", "LEVEL_PASSES_EXPECTED", "TUNING_PASSES", "estimate"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -68,6 +71,10 @@ COARSEST_PASSES_EXPECTED = 5.0
 """Passes on the ladder's coarsest grid (measured 1 to 6; at most ``tuning.COARSEST_PASSES``)."""
 LEVEL_PASSES_EXPECTED = 2.5
 """Passes on each finer coarse grid (measured 1 to 3)."""
+GEAR_STATE_PASSES = 3.0
+"""Passes over (speed, gear) of a trip-time goal with ``shift_penalty_g``: one at the rule's tuned
+beta, and where that plan misses the trip time a retuning from there (measured 1 to 6 on the
+4 km hilly test route with a stop)."""
 # Cap samples per piece (the envelopes out of and into its ends).
 _SAMPLES = 8
 # Tables per graded key (see _keys).
@@ -102,6 +109,10 @@ _BASELINE_NODE_S = 4e-7
 _TRANSITION_S = 1.2e-9
 _CELL_S = 6.5e-9
 _GATHER_ENTRY_S = 1e-8
+# The gear state (shift_penalty_g): its per-gear fill ~440 ns per entry (all 12 gears; as the
+# exhaustive rule), its pass ~1.75 rule passes per gear (measured: 10 km with a stop, ds 20 m,
+# dv 0.1 m/s, the 12-speed truck: 300 ms against 14 ms, wall time under load).
+_GEAR_PASS_FACTOR = 1.75
 
 
 @dataclass(frozen=True, slots=True)
@@ -297,6 +308,8 @@ class _Request:
     chunked: bool
     engine: GearSearch | None = None
     chain: bool = True  # the fastest profile's chain on the plan's grid (options.fastest_profile)
+    gears: int = 0  # the gear state's gear count (options.shift_penalty_g), 0 without it
+    gear_passes: float = 0.0  # passes over (speed, gear) expected
 
     @property
     def coarse(self) -> list[_Shape]:
@@ -326,6 +339,9 @@ class _Request:
         t += sum(_GATHER_ENTRY_S * shape.entries for shape in self.coarse)
         if self.error is not None:
             t += _pass_s(self.error)
+        if self.gears:  # the per-gear tables (one forced gear each) and the final pass over (speed, gear)
+            t += _ENTRY_CONVENTIONAL_S * fine.entries
+            t += self.gear_passes * self.gears * _GEAR_PASS_FACTOR * _pass_s(fine)
         return t
 
     def peak_bytes(self, evaluated_nodes: float) -> int:
@@ -335,6 +351,9 @@ class _Request:
             c.memory_bytes(evaluated=False) for c in self.coarse)
         held += int(kernel.EVALUATION_BYTES_PER_NODE * evaluated_nodes)
         fill = gears.envelope_bytes(int(self.fine.pairs), int(self.fine.sums)) if self.engine is not None else 0
+        if self.gears:  # the gear state's tables, policies and values, held beside the plan's tables
+            f = self.fine
+            held += shift_bytes(int(f.entries), int(f.cells), f.speeds, self.gears)
         return max(self.fine.memory_bytes(evaluated=self.chunked, chain=self.chain) + fill, held)
 
     @property
@@ -342,6 +361,7 @@ class _Request:
         w = self.fine_passes * self.fine.transitions + self.fine.entries
         w += sum(n * shape.transitions for shape, n in self.ladder)
         w += sum(shape.entries for shape in self.coarse)
+        w += self.gears * (self.gear_passes * self.fine.transitions + self.fine.entries)
         return w + (self.error.transitions if self.error is not None else 0.0)
 
 
@@ -363,14 +383,16 @@ def _request(problem: PlanningProblem, geo: _Geometry, opts: DPOptions, dv: floa
     ladder = tuple((at(f), COARSEST_PASSES_EXPECTED if i == 0 else LEVEL_PASSES_EXPECTED)
                    for i, f in enumerate(factors))
     engine = None if problem.vehicle.is_electric else opts.gear_search
+    n_gears = int(getattr(problem.vehicle.powertrain, "gear_count", 0)) if opts.shift_penalty_g is not None else 0
     return _Request(fine, TUNING_PASSES if tuned else 1, ladder, at(COARSENING) if opts.grid_error else None,
-                    chunked, engine=engine, chain=opts.fastest_profile)
+                    chunked, engine=engine, chain=opts.fastest_profile, gears=n_gears,
+                    gear_passes=GEAR_STATE_PASSES if tuned else 1.0)
 
 
 def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | None = None) -> WorkEstimate:
     """Memory (bytes), work, seconds and nodes of ``plan(problem, options)``, from the inputs alone
     (see the module docstring for the formulas); validates ``options`` as ``plan`` does."""
-    opts = parse_options(DPOptions, options)
+    opts = shift_options(problem, parse_options(DPOptions, options))
     if problem.route.signals:  # the time-expanded pass (docs/signals.md)
         return _signals_estimate(problem, opts)
     geo = _geometry(problem, opts.ds_m)
@@ -406,6 +428,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         "transient_bytes": float(kernel.transient_bytes(int(fine.entries))) if chunked else 0.0,
         "grid_error_bytes": float(req.error.memory_bytes(evaluated=False)) if req.error is not None else 0.0,
         "coarse_bytes": coarse_bytes,
+        "gear_state_bytes": float(shift_bytes(int(fine.entries), int(fine.cells), fine.speeds, req.gears))
+        if req.gears else 0.0,
         "refinement_seconds": refine_s,
     }
     nodes = fine.stages + 1 + sum(st.dwell_s > 0 for st in problem.route.stops)

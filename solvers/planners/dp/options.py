@@ -19,8 +19,8 @@ work started is the requested grid's (a larger finer grid is the client's to ask
 @dataclass(frozen=True, slots=True)
 class DPOptions:
     """Options of the dp planner: the grid (distance and speed steps), a comfort weight, how far it
-    refines its speed grid by itself, whether it estimates its grid's error, and how an engine's gear
-    is searched per transition.
+    refines its speed grid by itself, whether it estimates its grid's error, how an engine's gear
+    is searched per transition, and whether the gear is a state with a shift cost.
 
     There is no memory limit among them: limits are the operator's, never the client's. The
     service compares :func:`~solvers.planners.dp.estimate` (memory, seconds) of a request with its
@@ -91,4 +91,12 @@ class DPOptions:
         "to the rule to rounding, about 15x faster; 'exhaustive': the evaluation model's rule over every gear per "
         "transition. Ignored for electric vehicles.",
         choices=GEAR_SEARCHES,
+    )
+    shift_penalty_g: float | None = option(
+        None,
+        "Conventional (engine) vehicles: the gear becomes a state of the DP and each change of gear costs this much "
+        "fuel (as fuel energy, grams times the fuel's lower heating value); null: the optimal-gear rule per "
+        "transition (any number of shifts). The pass takes about gear-count times as long; the fastest profile's "
+        "state and the grid-error estimate are off with it. Refused for electric vehicles and routes with signals.",
+        unit="g", ge=0.0, le=1000.0,
     )

@@ -28,6 +28,7 @@ from solvers.planners.dp.grid import key_bands, lay_out
 from solvers.planners.dp.grid_error import GridError
 from solvers.planners.dp.lanes import backward_lanes, lanes_bytes
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
+from solvers.planners.dp.shift import GearSolution, gear_tables, penalty_j, shift_bytes, shift_options, solve_gears
 from solvers.planners.dp.solve import (
     CancelledError,
     Solution,
@@ -41,16 +42,21 @@ from solvers.planners.dp.timed import timed_bytes, timed_solve
 from solvers.planners.dp.tuning import WeightTuner
 from solvers.planners.options import parse_options
 from solvers.planners.outcome import finish, stopped
-from solvers.planners.trip_time import GoalQueue, TripTimeGoal, trip_time_goal
+from solvers.planners.trip_time import GoalQueue, TripTimeGoal, trip_time_goal, tune_time_weight
 from solvers.problem import PlanningProblem
 from solvers.status import Status
 
-__all__ = ["FASTEST_FALLBACK_W", "NAME", "plan", "plan_goals"]
+__all__ = ["FASTEST_FALLBACK_W", "GEAR_STATE_MAX_PASSES", "NAME", "plan", "plan_goals"]
 
 NAME = "dp"
 FASTEST_FALLBACK_W = 1e7
 """Time weight (W) of the fastest plan (an infinite weight asked for) where the fastest profile
 does not run to the end: 10 MW, as a trade-off's other planners use."""
+GEAR_STATE_MAX_PASSES = 10
+"""The retuning's budget of passes over (speed, gear) (``max_evaluations`` of the tuner; each is
+about gear-count passes). With a large shift penalty the trip time jumps with beta and the nearest
+solve is taken with a warning (measured on the 4 km hilly test route at ds 20 m, dv 0.25 m/s: 1 to
+3 passes where the target is met, up to 16 with the tuner's bracketing where it is not)."""
 # The finest speed step the planner refines to by itself (m/s): the option's own lower bound.
 _MIN_DV_MPS = 1e-3
 
@@ -73,6 +79,8 @@ class _Run:
     peak_bytes: int = 0
     base: Evaluation | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+    gear_energy: Any = None
+    """The per-gear stage costs of the plan's grid (``shift_penalty_g``; :mod:`~solvers.planners.dp.shift`)."""
 
     def baseline(self) -> Evaluation:
         if self.base is None:
@@ -145,7 +153,7 @@ def plan(
     ``extras["passes"]``; ``passes_fine`` were on the plan's grid, ``passes_coarse`` on coarser ones
     (``passes_by_dv_mps`` per speed step).
     """
-    opts = parse_options(DPOptions, options)
+    opts = shift_options(problem, parse_options(DPOptions, options))
     run = _Run(problem, opts, progress, cancel)
     try:
         if problem.route.signals:
@@ -207,6 +215,10 @@ def _finish_goal(
     nodes = st.layout.grid.s_m.size + base.s_m.size
     held = st.memory_bytes - st.transient_bytes + tuner.coarse_bytes + kernel.EVALUATION_BYTES_PER_NODE * nodes
     run.peak_bytes = max(run.peak_bytes, held)
+    gears = None
+    shift_note: str | None = None
+    if opts.shift_penalty_g is not None:
+        sol, gears, beta, shift_note = _gear_state(run, st, beta, goal, miss is None)
     if run.progress is not None:
         run.progress(1.0)
     pref = problem.preferences
@@ -214,19 +226,28 @@ def _finish_goal(
     evaluation = evaluate(
         problem.vehicle, problem.route, grid.s_m, sol.speed_mps,
         initial_speed_mps=problem.v0, final_speed_mps=problem.vf,
-        max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2,
+        max_accel_mps2=pref.max_accel_mps2, max_decel_mps2=pref.max_decel_mps2, gears=gears,
     )
     run.extras.update(_extras(run, st, beta, sol, ge, evaluation))
+    if gears is not None:
+        run.extras["gear_state"] = _gear_extras(run, gears)
     warnings = _jerk_warning(problem)
+    if shift_note is not None:
+        warnings.append(shift_note)
     if dead_end is not None:
         warnings.insert(0, f"dv_mps={opts.dv_mps:g} left no path ({dead_end}); solved on a finer speed grid, "
                            f"dv_mps={dv_mps:g}")
     if miss is not None:
         warnings.append(f"{miss}; the target cannot be matched on the DP grid (ds_m={opts.ds_m:g}, "
                         f"dv_mps={dv_mps:g})")
+    detail = _detail(st, ge, evaluation)
+    if gears is not None:
+        detail = (f"{detail}; the gear is a state with a shift cost of {opts.shift_penalty_g:g} g "
+                  f"({run.extras['gear_state']['shifts']} shifts; the fastest profile's state and the grid-error "
+                  "estimate are off with it)")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL,
                   goal=goal if miss is None else None, warnings=warnings,
-                  detail=_detail(st, ge, evaluation) if math.isfinite(beta)
+                  detail=detail if math.isfinite(beta)
                   else f"the fastest profile on its nodes (ds_m={st.layout.ds_m:g}): no profile within the limits is "
                        "faster")
 
@@ -254,7 +275,7 @@ def plan_goals(
     ``then(plans)``, when given, is called once the goals are planned and returns more goals to
     plan on the same tables (a trade-off's trip times, known once its fastest plan is).
     """
-    opts = parse_options(DPOptions, options)
+    opts = shift_options(problem, parse_options(DPOptions, options))
     run = _Run(problem, opts, None, cancel)
     st = _stages(run, opts.dv_mps, None)
     base = run.baseline()
@@ -302,6 +323,69 @@ def _stages(run: _Run, dv_mps: float, dead_end: InfeasibleRouteError | None) -> 
     run.tables_s += time.perf_counter() - t0
     run.peak_bytes = max(run.peak_bytes, st.memory_bytes)
     return st
+
+
+def _gear_state(
+    run: _Run, st: Stages, beta: float, goal: TripTimeGoal, reachable: bool
+) -> tuple[Solution, Any, float, str | None]:
+    """The final passes over (speed, gear): at the ``beta`` tuned on the rule's tables (the coarse
+    ladder and the fine grid's passes choose the gear per transition by the rule), and where the
+    goal has a trip time that plan misses (and the rule's tuning met it: ``reachable``), tuned
+    again with the gear state from there (:func:`~solvers.planners.trip_time.tune_time_weight`:
+    a secant or two in log beta, each a pass over (speed, gear)). Returns the solution, the gears
+    per interval, the time weight and a warning when the goal is still missed."""
+    problem, opts = run.problem, run.opts
+    assert opts.shift_penalty_g is not None
+    run.check_cancel()
+    t0 = time.perf_counter()
+    if run.gear_energy is None:
+        run.gear_energy = gear_tables(problem, st, opts.accel_weight)
+        run.tables_s += time.perf_counter() - t0
+    energy = run.gear_energy
+    lay = st.layout
+    run.peak_bytes = max(run.peak_bytes, st.memory_bytes + shift_bytes(int(st.tables.energy_j.size), lay.cells,
+                                                                       lay.speeds.size, energy.shape[0]))
+    p_j = penalty_j(problem, opts.shift_penalty_g)
+    passes = 0
+    t_pass = 0.0
+
+    def solve(b: float) -> tuple[float, GearSolution]:
+        nonlocal passes, t_pass
+        t1 = time.perf_counter()
+        try:
+            gs = solve_gears(problem, st, energy, b, p_j, run.cancel)
+        finally:
+            dt = time.perf_counter() - t1
+            passes += 1
+            t_pass += dt
+            run.passes += 1
+            run.passes_fine += 1
+            run.backward_s += dt
+            run.fine_backward_s += dt
+        return trip_time_s(lay, gs.speed_mps), gs
+
+    t_plan, gs = solve(beta)
+    note = None
+    if goal.time_weight_w is None and goal.trip_time_s is not None and reachable and not goal.met_by(t_plan):
+        tuned = tune_time_weight(solve, goal, beta_start_w=beta, nearest_on_miss=True,
+                                 max_evaluations=GEAR_STATE_MAX_PASSES)
+        beta, gs, note = tuned.time_weight_w, tuned.result, tuned.warning
+        if note is not None:
+            note = f"with the gear state (shift_penalty_g={opts.shift_penalty_g:g}): {note}"
+    run.extras["gear_state_passes"] = passes
+    run.extras["gear_state_ms"] = round(t_pass * 1e3, 2)
+    return Solution(gs.speed_mps, gs.objective_j, gs.transitions), gs.gears, beta, note
+
+
+def _gear_extras(run: _Run, gears: Any) -> dict[str, Any]:
+    """The gear state's block of ``solver.extras``: the penalty, gears and shifts of the plan."""
+    opts = run.opts
+    assert opts.shift_penalty_g is not None
+    return {"shift_penalty_g": opts.shift_penalty_g, "shift_penalty_j": penalty_j(run.problem, opts.shift_penalty_g),
+            "shifts": int((gears[1:] != gears[:-1]).sum()), "highest_gear": int(gears.max()) if gears.size else 0,
+            "fastest_profile_state": False, "grid_error": False,
+            "note": "the time weight is tuned with the optimal-gear rule's gears on the coarse grids and the "
+                    "plan's, then (where the plan misses the trip time) with the gear state on the plan's grid"}
 
 
 def _plan_signals(run: _Run) -> Plan:

@@ -12,7 +12,9 @@ from solvers.planners.options import describe_options, options_schema, parse_opt
 def test_every_option_is_documented_with_unit_and_bounds() -> None:
     rows = {r["name"]: r for r in describe_options(dp.DPOptions)}
     assert list(rows) == ["ds_m", "dv_mps", "accel_weight", "refine_speed_grid", "fastest_profile", "grid_error",
-                          "time_step_s", "signal_ds_m", "signal_dv_mps", "gear_search"]
+                          "time_step_s", "signal_ds_m", "signal_dv_mps", "gear_search", "shift_penalty_g"]
+    assert (rows["shift_penalty_g"]["unit"], rows["shift_penalty_g"]["default"]) == ("g", None)
+    assert (rows["shift_penalty_g"]["minimum"], rows["shift_penalty_g"]["maximum"]) == (0.0, 1000.0)
     assert rows["gear_search"]["choices"] == ["table", "exhaustive"] and rows["gear_search"]["default"] == "table"
     assert "memory_limit_mb" not in rows  # a limit is the operator's setting, never the client's
     assert (rows["ds_m"]["unit"], rows["ds_m"]["minimum"], rows["ds_m"]["maximum"]) == ("m", 0.01, 1000.0)
