@@ -242,9 +242,15 @@ def _finish_goal(
                         f"dv_mps={dv_mps:g})")
     detail = _detail(st, ge, evaluation)
     if gears is not None:
-        detail = (f"{detail}; the gear is a state with a shift cost of {opts.shift_penalty_g:g} g "
-                  f"({run.extras['gear_state']['shifts']} shifts; the fastest profile's state and the grid-error "
-                  "estimate are off with it)")
+        lay = st.layout
+        detail = (f"optimal on its grid (ds_m={lay.ds_m:g}, dv_mps={lay.dv_mps:g}) with the gear as a state and a "
+                  f"shift cost of {opts.shift_penalty_g:g} g ({run.extras['gear_state']['shifts']} shifts); the "
+                  "fastest profile's state and the grid-error estimate are off with the gear state")
+        run.extras["optimality"] = (
+            f"Global optimum of the evaluation model's fuel energy + time_weight_w * trip time + shift_penalty_g "
+            f"(as fuel energy) per change of gear over the profiles whose speed at every node (ds_m={lay.ds_m:g}) "
+            f"is on the speed grid (dv_mps={lay.dv_mps:g}), in any gear per interval; the grid's error is not "
+            "estimated with the gear state.")
     return finish(NAME, evaluation, run.stats(), baseline=base, claim=Status.OPTIMAL,
                   goal=goal if miss is None else None, warnings=warnings,
                   detail=detail if math.isfinite(beta)

@@ -136,7 +136,8 @@ def test_penalty_zero_is_the_rule_and_a_large_penalty_shifts_less(diesel_truck: 
     assert _shifts(g_large) < _shifts(g_zero)
     assert large.solver.extras["gear_state"]["shifts"] == _shifts(g_large)
     assert zero.solver.extras["grid_error_estimate_j"] is None  # off with the gear state, and said so
-    assert "gear is a state" in zero.detail and "grid-error" in zero.detail
+    assert "gear as a state" in zero.detail and "grid-error" in zero.detail
+    assert "shift_penalty_g" in zero.solver.extras["optimality"]
     # Fewer shifts cost fuel: never less than the rule's optimum at this beta.
     obj_large = large.solver.extras["objective_j"]
     assert obj_large >= zero.solver.extras["objective_j"] * (1 - 1e-12)
@@ -197,3 +198,37 @@ def test_a_target_trip_time_is_met_with_the_gear_state(diesel_truck: Vehicle) ->
     ex = res.solver.extras
     assert 1 <= ex["gear_state_passes"] <= dp.planner.GEAR_STATE_MAX_PASSES + 1
     assert ex["gear_state"]["shifts"] == _shifts(res.evaluation.intervals.gear)
+
+
+def test_reported_memory_bounds_the_measured_peak_with_the_gear_state(diesel_truck: Vehicle) -> None:
+    """``peak_memory_bytes`` counts the per-gear tables, policies and values beside the plan's
+    tables and bounds what tracemalloc measures (not by more than 3x); the estimate bounds both."""
+    import tracemalloc
+
+    route = Route.from_segments([Segment(600.0, 60 / 3.6), Segment(600.0, 80 / 3.6, grade_rad=0.03)])
+    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=5000.0))
+    opts = {"ds_m": 20.0, "dv_mps": 0.05, "shift_penalty_g": 5.0}
+    dp.plan(problem, opts)  # compile and warm caches outside the trace
+    tracemalloc.start()
+    try:
+        res = dp.plan(problem, opts)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    reported = res.solver.extras["peak_memory_bytes"]
+    assert peak <= reported <= 3 * peak
+    assert dp.estimate(problem, opts).memory_bytes >= reported
+
+
+def test_a_tradeoff_plans_every_point_with_the_gear_state(diesel_truck: Vehicle) -> None:
+    """``plan_goals`` (one grid, several goals) builds the per-gear tables once and plans each point with them."""
+    from solvers.tradeoff import tradeoff
+
+    tr = tradeoff(PlanningProblem(diesel_truck, _hilly()), "dp", {**_GRID, "shift_penalty_g": 10.0}, points=3)
+    plans = [p.plan for p in tr.points if p.plan is not None]
+    assert len(plans) == 3
+    for p in plans:
+        assert p.evaluation is not None and p.evaluation.feasible and p.evaluation.intervals.gear is not None
+        assert p.solver.extras["gear_state"]["shifts"] == _shifts(p.evaluation.intervals.gear)
+    times = [p.evaluation.summary.trip_time_s for p in plans if p.evaluation is not None]
+    assert times == sorted(times)
