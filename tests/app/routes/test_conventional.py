@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -143,3 +144,23 @@ def test_the_truck_follows_a_cycle_lead_through_http(client: TestClient) -> None
     assert gaps and min(gaps) >= 5.0 - 1e-3
     assert all(g is None or 0 <= g <= 12 for g in body["profile"]["gear"])
     # "feasible" means no violation (the service refuses a success with one): none above full load.
+
+
+def test_the_gear_state_through_http(client: TestClient) -> None:
+    """``options.shift_penalty_g``: a truck's DP plan with the gear as a state shifts less than with
+    the rule, and reports its gears; an EV is told the option is an engine's."""
+    route = {"segments": [{"length_m": 1500, "speed_limit_kmh": 60, "grade_pct": 2},
+                          {"length_m": 1500, "speed_limit_kmh": 80, "grade_pct": -1}], "stops": [{"s_m": 1500}]}
+    req = {"vehicle": "diesel-truck-40t", "planner": "dp", "route": route,
+           "options": {"ds_m": 20, "dv_mps": 0.25, "shift_penalty_g": 50}, "preferences": {"time_weight_w": 5000}}
+    r = client.post("/v1/plans", json=req)
+    assert r.status_code == 200, r.text[:500]
+    body = r.json()
+    gears = [g for g in body["profile"]["gear"] if g is not None]
+    rule = client.post("/v1/plans", json={**req, "options": {"ds_m": 20, "dv_mps": 0.25}}).json()
+    rule_gears = [g for g in rule["profile"]["gear"] if g is not None]
+    shifts = sum(a != b for a, b in itertools.pairwise(gears))
+    rule_shifts = sum(a != b for a, b in itertools.pairwise(rule_gears))
+    assert shifts < rule_shifts and body["solver"]["gear_state"], (shifts, rule_shifts)
+    ev = client.post("/v1/plans", json={**req, "vehicle": "compact-ev"})
+    assert ev.status_code == 422 and ev.json()["errors"][0]["loc"] == ["body", "options", "shift_penalty_g"], ev.text
