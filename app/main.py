@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import asyncio
-import gc
 import logging
 import sys
 import time
@@ -200,10 +199,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         metrics.running = executor.running
         metrics.worker_restarts = lambda: int(getattr(executor, "restarts", 0))
         resumed = await manager.start()
-        # What start-up made (FastAPI, Pydantic's validators, SQLAlchemy, the routes) lives as long as
-        # the server: out of the collector's sight, a full collection no longer walks it per request.
-        gc.collect()
-        gc.freeze()
         logging.getLogger("ecoplan").info("started", extra={"executor": settings.executor, "resumed_jobs": resumed})
         try:
             yield

@@ -13,7 +13,6 @@ the first real task's time limit then measures the planner, not imports and comp
 
 from __future__ import annotations
 
-import gc
 import logging
 import os
 import time
@@ -59,20 +58,12 @@ def warm_up() -> float:
             log.warning("warm-up %s task failed: %s", kind, body.get("detail"))
     seconds = time.perf_counter() - t0
     _STATE["seconds"] = seconds
-    # Everything the warm-up made (modules, compiled kernels, CasADi and SciPy objects: ~170 000
-    # tracked objects) lives as long as the process: out of the collector's sight, a full collection
-    # no longer walks it during a task (a WLTC analytical task: 7.6 -> 4.0 ms CPU, measured). A
-    # worker forked from here inherits the frozen generation with its memory.
-    gc.collect()
-    gc.freeze()
-    _STATE["frozen_objects"] = gc.get_freeze_count()
     return seconds
 
 
 def warm_state() -> dict[str, Any]:
     """What this process's warm-up did: ``families`` (name -> ``ok``, ``seconds``, ``error``),
-    ``tasks`` (the service-path tasks, likewise), ``seconds`` in all, ``frozen_objects`` (what the
-    warm-up left to the permanent generation, :func:`gc.freeze`) and ``pid`` (the process
+    ``tasks`` (the service-path tasks, likewise), ``seconds`` in all, and ``pid`` (the process
     asking: a forked worker inherits the forkserver's state with its memory)."""
     return {**_STATE, "families": dict(_STATE["families"]), "tasks": dict(_STATE["tasks"]), "pid": os.getpid(),
             "warmed_in_pid": _WARMED_IN_PID}
