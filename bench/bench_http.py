@@ -4,7 +4,8 @@ Starts ``ecoplan serve`` (SQLite in a temporary directory, the local pool with o
 core and its default cost classes) on 127.0.0.1 and measures, as a user sends them (compact-ev,
 routes from the cycles, trip time matched to the cycle as by default):
 
-- **requests** (issue 14): one at a time, round trip and the solver's ``solve_time_ms`` (median):
+- **requests** (issue 14): one at a time, round trip (a lean keep-alive client: the standard
+  library's ``http.client``; httpx's figure beside it) and the solver's ``solve_time_ms`` (median):
   DP WLTC at the paper grid (ds 4 m, dv 0.02 m/s; goal <= 4 s) and at the default grid
   (goal <= 1 s), analytical WLTC (goal <= 5 ms solve, <= 10 ms round trip), MPC long horizon on
   EUDC and WLTC (goal <= 2 s).
@@ -34,6 +35,7 @@ URL SPEC_FILE CLIENTS DURATION_S OUT_FILE`` is the load generator's entry point.
 from __future__ import annotations
 
 import asyncio
+import http.client
 import json
 import os
 import random
@@ -337,34 +339,58 @@ def _follow_job(client: httpx.Client, job_id: str) -> httpx.Response:
         else r
 
 
+def _lean_post(conn: http.client.HTTPConnection, path: str, body: bytes) -> tuple[int, bytes]:
+    """One POST on a keep-alive stdlib connection: the status and the whole body (bytes)."""
+    conn.request("POST", path, body=body, headers={"Content-Type": "application/json"})
+    resp = conn.getresponse()
+    return resp.status, resp.read()
+
+
 def _one_by_one(url: str, repeats: int | None = None) -> dict[str, Any]:
     """Each request of :data:`REQUESTS` alone, one at a time (``repeats``: at most this many of
-    each, after the first): round trip and solver figures."""
+    each, after the first): round trip and solver figures.
+
+    The round trip is timed with a lean client (the standard library's keep-alive
+    ``http.client``: request sent to the last body byte received), so it is the service's time and
+    not a Python client's; ``round_trip_ms_median_httpx`` is the same request through httpx, whose
+    own parsing of a large body adds a few ms on this machine."""
     out: dict[str, Any] = {}
+    parts = urlsplit(url)
+    conn = http.client.HTTPConnection(parts.hostname or "127.0.0.1", parts.port or 80, timeout=300)
     with httpx.Client(base_url=url, timeout=300) as client:
         for name, (body, reps, goal_ms, goal_solve_ms) in REQUESTS.items():
             reps = min(reps, repeats) if repeats else reps
+            raw = json.dumps(body).encode()
             trips: list[float] = []
+            trips_httpx: list[float] = []
             solves: list[float] = []
             solver: dict[str, Any] = {}
             errors: list[str] = []
             via_job = 0
             for k in range(reps + 1):  # the first warms the connection and the caches: not counted
                 t0 = time.perf_counter()
-                r = client.post("/v1/plans", json=body)
-                if r.status_code == 504 and r.json().get("job_id"):
+                status, data = _lean_post(conn, "/v1/plans", raw)
+                dt = (time.perf_counter() - t0) * 1e3
+                answer = json.loads(data) if data else {}
+                if status == 504 and answer.get("job_id"):
                     # Past sync_timeout_s the plan continues as a job: wait for it as a user would (and
                     # so the next request does not queue behind it).
                     via_job += 1
-                    r = _follow_job(client, r.json()["job_id"])
-                dt = (time.perf_counter() - t0) * 1e3
-                if r.status_code != 200 or "solver" not in r.json():  # an error, or a job that failed
-                    errors.append(f"{r.status_code}: {r.text[:300]}")
+                    r = _follow_job(client, answer["job_id"])
+                    dt = (time.perf_counter() - t0) * 1e3
+                    status, answer = r.status_code, (r.json() if r.status_code == 200 else {})
+                if status != 200 or "solver" not in answer:  # an error, or a job that failed
+                    errors.append(f"{status}: {data[:300]!r}")
                     continue
-                solver = r.json()["solver"]
+                solver = answer["solver"]
                 if k > 0:
                     trips.append(dt)
                     solves.append(float(solver["solve_time_ms"]))
+                if k > 0 and goal_ms is not None and goal_ms <= 100.0:  # the fast request: httpx beside it
+                    t0 = time.perf_counter()
+                    r = client.post("/v1/plans", json=body)
+                    if r.status_code == 200:
+                        trips_httpx.append((time.perf_counter() - t0) * 1e3)
             row: dict[str, Any] = {
                 "requests": len(trips),
                 "round_trip_ms_median": statistics.median(trips) if trips else None,
@@ -375,12 +401,16 @@ def _one_by_one(url: str, repeats: int | None = None) -> dict[str, Any]:
                 "errors": errors,
                 "answered_as_job": via_job,
                 "goal_round_trip_ms": goal_ms,
+                "client": "http.client (stdlib, keep-alive)",
             }
+            if trips_httpx:
+                row["round_trip_ms_median_httpx"] = statistics.median(trips_httpx)
             if goal_solve_ms is not None:
                 row["goal_solve_time_ms"] = goal_solve_ms
             row["goal_met"] = bool(trips) and (goal_ms is None or row["round_trip_ms_median"] <= goal_ms) and (
                 goal_solve_ms is None or row["solve_time_ms_median"] <= goal_solve_ms)
             out[name] = row
+    conn.close()
     return out
 
 
