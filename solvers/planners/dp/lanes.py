@@ -26,7 +26,7 @@ from solvers.errors import PlannerError
 from solvers.plan import CancelCheck
 from solvers.planners.dp import fastest, kernel
 from solvers.planners.dp.feasibility import dead_end
-from solvers.planners.dp.solve import PROGRESS_CHUNKS, CancelledError, Solution, Stages
+from solvers.planners.dp.solve import Solution, Stages, stage_chunks
 from solvers.problem import PlanningProblem
 
 __all__ = ["LANES", "backward_lanes", "lanes_bytes"]
@@ -213,20 +213,14 @@ def backward_lanes(problem: PlanningProblem, st: Stages, betas: list[float], can
     policy_x = np.full(LANES * n, -1, dtype=np.int64)
     _fill_dt(t.entry_ptr, t.band_lo, t.band_w, t.row_base, t.key_rows, t.speeds_mps, t.key_ds_m, st.cost)
     chain_args = kernel.NO_CHAIN if ch is None else fastest.pass_args(ch)
-    chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
-    k = n
-    while k > 0:
-        if cancel is not None and cancel():
-            raise CancelledError
-        k_start = max(0, k - chunk)
+    for k, k_start in stage_chunks(n, cancel):
         dead, count = _pass(k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo,
                             t.band_w, t.energy_j, st.cost, lanes, value, scratch, policy, st.policy_off, ch is not None,
                             *chain_args, policy_x)
         transitions += int(count)
         if dead >= 0:
             raise dead_end(problem, lay, int(dead), value[0: LANES * lay.speeds.size: LANES].copy())
-        k = k_start
     i0 = int(lay.node_lo[0])
     out = []
     for m in range(len(betas)):

@@ -34,7 +34,7 @@ from solvers.evaluate import STANDSTILL_MPS, cv_params
 from solvers.plan import CancelCheck
 from solvers.planners.dp.feasibility import dead_end
 from solvers.planners.dp.options import DPOptions
-from solvers.planners.dp.solve import PROGRESS_CHUNKS, CancelledError, Stages
+from solvers.planners.dp.solve import Stages, stage_chunks
 from solvers.powertrain.conventional import respond_one
 from solvers.problem import PlanningProblem
 
@@ -237,20 +237,14 @@ def solve_gears(
     pol_g = np.zeros((n_g, lay.cells), dtype=np.int8)
     w = np.empty(n_g)
     t = st.tables
-    chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
-    k = n
-    while k > 0:
-        if cancel is not None and cancel():
-            raise CancelledError
-        k_start = max(0, k - chunk)
+    for k, k_start in stage_chunks(n, cancel):
         dead, count = _gear_pass(k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr,
                                  t.band_lo, t.band_w, t.speeds_mps, t.key_ds_m, energy, float(beta), float(penalty),
                                  value, scratch, pol_j, pol_g, st.policy_off, w)
         transitions += int(count)
         if dead >= 0:
             raise dead_end(problem, lay, int(dead), value.min(axis=0))
-        k = k_start
     i0 = int(lay.node_lo[0])
     h0 = int(np.argmin(value[:, i0]))  # no gear before the first interval: no penalty
     if not math.isfinite(value[h0, i0]):

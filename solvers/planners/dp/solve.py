@@ -9,7 +9,7 @@ optimal path out from the initial speed.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,7 @@ from solvers.planners.dp.grid import Layout
 from solvers.problem import PlanningProblem
 
 __all__ = ["PROGRESS_CHUNKS", "CancelledError", "Solution", "Stages", "backward", "build_stages", "gathered_stages",
-           "trip_time_s"]
+           "stage_chunks", "trip_time_s"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -36,6 +36,20 @@ PROGRESS_CHUNKS = 100
 
 class CancelledError(Exception):
     """Raised inside a solve when ``cancel()`` asks to stop."""
+
+
+def stage_chunks(n: int, cancel: CancelCheck | None) -> Iterator[tuple[int, int]]:
+    """A backward pass's chunks ``(k, k_start)`` from the last of ``n`` stages down, about
+    :data:`PROGRESS_CHUNKS` of them; raises :class:`CancelledError` between chunks once ``cancel()``
+    says so (each of the DP's passes walks its stages so)."""
+    chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
+    k = n
+    while k > 0:
+        if cancel is not None and cancel():
+            raise CancelledError
+        k_start = max(0, k - chunk)
+        yield k, k_start
+        k = k_start
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -133,14 +147,9 @@ def backward(
     policy_x = np.full(n, -1, dtype=np.int64)
     kernel.stage_costs(st.tables, beta, st.cost)
     chain_args = kernel.NO_CHAIN if ch is None else fastest.pass_args(ch)
-    chunk = max(1, math.ceil(n / PROGRESS_CHUNKS))
     transitions = 0
-    k = n
-    while k > 0:
-        if cancel is not None and cancel():
-            raise CancelledError
-        k_start = max(0, k - chunk)
-        t = st.tables
+    t = st.tables
+    for k, k_start in stage_chunks(n, cancel):
         dead, count = kernel.backward_pass(
             k, k_start, lay.stage_key, lay.node_lo, lay.node_hi, t.row_base, t.entry_ptr, t.band_lo, t.band_w,
             st.cost, value, scratch, st.policy, st.policy_off, ch is not None, *chain_args, float(beta), policy_x,
@@ -148,9 +157,8 @@ def backward(
         transitions += int(count)
         if dead >= 0:
             raise dead_end(problem, lay, int(dead), value[: lay.speeds.size])
-        k = k_start
         if progress is not None:
-            progress((n - k) / n)
+            progress((n - k_start) / n)
     i0 = int(lay.node_lo[0])
     if not math.isfinite(value[i0]):  # node 0 admits v0 only: a dead end is caught above
         raise PlannerError(f"the DP found no value at the initial speed {problem.v0:g} m/s")
