@@ -69,12 +69,22 @@ _CUT_MARGIN = 1.05  # coast a little below the force at which the engine would n
 def coast_force_n(vehicle: Vehicle, v_mps: FloatArray) -> FloatArray:
     """Wheel force (N, <= 0) of coasting in gear at fuel cut-off: the wheels drive the engine's
     auxiliaries (``T_g < 0`` needs ``F_w < -P_aux / (eta v)``); 0 for a powertrain without them."""
-    pt = vehicle.powertrain
-    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
-    tr = getattr(pt, "transmission", None)
-    eta = float(tr.efficiency) if tr is not None else 1.0
+    aux, eta = _aux_and_efficiency(vehicle)
     v = np.maximum(np.asarray(v_mps, dtype=float), 0.5)
     return np.asarray(-_CUT_MARGIN * aux / (eta * v) - 1.0, dtype=float)
+
+
+def _aux_and_efficiency(vehicle: Vehicle) -> tuple[float, float]:
+    """The engine's auxiliary power (W; 0 without) and the driveline efficiency (1 without a transmission)."""
+    pt = vehicle.powertrain
+    tr = getattr(pt, "transmission", None)
+    return float(getattr(pt, "auxiliary_power_w", 0.0)), (float(tr.efficiency) if tr is not None else 1.0)
+
+
+def _cut_power_w(vehicle: Vehicle) -> float:
+    """``P_aux`` at the wheels with the cut-off margin (W): the compiled coasts' force is this over ``v``."""
+    aux, eta = _aux_and_efficiency(vehicle)
+    return _CUT_MARGIN * aux / eta
 
 
 def coast_end_speed_mps(v_mps: float, cruise_power_w: float, time_weight_w: float) -> float:
@@ -276,6 +286,21 @@ def smooth_cruise_table(vehicle: Vehicle, model: SimplifiedModel, table: CruiseT
     return CruiseTable(v, np.asarray(model.power_w(c, v), dtype=float))
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _coast_step(vk: float, ds: float, sin_g: float, cos_g: float, f0: float, f1: float, f2: float, mg: float,
+                m_eff: float, aux_cut: float, amax: float) -> float:  # pragma: no cover - compiled
+    """The speed (m/s) after coasting ``ds`` m at cut-off on the grade from ``vk``: the motion equation
+    at the interval's mean speed, two fixed-point steps, at most ``amax``; scalars only, so that it
+    inlines into the compiled walks without reference counting."""
+    vn = vk
+    for _ in range(2):
+        vm = max(0.5 * (vk + vn), 0.5)
+        f = -aux_cut / vm - 1.0 - (f0 * cos_g + vm * (f1 + f2 * vm) + mg * sin_g)
+        e = vk * vk + 2.0 * min(f / m_eff, amax) * ds
+        vn = math.sqrt(e) if e > 0.0 else 0.0
+    return vn
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _let_run(
     s: FloatArray, v: FloatArray, sin_g: FloatArray, cos_g: FloatArray, lim: FloatArray, ceil: FloatArray,
@@ -293,13 +318,7 @@ def _let_run(
         above = vk > v[k] + 1e-9
         if not above and v[k + 1] < v[k] - 1e-9:
             continue  # the plan slows down here (a coast or a braking it chose): keep it
-        # Coasting at cut-off on the grade, at the interval's mean speed (two fixed-point steps).
-        vn = vk
-        for _ in range(2):
-            vm = max(0.5 * (vk + vn), 0.5)
-            f = -aux_cut / vm - 1.0 - (f0 * cos_g[k] + vm * (f1 + f2 * vm) + mg * sin_g[k])
-            e = vk * vk + 2.0 * min(f / m_eff, amax) * ds
-            vn = math.sqrt(e) if e > 0.0 else 0.0
+        vn = _coast_step(vk, ds, sin_g[k], cos_g[k], f0, f1, f2, mg, m_eff, aux_cut, amax)
         if above or vn > v[k + 1] + 1e-9:  # never below the plan: back on it, the engine pulls
             out[k + 1] = max(v[k + 1], min(vn, lim[k + 1], ceil[k + 1]))
     return out
@@ -325,15 +344,11 @@ def let_descents_run(problem: PlanningProblem, s: FloatArray, v: FloatArray) -> 
     # The braking ceiling: back to the plan's speed wherever it is lower ahead, at 90 % of D.
     ds = np.diff(s)
     ceil = np.asarray(_ceiling(v, lim, ds, 0.9 * pref.max_decel_mps2), dtype=float)
-    pt = veh.powertrain
-    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
-    tr = getattr(pt, "transmission", None)
-    eta = float(tr.efficiency) if tr is not None else 1.0
     r = veh.road_load
     return np.asarray(_let_run(
         s, v, np.ascontiguousarray(sin_g), np.ascontiguousarray(cos_g), np.ascontiguousarray(lim), ceil,
         r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg,
-        _CUT_MARGIN * aux / eta, pref.max_accel_mps2 * (1.0 - 1e-3),
+        _cut_power_w(veh), pref.max_accel_mps2 * (1.0 - 1e-3),
     ), dtype=float)
 
 
@@ -384,12 +399,7 @@ def _cut_cost(
     for j in range(c, n - 1):
         ds = s[j + 1] - s[j]
         dt_old = 2.0 * ds / (w[j] + w[j + 1]) if w[j] + w[j + 1] > 0.0 else 0.0
-        vn = vk
-        for _ in range(2):  # coasting at cut-off at the interval's mean speed, as in _let_run
-            vm = max(0.5 * (vk + vn), 0.5)
-            f = -aux_cut / vm - 1.0 - (f0 * cos_g[j] + vm * (f1 + f2 * vm) + mg * sin_g[j])
-            e = vk * vk + 2.0 * min(f / m_eff, amax) * ds
-            vn = math.sqrt(e) if e > 0.0 else 0.0
+        vn = _coast_step(vk, ds, sin_g[j], cos_g[j], f0, f1, f2, mg, m_eff, aux_cut, amax)
         if vn >= w[j + 1]:  # back on the plan (by a little braking at most: no fuel)
             dj += beta[j] * (2.0 * ds / (vk + w[j + 1]) - dt_old) - fuel[j] * dt_old
             out[j + 1] = w[j + 1]
@@ -497,13 +507,9 @@ def coast_over_crests(problem: PlanningProblem, model: SimplifiedModel, cycle: E
     starts = np.array([leg.start_m for leg in cycle.legs])
     leg_of = np.clip(np.searchsorted(starts, 0.5 * (s[:-1] + s[1:]), side="right") - 1, 0, len(cycle.legs) - 1)
     beta = np.asarray(cycle.time_weight_w, dtype=float)[leg_of]
-    pt = veh.powertrain
-    aux = float(getattr(pt, "auxiliary_power_w", 0.0))
-    tr = getattr(pt, "transmission", None)
-    eta = float(tr.efficiency) if tr is not None else 1.0
     r = veh.road_load
     return np.asarray(_crest_coasts(
         s, v, np.ascontiguousarray(sin_g), np.ascontiguousarray(cos_g), np.ascontiguousarray(beta),
         r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2, veh.effective_mass_kg,
-        _CUT_MARGIN * aux / eta, pref.max_accel_mps2 * (1.0 - 1e-3), model.b1, model.b2, model.b3,
+        _cut_power_w(veh), pref.max_accel_mps2 * (1.0 - 1e-3), model.b1, model.b2, model.b3,
     ), dtype=float)
