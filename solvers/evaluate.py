@@ -45,6 +45,7 @@ __all__ = [
     "Violation",
     "evaluate",
     "evaluate_trace",
+    "interval_forces",
     "interval_response",
 ]
 
@@ -176,10 +177,11 @@ _N_ROWS = 13
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _interval_forces(
+def interval_forces(
     x0: float, x1: float, dt: float, sg: float, cg: float, m_eff: float, mg: float, f0: float, f1: float, f2: float,
 ) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
-    """``interval_response``'s first expressions, for both fused kernels: (v_bar, accel, resistance,
+    """``interval_response``'s first expressions, for both fused kernels and the DP's engine stage
+    costs (so their energies match bit for bit): (v_bar, accel, resistance,
     wheel force, the powertrain's speed: v_bar moving, else 0); ``m_eff`` kg, ``mg`` N, road load
     ``f0 + f1 v + f2 v^2`` (N)."""
     v_bar = 0.5 * (x0 + x1)
@@ -243,7 +245,7 @@ def _fused_intervals(
             continue
         # An engine's interval is written here, not in an inlined helper: one taking the output
         # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
-        v_bar, accel, f_res, f_w, vm = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
+        v_bar, accel, f_res, f_w, vm = interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
         g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
         moving = vm > 0.0
         p_batt = res[4] * lhv + 0.0
@@ -263,7 +265,7 @@ def _one_interval(
     p_cap: float, t_regen: float, p_regen: float, aux: float, loss_kind: int, loss_c: FloatArray,
     out: FloatArray, miss: BoolArray, o: int,
 ) -> None:  # pragma: no cover - compiled
-    v_bar, accel, f_res, f_w, v = _interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
+    v_bar, accel, f_res, f_w, v = interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
     moving = v > 0.0
     omega = v * omega_per_v
     t_req = f_w * scale / eff if f_w >= 0 else f_w * scale * eff

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from solvers.evaluate import STANDSTILL_MPS
+from solvers.evaluate import STANDSTILL_MPS, interval_forces
 from solvers.powertrain import ConventionalPowertrain
 from solvers.powertrain.conventional import respond_one
 from solvers.powertrain.gear_envelope import build_envelopes, segment_value
@@ -81,7 +81,7 @@ def _fill(
     pair_j: npt.NDArray[np.int32], env: tuple[Any, ...], out: FloatArray,
 ) -> None:  # pragma: no cover - compiled; equality with the NumPy path is tested
     """The stage costs of every key's transitions, pair by pair in :func:`transition_speeds`' order:
-    ``solvers.evaluate._interval_forces``' force and energy, the fuel rate from the rule (``exhaustive``) or from
+    ``solvers.evaluate.interval_forces``' force and energy, the fuel rate from the rule (``exhaustive``) or from
     the envelope of the pair's mean speed (walked in increasing force)."""
     m_eff, mg, f0, f1, f2 = road[0], road[1], road[2], road[3], road[4]
     par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform, simplices, values, fptr, fidx = kargs
@@ -111,11 +111,7 @@ def _fill(
                     out[o] = np.inf
                     continue
                 dt = 2.0 * ds / v_sum
-                # The expressions of solvers.evaluate._interval_forces, so the energies match it bit for bit.
-                v_bar = 0.5 * (va + vb)
-                accel = (vb - va) / dt
-                f_res = f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg
-                f_w = m_eff * accel + f_res
+                v_bar, accel, _, f_w, _ = interval_forces(va, vb, dt, sg, cg, m_eff, mg, f0, f1, f2)
                 if exhaustive:
                     _, miss = respond_one(v_bar, f_w, 0, par, ratios, fl_w, fl_max, fl_mot, offset, scale, transform,
                                           simplices, values, fptr, fidx, res)

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solvers.errors import PlannerError, ProblemError
-from solvers.evaluate import STANDSTILL_MPS, cv_params
+from solvers.evaluate import STANDSTILL_MPS, cv_params, interval_forces
 from solvers.plan import CancelCheck
 from solvers.planners.dp.feasibility import dead_end
 from solvers.planners.dp.options import DPOptions
@@ -96,10 +96,7 @@ def _fill_gears(
                         out[g, e0 + t] = np.inf
                     continue
                 dt = 2.0 * ds / v_sum
-                v_bar = 0.5 * (va + vb)
-                accel = (vb - va) / dt
-                f_res = f0 * cg + v_bar * (f1 + f2 * v_bar) + mg * sg
-                f_w = m_eff * accel + f_res
+                v_bar, accel, _, f_w, _ = interval_forces(va, vb, dt, sg, cg, m_eff, mg, f0, f1, f2)
                 for g in range(n_g):
                     _, miss = respond_one(v_bar, f_w, g + 1, par, ratios, fl_w, fl_max, fl_mot, offset, scale,
                                           transform, simplices, values, fptr, fidx, res)
