@@ -12,10 +12,11 @@ every path, the request is solved again on a speed grid of half the step (``refi
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -91,17 +92,24 @@ class _Run:
         if self.cancel is not None and self.cancel():
             raise CancelledError
 
-    def solve(self, st: Stages, beta: float, report: Callable[[float], None] | None, *, fine: bool = True) -> Solution:
-        """One backward pass, counted and timed (``fine``: on the plan's grid, else a coarse one)."""
+    @contextlib.contextmanager
+    def counted(self, passes: int, *, fine: bool) -> Iterator[None]:
+        """Count ``passes`` backward passes run inside (``fine``: on the plan's grid, else a coarse one)
+        and add their time to the run's totals, a pass that raises included."""
         t0 = time.perf_counter()
-        self.passes += 1
-        self.passes_fine += fine
+        self.passes += passes
+        self.passes_fine += passes * fine
         try:
-            return backward(self.problem, st, beta, report, self.cancel)
+            yield
         finally:
             dt = time.perf_counter() - t0
             self.backward_s += dt
             self.fine_backward_s += dt if fine else 0.0
+
+    def solve(self, st: Stages, beta: float, report: Callable[[float], None] | None, *, fine: bool = True) -> Solution:
+        """One backward pass, counted and timed (``fine``: on the plan's grid, else a coarse one)."""
+        with self.counted(1, fine=fine):
+            return backward(self.problem, st, beta, report, self.cancel)
 
     def tuner(self, st: Stages) -> WeightTuner:
         """The ladder of ``st`` with this run's counted passes; progress over an unknown number of
@@ -114,18 +122,10 @@ class _Run:
             return self.solve(stages, beta, report, fine=stages is st)
 
         def lanes(stages: Stages, betas: list[float]) -> list[Solution]:
-            t0 = time.perf_counter()
-            fine = stages is st
-            self.passes += len(betas)
-            self.passes_fine += len(betas) * fine
             self.lane_passes += 1
             self.peak_bytes = max(self.peak_bytes, stages.memory_bytes + lanes_bytes(stages))
-            try:
+            with self.counted(len(betas), fine=stages is st):
                 return backward_lanes(self.problem, stages, betas, self.cancel)
-            finally:
-                dt = time.perf_counter() - t0
-                self.backward_s += dt
-                self.fine_backward_s += dt if fine else 0.0
 
         return WeightTuner(self.problem, st, one, lanes)
 
@@ -352,22 +352,11 @@ def _gear_state(
     run.peak_bytes = max(run.peak_bytes, st.memory_bytes + shift_bytes(int(st.tables.energy_j.size), lay.cells,
                                                                        lay.speeds.size, energy.shape[0]))
     p_j = penalty_j(problem, opts.shift_penalty_g)
-    passes = 0
-    t_pass = 0.0
+    passes0, seconds0 = run.passes, run.fine_backward_s
 
     def solve(b: float) -> tuple[float, GearSolution]:
-        nonlocal passes, t_pass
-        t1 = time.perf_counter()
-        try:
+        with run.counted(1, fine=True):
             gs = solve_gears(problem, st, energy, b, p_j, run.cancel)
-        finally:
-            dt = time.perf_counter() - t1
-            passes += 1
-            t_pass += dt
-            run.passes += 1
-            run.passes_fine += 1
-            run.backward_s += dt
-            run.fine_backward_s += dt
         return trip_time_s(lay, gs.speed_mps), gs
 
     t_plan, gs = solve(beta)
@@ -378,8 +367,8 @@ def _gear_state(
         beta, gs, note = tuned.time_weight_w, tuned.result, tuned.warning
         if note is not None:
             note = f"with the gear state (shift_penalty_g={opts.shift_penalty_g:g}): {note}"
-    run.extras["gear_state_passes"] = passes
-    run.extras["gear_state_ms"] = round(t_pass * 1e3, 2)
+    run.extras["gear_state_passes"] = run.passes - passes0
+    run.extras["gear_state_ms"] = round((run.fine_backward_s - seconds0) * 1e3, 2)
     return Solution(gs.speed_mps, gs.objective_j, gs.transitions), gs.gears, beta, note
 
 
