@@ -13,6 +13,7 @@ from solvers import PlanningProblem, Preferences, Route, Segment, Status, Stop, 
 from solvers.planners import dp
 from solvers.powertrain import ConventionalPowertrain
 from tests.conftest import SAME_MODEL_RTOL
+from tests.solvers.planners.dp import ENGINE_ROUTE, traced_peak
 
 
 def _exhaustive(problem: PlanningProblem, ds_m: float, dv_mps: float, beta: float) -> tuple[float, np.ndarray]:
@@ -155,17 +156,8 @@ def test_estimate_prices_the_gear_search(diesel_truck: Vehicle, truck: Vehicle) 
 def test_reported_memory_bounds_the_measured_peak_of_an_engine(diesel_truck: Vehicle) -> None:
     """The engine's fill holds its pairs and envelopes beside the tables: ``peak_memory_bytes``
     counts them and bounds what tracemalloc measures (not by more than 3x)."""
-    import tracemalloc
-
-    route = Route.from_segments([Segment(600.0, 60 / 3.6), Segment(600.0, 80 / 3.6, grade_rad=0.03)])
-    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=5000.0))
+    problem = PlanningProblem(diesel_truck, ENGINE_ROUTE, Preferences(time_weight_w=5000.0))
     opts = {"ds_m": 20.0, "dv_mps": 0.02, "grid_error": False}
-    dp.plan(problem, opts)  # compile and warm caches outside the trace
-    tracemalloc.start()
-    try:
-        res = dp.plan(problem, opts)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    res, peak = traced_peak(problem, opts)
     reported = res.solver.extras["peak_memory_bytes"]
     assert peak <= reported <= 3 * peak

@@ -14,6 +14,7 @@ from solvers.planners import dp
 from solvers.powertrain import ConventionalPowertrain
 from solvers.signals import Signal
 from tests.conftest import SAME_MODEL_RTOL
+from tests.solvers.planners.dp import ENGINE_ROUTE, traced_peak
 
 
 def _pt(v: Vehicle) -> ConventionalPowertrain:
@@ -203,18 +204,9 @@ def test_a_target_trip_time_is_met_with_the_gear_state(diesel_truck: Vehicle) ->
 def test_reported_memory_bounds_the_measured_peak_with_the_gear_state(diesel_truck: Vehicle) -> None:
     """``peak_memory_bytes`` counts the per-gear tables, policies and values beside the plan's
     tables and bounds what tracemalloc measures (not by more than 3x); the estimate bounds both."""
-    import tracemalloc
-
-    route = Route.from_segments([Segment(600.0, 60 / 3.6), Segment(600.0, 80 / 3.6, grade_rad=0.03)])
-    problem = PlanningProblem(diesel_truck, route, Preferences(time_weight_w=5000.0))
+    problem = PlanningProblem(diesel_truck, ENGINE_ROUTE, Preferences(time_weight_w=5000.0))
     opts = {"ds_m": 20.0, "dv_mps": 0.05, "shift_penalty_g": 5.0}
-    dp.plan(problem, opts)  # compile and warm caches outside the trace
-    tracemalloc.start()
-    try:
-        res = dp.plan(problem, opts)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    res, peak = traced_peak(problem, opts)
     reported = res.solver.extras["peak_memory_bytes"]
     assert peak <= reported <= 3 * peak
     assert dp.estimate(problem, opts).memory_bytes >= reported
