@@ -21,7 +21,11 @@ from tests.app.conftest import probe_request, wait_for
 from tests.app.faults import PG_URL, TcpProxy, pg_reachable, terminate_backends
 
 needs_pg = pytest.mark.skipif(not pg_reachable(), reason=f"no PostgreSQL server at {PG_URL}")
-HEALTHZ_MAX_S = 0.5  # far above the goal (100 ms, measured by bench/bench_soak.py) and far below a stall
+OUTAGE_DB_TIMEOUT_S = 2.0
+# A stall (the event loop waiting on the database) lasts the whole database timeout; the bound sits
+# well under it and far above the goal (100 ms, measured by bench/bench_soak.py), so that a loaded
+# CI runner (0.59 s seen once) does not fail it while a real stall still does.
+HEALTHZ_MAX_S = 0.75 * OUTAGE_DB_TIMEOUT_S
 
 
 def _batch(n: int, sleep_s: float) -> dict[str, Any]:
@@ -40,7 +44,7 @@ def test_every_job_ends_after_a_database_outage(make_client: Callable[..., TestC
                                                 fault: str) -> None:
     with TcpProxy() as proxy:
         c = make_client(database_url=proxy.url, database_schema=pg_schema, workers=2, job_lease_s=1.5,
-                        database_timeout_s=1.0, instance_id=f"outage-{fault}")
+                        database_timeout_s=OUTAGE_DB_TIMEOUT_S, instance_id=f"outage-{fault}")
         ids = []
         for _ in range(4):
             r = c.post("/v1/jobs", json=_batch(3, 0.4))
