@@ -259,7 +259,8 @@ class JobManager:
     def payload(self, request_json: Any, *, encode: bool = False, cost: RequestCost | None = None) -> dict[str, Any]:
         """What a worker gets: the request, the operator limits, the extra planner modules and, when it
         was estimated here, the request's ``cost`` (:meth:`RequestCost.as_payload`: seconds, memory
-        bytes, work, output nodes; what a pool may schedule by)."""
+        bytes, work, output nodes; what a pool may schedule by, and the sign that the request was checked
+        against these limits, so that its worker does not estimate it again)."""
         out = {
             "encode": encode,
             "request": request_json,

@@ -137,10 +137,19 @@ def _run_planner(
     return solvers_plan(problem_, name, options_to_si(options) or None, progress=progress, cancel=cancel)
 
 
+def _checked(payload: Mapping[str, Any]) -> bool:
+    """Whether the server estimated this request against the payload's limits before queueing it
+    (its ``cost`` is in the payload: :meth:`app.jobs.JobManager.payload`); then the worker does not
+    estimate it again (0.7 ms of an analytical WLTC plan's 9 ms)."""
+    cost = payload.get("cost")
+    return isinstance(cost, Mapping) and isinstance(cost.get("seconds"), int | float)
+
+
 def _plan(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:
     req = PlanRequest.model_validate(payload["request"])
     prob = problem_from_request(req, _limits(payload))
-    request_cost("plan", req, prob, _limits(payload), _registered)  # over a limit: refused before the planner runs
+    if not _checked(payload):  # over a limit: refused before the planner runs
+        request_cost("plan", req, prob, _limits(payload), _registered)
     result = _run_planner(prob, req.planner, req.options, progress, cancel)
     return plan_response(result, prob, req.output_step_m, prices_from_request(req))
 
@@ -148,7 +157,8 @@ def _plan(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel:
 def _compare(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:
     req = CompareRequest.model_validate(payload["request"])
     prob = problem_from_request(req, _limits(payload))
-    request_cost("compare", req, prob, _limits(payload), _registered)
+    if not _checked(payload):
+        request_cost("compare", req, prob, _limits(payload), _registered)
     prices = prices_from_request(req)
     base = baseline(prob)
     rows = []
