@@ -377,6 +377,19 @@ class JobManager:
         prob = problem_from_request(req, limits)
         return request_cost(kind, req, prob, limits, self._planner_of)
 
+    def warm_checks(self) -> None:
+        """Check a tiny plan for every registered planner once, ignoring the outcome: the imports
+        and first-call caches of :meth:`check_request` are then paid at start-up, not by the first
+        user of each planner."""
+        from app.schemas.plan import PlanRequest
+        from solvers.planners import REGISTRY
+
+        route = {"segments": [{"length_m": 300, "speed_limit_kmh": 40}]}
+        for name in list(REGISTRY):
+            with contextlib.suppress(Exception):  # a planner that cannot check fails its own requests
+                req = PlanRequest.model_validate({"vehicle": "compact-ev", "route": route, "planner": name})
+                self.check_request("plan", req)
+
     def check_plan(self, req: Any) -> RequestCost:
         """:meth:`check_request` of a PlanRequest."""
         return self.check_request("plan", req)

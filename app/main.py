@@ -20,6 +20,7 @@ from fastapi.routing import APIRoute
 from fastapi_offline import FastAPIOffline
 
 from app import problems
+from app.heap import freeze_startup_heap
 from app.jobs import JobManager
 from app.logs import configure as configure_logs
 from app.metrics import Metrics
@@ -52,7 +53,7 @@ def make_executor(settings: Settings) -> Executor:
     return LocalPool(settings.workers, queue_size=settings.queue_size, time_limit_s=settings.job_time_limit_s,
                      cancel_grace_s=settings.cancel_grace_s, fast_workers=settings.resolved_fast_workers,
                      fast_workers_take_slow=settings.fast_workers_take_slow, fast_max_s=settings.fast_max_s,
-                     slow_nice=settings.slow_nice)
+                     slow_nice=settings.slow_nice, freeze_heap=settings.freeze_heap)
 
 
 class EdgeMiddleware:
@@ -199,7 +200,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         metrics.running = executor.running
         metrics.worker_restarts = lambda: int(getattr(executor, "restarts", 0))
         resumed = await manager.start()
-        logging.getLogger("ecoplan").info("started", extra={"executor": settings.executor, "resumed_jobs": resumed})
+        # The check path's imports and first-call caches, then the heap frozen (app.heap): a user's
+        # first request does not pay for the imports, no request for a full pass over them.
+        await asyncio.to_thread(manager.warm_checks)
+        frozen = freeze_startup_heap() if settings.freeze_heap else 0
+        logging.getLogger("ecoplan").info("started", extra={"executor": settings.executor, "resumed_jobs": resumed,
+                                                            "frozen_objects": frozen})
         try:
             yield
         finally:

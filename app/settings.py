@@ -100,6 +100,12 @@ class Settings(BaseSettings):
         "Linux), so that it takes the CPU fast work, the event loop and the clients leave; 0 keeps one "
         "priority. Local pool only.",
     )
+    freeze_heap: bool = Field(
+        True,
+        description="Once started, the API process and each local worker freeze their heap out of the garbage "
+        "collector's full passes (`gc.freeze`: a full pass over the imported numerics paused the event loop "
+        "for ~170 ms). Off only for a process that embeds the app and keeps running other work (tests).",
+    )
     fast_max_s: float = Field(
         0.25, ge=0, le=86_400,
         description="Requests whose planner estimate is at most this (s) are in the fast class (a comparison: the "

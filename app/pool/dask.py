@@ -45,8 +45,12 @@ def _cancel_event_name(task_id: str) -> str:
 
 
 def _warm() -> None:
-    # The import is the point: the numerics, and a tiny task of each kind (Numba kernels loaded).
+    # The import is the point: the numerics, and a tiny task of each kind (Numba kernels loaded);
+    # then the heap frozen (app.heap), as a local worker's.
     import app.pool.preload  # noqa: F401
+    from app.heap import freeze_startup_heap
+
+    freeze_startup_heap()
 
 
 class WarmUpPlugin(WorkerPlugin):

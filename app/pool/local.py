@@ -33,6 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.heap import freeze_startup_heap
 from app.pool import Executor, QueueFullError, Task, TaskFailedError, classes
 from app.pool.classes import FAST, SLOW
 from app.problems import problem
@@ -83,7 +84,7 @@ class _LowPriorityRunner:
             self._done.put(out)
 
 
-def _worker_main(conn: mpc.Connection, cancel_seq: Any, slow_nice: int = 0) -> None:
+def _worker_main(conn: mpc.Connection, cancel_seq: Any, slow_nice: int = 0, freeze_heap: bool = True) -> None:
     """A worker's loop: receive ``("run", seq, kind, payload, cost_class)``, send progress and the
     outcome. Slow-class tasks run at ``slow_nice`` lower priority (:class:`_LowPriorityRunner`)."""
     # Imported in the child: a no-op under the forkserver, which ran the warm-up before forking it;
@@ -92,7 +93,9 @@ def _worker_main(conn: mpc.Connection, cancel_seq: Any, slow_nice: int = 0) -> N
     from app.pool.tasks import run_task_safely
 
     low = _LowPriorityRunner(slow_nice) if slow_nice > 0 else None
-    conn.send(("ready", -1, preload.warm_state()))
+    # After the warm-up: no task pays for a full pass of the collector over the numerics (app.heap).
+    frozen = freeze_startup_heap() if freeze_heap else 0
+    conn.send(("ready", -1, {**preload.warm_state(), "frozen_objects": frozen}))
     while True:
         try:
             msg = conn.recv()
@@ -148,7 +151,8 @@ class LocalPool(Executor):
     ``cancel_grace_s`` is killed. Slow tasks run ``slow_nice`` steps below the workers' OS
     priority (0: at it; :class:`_LowPriorityRunner`). ``fast_workers`` of the workers take only fast tasks (tasks
     estimated at most ``fast_max_s``); with ``fast_workers_take_slow`` they take slow ones too
-    while no fast task waits.
+    while no fast task waits. With ``freeze_heap`` each worker freezes its heap after its warm-up
+    (:mod:`app.heap`; its ready state says how many objects).
     """
 
     task_type = _Task
@@ -165,6 +169,7 @@ class LocalPool(Executor):
         fast_workers_take_slow: bool = False,
         fast_max_s: float = 0.25,
         slow_nice: int = 0,
+        freeze_heap: bool = True,
     ) -> None:
         super().__init__(queue_size=queue_size, time_limit_s=time_limit_s, cancel_grace_s=cancel_grace_s,
                          fast_max_s=fast_max_s)
@@ -173,6 +178,7 @@ class LocalPool(Executor):
         self.fast_workers = max(0, min(fast_workers, size - 1))
         self.fast_workers_take_slow = fast_workers_take_slow
         self.slow_nice = max(0, min(19, slow_nice))
+        self.freeze_heap = freeze_heap
         self._ctx: Any = mp.get_context(start_method)
         if start_method == "forkserver":
             # Workers fork from a server that has the numerics imported and every family warmed up
@@ -191,8 +197,8 @@ class LocalPool(Executor):
     def _spawn(self, i: int) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
         cancel_seq = self._ctx.Value("q", -1, lock=False)
-        proc = self._ctx.Process(target=_worker_main, args=(child, cancel_seq, self.slow_nice), daemon=True,
-                                 name="ecoplan-worker")
+        proc = self._ctx.Process(target=_worker_main, args=(child, cancel_seq, self.slow_nice, self.freeze_heap),
+                                 daemon=True, name="ecoplan-worker")
         proc.start()
         child.close()
         return _Worker(process=proc, conn=parent, cancel_seq=cancel_seq, fast_only=i < self.fast_workers)
@@ -291,7 +297,8 @@ class LocalPool(Executor):
 
     def warm_states(self) -> list[dict[str, Any] | None]:
         """Per worker, the warm-up state it reported when it became ready (None: not ready yet):
-        ``{"families": {name: {"ok": bool, "seconds": float, ...}}, "pid": int}`` (:mod:`app.pool.preload`)."""
+        ``{"families": {name: {"ok": bool, "seconds": float, ...}}, "pid": int, "frozen_objects": int}``
+        (:mod:`app.pool.preload`, :mod:`app.heap`)."""
         with self._lock:
             return [w.warm if w.ready else None for w in self._workers]
 

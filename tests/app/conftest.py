@@ -32,7 +32,9 @@ def probe_request(**options: Any) -> dict[str, Any]:
 
 
 def settings_for(tmp: Path, **overrides: Any) -> Settings:
-    values: dict[str, Any] = {"data_dir": tmp, "workers": 2, "planner_modules": PROBE, "log_level": "warning"}
+    # freeze_heap off: the app runs inside pytest's process, which must keep collecting its garbage.
+    values: dict[str, Any] = {"data_dir": tmp, "workers": 2, "planner_modules": PROBE, "log_level": "warning",
+                              "freeze_heap": False}
     values.update(overrides)
     return Settings(**values)
 

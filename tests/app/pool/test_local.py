@@ -116,6 +116,8 @@ def test_a_fresh_worker_serves_its_first_request_warm(pool_of: Any) -> None:
     assert {"analytical", "dp", "mpc"} <= set(families), families
     assert all(f["ok"] for f in families.values()), families
     assert state["pid"] != state["warmed_in_pid"]
+    # Its start-up heap (the numerics) is frozen out of the collector's full passes (app.heap).
+    assert state["frozen_objects"] > 50_000, state["frozen_objects"]
     # The solver's own timing: a cold first call loads Numba's kernels (about 1 s of it on the
     # analytical and DP planners, measured); warm, the first costs what the second does.
     for planner, options in (("analytical", {}), ("dp", {"ds_m": 10.0, "dv_mps": 0.25})):
