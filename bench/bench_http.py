@@ -76,6 +76,16 @@ def _cycle_plan(cycle: str, planner: str, options: dict[str, Any] | None = None)
             "output_step_m": 50}
 
 
+def _trace_plan(cycle: str, planner: str) -> dict[str, Any]:
+    """The cycle sent as a recorded trace (its samples in the body): nothing a server derives from a
+    shipped cycle once (its reference samples, sub-trips, legs) can be reused for it."""
+    from solvers.cycles import load_cycle
+
+    c = load_cycle(cycle)
+    trace = {"time_s": [float(t) for t in c.time_s], "speed_kmh": [round(float(v) * 3.6, 6) for v in c.speed_mps]}
+    return {"vehicle": "compact-ev", "route": {"trace": trace}, "planner": planner, "options": {}, "output_step_m": 50}
+
+
 DP_DEFAULT_WLTC = _cycle_plan("wltc_class3b", "dp")
 MPC_LH_WLTC = _cycle_plan("wltc_class3b", "mpc", {"mode": "long_horizon"})
 # name: (request, repetitions, goal on the median round trip in ms, goal on the median solve time in ms)
@@ -83,6 +93,8 @@ REQUESTS: dict[str, tuple[dict[str, Any], int, float | None, float | None]] = {
     "dp_wltc_paper_grid": (_cycle_plan("wltc_class3b", "dp", {"ds_m": 4.0, "dv_mps": 0.02}), 3, 4000.0, None),
     "dp_wltc_default_grid": (DP_DEFAULT_WLTC, 3, 1000.0, None),
     "analytical_wltc": (_cycle_plan("wltc_class3b", "analytical"), 9, 10.0, 5.0),
+    # The same cycle as a user's recorded trace: no goal of its own, the figure without per-process reuse.
+    "analytical_wltc_as_trace": (_trace_plan("wltc_class3b", "analytical"), 9, None, None),
     "mpc_long_horizon_eudc": (_cycle_plan("eudc", "mpc", {"mode": "long_horizon"}), 3, 2000.0, None),
     "mpc_long_horizon_wltc": (MPC_LH_WLTC, 3, 2000.0, None),
 }
