@@ -215,6 +215,8 @@ def _fused_intervals(
     q = 0
     i = 0
     has_forced = forced.size > 0
+    last_v, last_f, last_g = math.nan, math.nan, -1  # the last respond_fast call's inputs (none yet)
+    g, over = 0, False
     # One walk for both powertrains: output o is either the next standing interval (inserted before
     # original interval ins_pos[q]) or original interval i.
     for o in range(n + m):
@@ -246,7 +248,13 @@ def _fused_intervals(
         # An engine's interval is written here, not in an inlined helper: one taking the output
         # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
         v_bar, accel, f_res, f_w, vm = interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
-        g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+        # respond_fast is a pure function of (speed, force, gear): an interval repeating the last
+        # one's (a cruise: ~80 % of a planned WLTC) reuses its result in ``res`` (the sign of a
+        # zero force is compared too: it can reach the torque's sign).
+        if not (vm == last_v and f_w == last_f and g_in == last_g
+                and math.copysign(1.0, f_w) == math.copysign(1.0, last_f)):
+            g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+            last_v, last_f, last_g = vm, f_w, g_in
         moving = vm > 0.0
         p_batt = res[4] * lhv + 0.0
         row = (dt, ds, v_bar, accel, f_res, f_w, res[2] if moving else 0.0, res[0], res[1], res[3], 0.0, p_batt,
