@@ -820,6 +820,15 @@ def _assemble(
 def _scan_profile(s: FloatArray, v: FloatArray) -> tuple[bool, int, int, int]:  # pragma: no cover - compiled
     """(any non-finite, first negative speed, first i with ``s[i+1] - s[i] <= 0``, first i with
     ``v[i] + v[i+1] <= 0``); -1 for none."""
+    # A valid profile (every planner's) in one pass without branches (x - x == 0: finite), which
+    # vectorises; only a failing one is searched for the first offender.
+    ok = True
+    for i in range(s.size - 1):
+        ok &= ((s[i] - s[i] == 0.0) & (v[i] - v[i] == 0.0) & (v[i] >= 0) & (s[i + 1] - s[i] > 0)
+               & (v[i] + v[i + 1] > 0))
+    k = s.size - 1
+    if ok and s[k] - s[k] == 0.0 and v[k] - v[k] == 0.0 and v[k] >= 0:
+        return False, -1, -1, -1
     bad = False
     for i in range(s.size):
         if not (np.isfinite(s[i]) and np.isfinite(v[i])):
@@ -869,6 +878,26 @@ def _node_attributes(
         else:
             limit_nodes[i] = limit_mps[seg]
         grade_nodes[i] = grade_rad[seg]
+
+
+@numba.njit(cache=True, nogil=True)
+def _insert_standing_nodes(
+    s: FloatArray, v: FloatArray, pos: IntArray, s_out: FloatArray, v_out: FloatArray
+) -> None:  # pragma: no cover - compiled
+    """``np.insert(s, pos, s[pos])`` and ``np.insert(v, pos, 0.0)`` (``pos`` sorted) into ``s_out``
+    and ``v_out`` in one pass: the node of each standing interval, repeated at speed 0 (np.insert's
+    general path costs ~30 us per 23 000-node array)."""
+    q = 0
+    o = 0
+    for i in range(s.size):
+        while q < pos.size and pos[q] == i:
+            s_out[o] = s[i]
+            v_out[o] = 0.0
+            o += 1
+            q += 1
+        s_out[o] = s[i]
+        v_out[o] = v[i]
+        o += 1
 
 
 def _gears_for(vehicle: Vehicle, gears: Sequence[int] | IntArray | None, n: int) -> IntArray | None:
@@ -961,7 +990,9 @@ def evaluate(
     stop_idx: list[tuple[int, float]] = []
     extra: list[Violation] = []
     stop_s = np.array([st.s_m for st in route.stops])
-    nearest = np.clip(np.searchsorted(s, stop_s), 1, s.size - 1) if stop_s.size else np.zeros(0, dtype=np.int64)
+    # np.minimum/np.maximum, not np.clip: the same integers without np.clip's ~8 us of overhead.
+    nearest = np.minimum(np.maximum(np.searchsorted(s, stop_s), 1), s.size - 1) if stop_s.size else np.zeros(
+        0, dtype=np.int64)
     nearest = np.where(np.abs(s[nearest - 1] - stop_s) < np.abs(s[nearest] - stop_s), nearest - 1, nearest)
     for j, st in enumerate(route.stops):
         k = int(nearest[j])
@@ -998,8 +1029,8 @@ def evaluate(
     dwell = np.array([d for _, d in ins], dtype=float)
     r, nodes = _responses(vehicle, v, s, None, None, sin_g, cos_g, pos, dwell, _gears_for(vehicle, gears, s.size - 1))
     if ins:
-        s_nodes = np.insert(s, pos, s[pos])
-        v_nodes = np.insert(v, pos, 0.0)
+        s_nodes, v_nodes = np.empty(s.size + pos.size), np.empty(s.size + pos.size)
+        _insert_standing_nodes(np.ascontiguousarray(s), np.ascontiguousarray(v), pos, s_nodes, v_nodes)
     else:
         s_nodes, v_nodes = s, v
     limits = route.effective_speed_limit_mps

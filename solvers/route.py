@@ -352,7 +352,8 @@ class Route:
     def segment_at(self, s_m: FloatArray | float) -> npt.NDArray[np.int64]:
         """Index of the segment holding ``s_m`` (the later one at a boundary)."""
         idx = np.searchsorted(self.breaks_m, s_m, side="right") - 1
-        return np.asarray(np.clip(idx, 0, self.breaks_m.size - 2), dtype=np.int64)
+        # np.minimum/np.maximum: np.clip's integers at a third of its overhead (a call per evaluated trace).
+        return np.asarray(np.minimum(np.maximum(idx, 0), self.breaks_m.size - 2), dtype=np.int64)
 
     def mean_sin_cos(self, s_a: FloatArray, s_b: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Mean ``sin`` and ``cos`` of the grade over ``[s_a, s_b]`` (exact: elevation over length)."""
