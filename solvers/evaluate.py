@@ -648,26 +648,31 @@ def _totals(
     the jerk and the totals ``sums`` = (sum dt_mid, sum jerk^2 dt_mid, distance, regen, friction,
     traction, max accel, max decel while moving, min soc)."""
     n = dt.size
-    t[0] = 0.0
-    e[0] = 0.0
-    for i in range(n):
-        t[i + 1] = t[i] + dt[i]
-        e[i + 1] = e[i] + energy[i]
-    min_soc = np.inf
-    for i in range(n + 1):
-        soc[i] = initial_soc - e[i] / capacity_j
-        min_soc = min(min_soc, soc[i])
+    # One loop: its dozen independent running sums overlap in the CPU (four loops ran them one after
+    # another); each sum still adds in index order, as np.cumsum and the loops before did.
+    # The running t and e in registers (through t[i], e[i] each add waited for a store to reload).
+    tt = ee = 0.0
+    t[0] = tt
+    e[0] = ee
+    soc[0] = initial_soc - ee / capacity_j
+    min_soc = min(np.inf, soc[0])
     total_mid = 0.0
     jerk_sq = 0.0
-    for i in range(n - 1):
-        dm = 0.5 * (dt[i + 1] + dt[i])
-        jk = (accel[i + 1] - accel[i]) / dm if dm > 0 else 0.0
-        jerk[i] = jk
-        total_mid += dm
-        jerk_sq += jk**2 * dm
     dist = regen = fric = trac = 0.0
     a_max = d_max = 0.0
     for i in range(n):
+        tt += dt[i]
+        ee += energy[i]
+        t[i + 1] = tt
+        e[i + 1] = ee
+        soc[i + 1] = initial_soc - ee / capacity_j
+        min_soc = min(min_soc, soc[i + 1])
+        if i + 1 < n:
+            dm = 0.5 * (dt[i + 1] + dt[i])
+            jk = (accel[i + 1] - accel[i]) / dm if dm > 0 else 0.0
+            jerk[i] = jk
+            total_mid += dm
+            jerk_sq += jk**2 * dm
         dist += ds[i]
         regen += max(-p_trac[i], 0.0) * dt[i]
         fric += brake[i] * ds[i]
@@ -710,6 +715,28 @@ def _over(value: FloatArray, limit: FloatArray | float) -> BoolArray:
     """Where ``value`` exceeds ``limit`` beyond the checks' one tolerance (LIMIT_RTOL, LIMIT_ATOL)."""
     lim = np.asarray(limit, dtype=float)
     return np.asarray(value > lim + LIMIT_RTOL * np.abs(lim) + LIMIT_ATOL)
+
+
+_AS_IS, _NEGATED, _ABSOLUTE = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _any_over(value: FloatArray, limit: FloatArray, kind: int) -> bool:  # pragma: no cover - compiled
+    """Whether ``_over(value, limit)`` has a hit, for ``value`` as is, negated or absolute (``kind``)
+    and ``limit`` one value or one per value, without its four temporaries (most profiles have none)."""
+    step = 1 if limit.size == value.size else 0
+    hit = False
+    for i in range(value.size):
+        x = value[i]
+        x = -x if kind == _NEGATED else (abs(x) if kind == _ABSOLUTE else x)
+        lim = limit[i * step]
+        hit |= x > lim + LIMIT_RTOL * abs(lim) + LIMIT_ATOL
+    return hit
+
+
+def _has_over(value: FloatArray, limit: FloatArray | float, kind: int = _AS_IS) -> bool:
+    lim = np.ascontiguousarray(limit, dtype=np.float64).reshape(-1)
+    return bool(_any_over(np.ascontiguousarray(value, dtype=np.float64), lim, kind))
 
 
 def _assemble(
@@ -759,10 +786,10 @@ def _assemble(
         summary = dataclasses.replace(summary, **fuel_fields)
     s_a, s_b, t_a = s_nodes[:-1], s_nodes[1:], t[:-1]
     viol = list(extra_violations)
-    # Each check builds its value arrays only when its mask has a hit (most profiles have none).
-    over = _over(v_nodes, limit_nodes)
-    if over.any():
-        viol += _violations("speed_limit", over, v_nodes, limit_nodes, "m/s", s_nodes, s_nodes, t)
+    # Each check builds its mask and value arrays only when it has a hit (most profiles have none).
+    if _has_over(v_nodes, limit_nodes):
+        viol += _violations("speed_limit", _over(v_nodes, limit_nodes), v_nodes, limit_nodes, "m/s", s_nodes, s_nodes,
+                            t)
     if r.miss.any():
         # An engine beyond its maximum speed in every gear is its own kind of miss (its torque is moot).
         w_max = float(getattr(vehicle.powertrain, "max_engine_speed_radps", math.inf))
@@ -772,19 +799,16 @@ def _assemble(
             viol += _violations("torque_envelope", torque_miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
         if overspeed.any():
             viol += _violations("engine_speed", overspeed, r.omega_radps, w_max, "rad/s", s_a, s_b, t_a)
-    if max_accel_mps2 is not None:
+    if max_accel_mps2 is not None and _has_over(r.accel_mps2, max_accel_mps2):
         m = _over(r.accel_mps2, max_accel_mps2)
-        if m.any():
-            viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
-    if max_decel_mps2 is not None:
+        viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
+    if max_decel_mps2 is not None and _has_over(r.accel_mps2, max_decel_mps2, _NEGATED):
         m = _over(-r.accel_mps2, max_decel_mps2)
-        if m.any():
-            viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
-    if max_jerk_mps3 is not None and jerk.size:
+        viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
+    if max_jerk_mps3 is not None and jerk.size and _has_over(jerk, max_jerk_mps3, _ABSOLUTE):
         abs_jerk = np.abs(jerk)
         m = _over(abs_jerk, max_jerk_mps3)
-        if m.any():
-            viol += _violations("max_jerk", m, abs_jerk, max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
+        viol += _violations("max_jerk", m, abs_jerk, max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
     if min_soc < 0:
         low = soc < 0
         viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
@@ -866,18 +890,25 @@ def _node_attributes(
     segment holding it, i.e. ``Route.segment_at`` (the later one at a boundary, clipped to the
     route) walked along the sorted nodes."""
     n_seg = breaks_m.size - 1
-    k = 0
-    for i in range(s_nodes.size):
-        x = s_nodes[i]
-        # searchsorted(breaks, x, "right") - 1, clipped to [0, n_seg - 1]; nodes never decrease.
-        while k + 1 < breaks_m.size and breaks_m[k + 1] <= x:
-            k += 1
-        seg = min(k, n_seg - 1)
-        if breaks_m[seg] == x and seg > 0:
-            limit_nodes[i] = limit_at_break_mps[seg]
-        else:
-            limit_nodes[i] = limit_mps[seg]
-        grade_nodes[i] = grade_rad[seg]
+    # Segment by segment: its nodes' range by a binary search, then plain fills (which vectorise);
+    # a per-node walk branched on every node (~2.5 ns each).
+    lo = 0
+    for seg in range(n_seg):
+        # The nodes before the next boundary (a node on it is the next segment's); the last segment
+        # takes the rest (beyond the end too).
+        hi = s_nodes.size if seg == n_seg - 1 else np.searchsorted(s_nodes, breaks_m[seg + 1], side="left")
+        hi = max(hi, lo)
+        lim, grade = limit_mps[seg], grade_rad[seg]
+        for i in range(lo, hi):
+            limit_nodes[i] = lim
+            grade_nodes[i] = grade
+        if seg > 0:
+            # Nodes on the boundary where this segment starts (first in the range): both limits apply.
+            i = lo
+            while i < hi and s_nodes[i] == breaks_m[seg]:
+                limit_nodes[i] = limit_at_break_mps[seg]
+                i += 1
+        lo = hi
 
 
 @numba.njit(cache=True, nogil=True)
