@@ -594,13 +594,15 @@ class Evaluation:
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     """Inclusive index ranges of consecutive True entries."""
-    if not mask.any():
+    # From the hits' indices (few): a run ends where the next hit is not the next index. Padding
+    # and differencing the whole mask cost ~4 passes over it and 6 temporaries.
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
         return []
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.diff(m)
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1) - 1
-    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+    cut = np.flatnonzero(np.diff(idx) != 1)
+    starts = [int(idx[0]), *idx[cut + 1].tolist()]
+    ends = [*idx[cut].tolist(), int(idx[-1])]
+    return list(zip(starts, ends, strict=True))
 
 
 def _violations(
@@ -614,14 +616,15 @@ def _violations(
     t_s: FloatArray,
     worst: Literal["max", "min"] = "max",
 ) -> list[Violation]:
-    lim = np.broadcast_to(np.asarray(limit, dtype=float), mask.shape)
+    lim = np.asarray(limit, dtype=float)  # one limit, or one per entry (np.broadcast_to cost ~5 us)
     out = []
     for a, b in _runs(mask):
         seg = value[a : b + 1]
         k = a + int(np.argmax(seg) if worst == "max" else np.argmin(seg))
         out.append(
             Violation(
-                name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]), float(lim[k]), unit
+                name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]),
+                float(lim[k] if lim.ndim else lim), unit,
             )
         )
     return out
