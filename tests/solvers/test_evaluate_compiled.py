@@ -16,7 +16,7 @@ import pytest
 from solvers import Route, Segment, Stop, Vehicle, evaluate
 from solvers.evaluate import interval_response
 from solvers.vehicle import MapLoss
-from tests.conftest import EXACT_RTOL, KMH
+from tests.conftest import EXACT_RTOL, KMH, LIMIT_ATOL, LIMIT_RTOL
 
 V50 = 50 * KMH
 
@@ -93,3 +93,81 @@ def test_map_loss_takes_the_numpy_path(compact_ev: Vehicle) -> None:
     for name, value in ref.items():
         np.testing.assert_array_equal(getattr(ev.intervals, name), value, err_msg=name)
 
+
+
+def test_engine_cruises_equal_the_numpy_kernel(diesel_truck: Vehicle) -> None:
+    """The engine pass reuses the powertrain's response for an interval repeating the last one's
+    speed and force (cruises, standing runs): still the NumPy definition bit for bit, a forced gear
+    change in the middle of a cruise included (the same speed and force, another gear)."""
+    route = Route.from_segments([Segment(400.0, 80 * KMH), Segment(400.0, 80 * KMH, grade_rad=0.03)],
+                                [Stop(300.0, 8.0)])
+    s = route.discretise(2.0).s_m
+    v = np.minimum(15.0, np.sqrt(2.0 * np.abs(s - 300.0)))  # launch, cruise at 15 m/s, stop, cruise
+    v[0] = v[-1] = 0.0
+    v[(s > 600) & (s < 700)] = 9.0  # a second cruise on the climb
+    gears = np.zeros(s.size - 1, dtype=np.int64)
+    cruise = np.flatnonzero((v[:-1] == 15.0) & (v[1:] == 15.0))
+    gears[cruise[5:12]] = 9  # the same speed and force in the rule's gear, then in 9th
+    ev = evaluate(diesel_truck, route, s, v, gears=gears)
+    pos = np.array([int(np.flatnonzero(s == 300.0)[0])])
+    ds = np.diff(s)
+    sin_g, cos_g = route.mean_sin_cos(s[:-1], s[1:])
+    ref = interval_response(
+        diesel_truck, np.insert(v[:-1], pos, 0.0), np.insert(v[1:], pos, 0.0),
+        np.insert(2 * ds / (v[:-1] + v[1:]), pos, 8.0), np.insert(ds, pos, 0.0), np.insert(sin_g, pos, 0.0),
+        np.insert(cos_g, pos, 1.0), np.insert(gears, pos, 0),
+    )
+    for name in ref.__slots__:
+        np.testing.assert_array_equal(getattr(ev.intervals, name), getattr(ref, name), err_msg=name)
+    r = ev.intervals
+    assert r.gear is not None
+    repeats = (r.v_bar_mps[1:] == r.v_bar_mps[:-1]) & (r.wheel_force_n[1:] == r.wheel_force_n[:-1])
+    assert repeats.sum() > r.v_bar_mps.size // 4  # the reuse is exercised
+    assert len(set(r.gear[np.insert(cruise, pos, 0)[3:14]].tolist())) == 2  # the forced change is taken
+
+
+def test_node_series_and_violations_equal_their_definitions(compact_ev: Vehicle) -> None:
+    """The node arrays and the violations of the compiled checks against plain definitions: the
+    standing nodes as np.insert puts them, each node's limit (the lower one on a boundary) and
+    grade, and each run of a limit's violation with its worst value."""
+    route = Route.from_segments(
+        [Segment(300.0, 50 * KMH), Segment(200.0, 30 * KMH, grade_rad=0.04), Segment(300.0, 70 * KMH,
+                                                                                   grade_rad=-0.02)],
+        [Stop(300.0, 5.0), Stop(650.0, 10.0)],
+    )
+    s = route.discretise(5.0).s_m
+    v = 2.0 + 14.0 * np.abs(np.sin(np.pi * s / 350.0))  # above 30 and 50 km/h in places
+    v[0] = v[-1] = 0.0
+    stops = [int(np.flatnonzero(s == x)[0]) for x in (300.0, 650.0)]
+    v[stops] = 0.0
+    ev = evaluate(compact_ev, route, s, v, max_accel_mps2=0.8, max_decel_mps2=0.8)
+    pos = np.array(stops)
+    s_nodes, v_nodes = np.insert(s, pos, s[pos]), np.insert(v, pos, 0.0)
+    np.testing.assert_array_equal(ev.s_m, s_nodes)
+    np.testing.assert_array_equal(ev.speed_mps, v_nodes)
+    lim = route.effective_speed_limit_mps
+    seg = route.segment_at(s_nodes)
+    on_inner_break = np.isin(s_nodes, route.breaks_m[1:-1])
+    np.testing.assert_array_equal(ev.speed_limit_mps,
+                                  np.where(on_inner_break, np.minimum(lim[seg], lim[np.maximum(seg - 1, 0)]), lim[seg]))
+    np.testing.assert_array_equal(ev.grade_rad, route.grade_rad[seg])
+
+    def runs(value: np.ndarray, limit: np.ndarray | float) -> list[tuple[int, int, float]]:
+        lim_v = np.broadcast_to(limit, value.shape)
+        out: list[tuple[int, int, float]] = []
+        for i, x in enumerate(value):
+            if x > lim_v[i] + LIMIT_RTOL * abs(lim_v[i]) + LIMIT_ATOL:
+                if out and out[-1][1] == i - 1:
+                    out[-1] = (out[-1][0], i, max(out[-1][2], float(x)))
+                else:
+                    out.append((i, i, float(x)))
+        return out
+
+    a = ev.intervals.accel_mps2
+    for name, value, limit in (("speed_limit", v_nodes, ev.speed_limit_mps), ("max_accel", a, 0.8),
+                               ("max_decel", -a, 0.8)):
+        want = runs(value, limit)
+        got = [x for x in ev.violations if x.constraint == name]
+        assert want, name
+        assert [(x.count, x.value) for x in got] == [(b - a_ + 1, worst) for a_, b, worst in want], name
+        assert [x.start_t_s for x in got] == [float(ev.t_s[a_]) for a_, _, _ in want], name
