@@ -215,6 +215,8 @@ def _fused_intervals(
     q = 0
     i = 0
     has_forced = forced.size > 0
+    last_v, last_f, last_g = math.nan, math.nan, -1  # the last respond_fast call's inputs (none yet)
+    g, over = 0, False
     # One walk for both powertrains: output o is either the next standing interval (inserted before
     # original interval ins_pos[q]) or original interval i.
     for o in range(n + m):
@@ -246,7 +248,13 @@ def _fused_intervals(
         # An engine's interval is written here, not in an inlined helper: one taking the output
         # arrays made Numba count references on each of them per interval (~0.2 us, 40 % of the pass).
         v_bar, accel, f_res, f_w, vm = interval_forces(x0, x1, dt, sg, cg, m_eff, mg, f0, f1, f2)
-        g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+        # respond_fast is a pure function of (speed, force, gear): an interval repeating the last
+        # one's (a cruise: ~80 % of a planned WLTC) reuses its result in ``res`` (the sign of a
+        # zero force is compared too: it can reach the torque's sign).
+        if not (vm == last_v and f_w == last_f and g_in == last_g
+                and math.copysign(1.0, f_w) == math.copysign(1.0, last_f)):
+            g, over = respond_fast(vm, f_w, g_in, cv_par, ratios, fl_w, fl_max, fl_mot, lookup, res)
+            last_v, last_f, last_g = vm, f_w, g_in
         moving = vm > 0.0
         p_batt = res[4] * lhv + 0.0
         row = (dt, ds, v_bar, accel, f_res, f_w, res[2] if moving else 0.0, res[0], res[1], res[3], 0.0, p_batt,
@@ -586,13 +594,15 @@ class Evaluation:
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
     """Inclusive index ranges of consecutive True entries."""
-    if not mask.any():
+    # From the hits' indices (few): a run ends where the next hit is not the next index. Padding
+    # and differencing the whole mask cost ~4 passes over it and 6 temporaries.
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
         return []
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.diff(m)
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1) - 1
-    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+    cut = np.flatnonzero(np.diff(idx) != 1)
+    starts = [int(idx[0]), *idx[cut + 1].tolist()]
+    ends = [*idx[cut].tolist(), int(idx[-1])]
+    return list(zip(starts, ends, strict=True))
 
 
 def _violations(
@@ -606,14 +616,15 @@ def _violations(
     t_s: FloatArray,
     worst: Literal["max", "min"] = "max",
 ) -> list[Violation]:
-    lim = np.broadcast_to(np.asarray(limit, dtype=float), mask.shape)
+    lim = np.asarray(limit, dtype=float)  # one limit, or one per entry (np.broadcast_to cost ~5 us)
     out = []
     for a, b in _runs(mask):
         seg = value[a : b + 1]
         k = a + int(np.argmax(seg) if worst == "max" else np.argmin(seg))
         out.append(
             Violation(
-                name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]), float(lim[k]), unit
+                name, float(s_m[a]), float(s_end[b]), float(t_s[a]), b - a + 1, float(value[k]),
+                float(lim[k] if lim.ndim else lim), unit,
             )
         )
     return out
@@ -640,26 +651,31 @@ def _totals(
     the jerk and the totals ``sums`` = (sum dt_mid, sum jerk^2 dt_mid, distance, regen, friction,
     traction, max accel, max decel while moving, min soc)."""
     n = dt.size
-    t[0] = 0.0
-    e[0] = 0.0
-    for i in range(n):
-        t[i + 1] = t[i] + dt[i]
-        e[i + 1] = e[i] + energy[i]
-    min_soc = np.inf
-    for i in range(n + 1):
-        soc[i] = initial_soc - e[i] / capacity_j
-        min_soc = min(min_soc, soc[i])
+    # One loop: its dozen independent running sums overlap in the CPU (four loops ran them one after
+    # another); each sum still adds in index order, as np.cumsum and the loops before did.
+    # The running t and e in registers (through t[i], e[i] each add waited for a store to reload).
+    tt = ee = 0.0
+    t[0] = tt
+    e[0] = ee
+    soc[0] = initial_soc - ee / capacity_j
+    min_soc = min(np.inf, soc[0])
     total_mid = 0.0
     jerk_sq = 0.0
-    for i in range(n - 1):
-        dm = 0.5 * (dt[i + 1] + dt[i])
-        jk = (accel[i + 1] - accel[i]) / dm if dm > 0 else 0.0
-        jerk[i] = jk
-        total_mid += dm
-        jerk_sq += jk**2 * dm
     dist = regen = fric = trac = 0.0
     a_max = d_max = 0.0
     for i in range(n):
+        tt += dt[i]
+        ee += energy[i]
+        t[i + 1] = tt
+        e[i + 1] = ee
+        soc[i + 1] = initial_soc - ee / capacity_j
+        min_soc = min(min_soc, soc[i + 1])
+        if i + 1 < n:
+            dm = 0.5 * (dt[i + 1] + dt[i])
+            jk = (accel[i + 1] - accel[i]) / dm if dm > 0 else 0.0
+            jerk[i] = jk
+            total_mid += dm
+            jerk_sq += jk**2 * dm
         dist += ds[i]
         regen += max(-p_trac[i], 0.0) * dt[i]
         fric += brake[i] * ds[i]
@@ -702,6 +718,28 @@ def _over(value: FloatArray, limit: FloatArray | float) -> BoolArray:
     """Where ``value`` exceeds ``limit`` beyond the checks' one tolerance (LIMIT_RTOL, LIMIT_ATOL)."""
     lim = np.asarray(limit, dtype=float)
     return np.asarray(value > lim + LIMIT_RTOL * np.abs(lim) + LIMIT_ATOL)
+
+
+_AS_IS, _NEGATED, _ABSOLUTE = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _any_over(value: FloatArray, limit: FloatArray, kind: int) -> bool:  # pragma: no cover - compiled
+    """Whether ``_over(value, limit)`` has a hit, for ``value`` as is, negated or absolute (``kind``)
+    and ``limit`` one value or one per value, without its four temporaries (most profiles have none)."""
+    step = 1 if limit.size == value.size else 0
+    hit = False
+    for i in range(value.size):
+        x = value[i]
+        x = -x if kind == _NEGATED else (abs(x) if kind == _ABSOLUTE else x)
+        lim = limit[i * step]
+        hit |= x > lim + LIMIT_RTOL * abs(lim) + LIMIT_ATOL
+    return hit
+
+
+def _has_over(value: FloatArray, limit: FloatArray | float, kind: int = _AS_IS) -> bool:
+    lim = np.ascontiguousarray(limit, dtype=np.float64).reshape(-1)
+    return bool(_any_over(np.ascontiguousarray(value, dtype=np.float64), lim, kind))
 
 
 def _assemble(
@@ -751,10 +789,10 @@ def _assemble(
         summary = dataclasses.replace(summary, **fuel_fields)
     s_a, s_b, t_a = s_nodes[:-1], s_nodes[1:], t[:-1]
     viol = list(extra_violations)
-    # Each check builds its value arrays only when its mask has a hit (most profiles have none).
-    over = _over(v_nodes, limit_nodes)
-    if over.any():
-        viol += _violations("speed_limit", over, v_nodes, limit_nodes, "m/s", s_nodes, s_nodes, t)
+    # Each check builds its mask and value arrays only when it has a hit (most profiles have none).
+    if _has_over(v_nodes, limit_nodes):
+        viol += _violations("speed_limit", _over(v_nodes, limit_nodes), v_nodes, limit_nodes, "m/s", s_nodes, s_nodes,
+                            t)
     if r.miss.any():
         # An engine beyond its maximum speed in every gear is its own kind of miss (its torque is moot).
         w_max = float(getattr(vehicle.powertrain, "max_engine_speed_radps", math.inf))
@@ -764,19 +802,16 @@ def _assemble(
             viol += _violations("torque_envelope", torque_miss, r.torque_nm, r.max_torque_nm, "N m", s_a, s_b, t_a)
         if overspeed.any():
             viol += _violations("engine_speed", overspeed, r.omega_radps, w_max, "rad/s", s_a, s_b, t_a)
-    if max_accel_mps2 is not None:
+    if max_accel_mps2 is not None and _has_over(r.accel_mps2, max_accel_mps2):
         m = _over(r.accel_mps2, max_accel_mps2)
-        if m.any():
-            viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
-    if max_decel_mps2 is not None:
+        viol += _violations("max_accel", m, r.accel_mps2, max_accel_mps2, "m/s^2", s_a, s_b, t_a)
+    if max_decel_mps2 is not None and _has_over(r.accel_mps2, max_decel_mps2, _NEGATED):
         m = _over(-r.accel_mps2, max_decel_mps2)
-        if m.any():
-            viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
-    if max_jerk_mps3 is not None and jerk.size:
+        viol += _violations("max_decel", m, -r.accel_mps2, max_decel_mps2, "m/s^2", s_a, s_b, t_a)
+    if max_jerk_mps3 is not None and jerk.size and _has_over(jerk, max_jerk_mps3, _ABSOLUTE):
         abs_jerk = np.abs(jerk)
         m = _over(abs_jerk, max_jerk_mps3)
-        if m.any():
-            viol += _violations("max_jerk", m, abs_jerk, max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
+        viol += _violations("max_jerk", m, abs_jerk, max_jerk_mps3, "m/s^3", s_b[:-1], s_b[:-1], t[1:-1])
     if min_soc < 0:
         low = soc < 0
         viol += _violations("soc", low, soc, 0.0, "(fraction)", s_nodes, s_nodes, t, worst="min")
@@ -812,6 +847,15 @@ def _assemble(
 def _scan_profile(s: FloatArray, v: FloatArray) -> tuple[bool, int, int, int]:  # pragma: no cover - compiled
     """(any non-finite, first negative speed, first i with ``s[i+1] - s[i] <= 0``, first i with
     ``v[i] + v[i+1] <= 0``); -1 for none."""
+    # A valid profile (every planner's) in one pass without branches (x - x == 0: finite), which
+    # vectorises; only a failing one is searched for the first offender.
+    ok = True
+    for i in range(s.size - 1):
+        ok &= ((s[i] - s[i] == 0.0) & (v[i] - v[i] == 0.0) & (v[i] >= 0) & (s[i + 1] - s[i] > 0)
+               & (v[i] + v[i + 1] > 0))
+    k = s.size - 1
+    if ok and s[k] - s[k] == 0.0 and v[k] - v[k] == 0.0 and v[k] >= 0:
+        return False, -1, -1, -1
     bad = False
     for i in range(s.size):
         if not (np.isfinite(s[i]) and np.isfinite(v[i])):
@@ -849,18 +893,45 @@ def _node_attributes(
     segment holding it, i.e. ``Route.segment_at`` (the later one at a boundary, clipped to the
     route) walked along the sorted nodes."""
     n_seg = breaks_m.size - 1
-    k = 0
-    for i in range(s_nodes.size):
-        x = s_nodes[i]
-        # searchsorted(breaks, x, "right") - 1, clipped to [0, n_seg - 1]; nodes never decrease.
-        while k + 1 < breaks_m.size and breaks_m[k + 1] <= x:
-            k += 1
-        seg = min(k, n_seg - 1)
-        if breaks_m[seg] == x and seg > 0:
-            limit_nodes[i] = limit_at_break_mps[seg]
-        else:
-            limit_nodes[i] = limit_mps[seg]
-        grade_nodes[i] = grade_rad[seg]
+    # Segment by segment: its nodes' range by a binary search, then plain fills (which vectorise);
+    # a per-node walk branched on every node (~2.5 ns each).
+    lo = 0
+    for seg in range(n_seg):
+        # The nodes before the next boundary (a node on it is the next segment's); the last segment
+        # takes the rest (beyond the end too).
+        hi = s_nodes.size if seg == n_seg - 1 else np.searchsorted(s_nodes, breaks_m[seg + 1], side="left")
+        hi = max(hi, lo)
+        lim, grade = limit_mps[seg], grade_rad[seg]
+        for i in range(lo, hi):
+            limit_nodes[i] = lim
+            grade_nodes[i] = grade
+        if seg > 0:
+            # Nodes on the boundary where this segment starts (first in the range): both limits apply.
+            i = lo
+            while i < hi and s_nodes[i] == breaks_m[seg]:
+                limit_nodes[i] = limit_at_break_mps[seg]
+                i += 1
+        lo = hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _insert_standing_nodes(
+    s: FloatArray, v: FloatArray, pos: IntArray, s_out: FloatArray, v_out: FloatArray
+) -> None:  # pragma: no cover - compiled
+    """``np.insert(s, pos, s[pos])`` and ``np.insert(v, pos, 0.0)`` (``pos`` sorted) into ``s_out``
+    and ``v_out`` in one pass: the node of each standing interval, repeated at speed 0 (np.insert's
+    general path costs ~30 us per 23 000-node array)."""
+    q = 0
+    o = 0
+    for i in range(s.size):
+        while q < pos.size and pos[q] == i:
+            s_out[o] = s[i]
+            v_out[o] = 0.0
+            o += 1
+            q += 1
+        s_out[o] = s[i]
+        v_out[o] = v[i]
+        o += 1
 
 
 def _gears_for(vehicle: Vehicle, gears: Sequence[int] | IntArray | None, n: int) -> IntArray | None:
@@ -953,7 +1024,9 @@ def evaluate(
     stop_idx: list[tuple[int, float]] = []
     extra: list[Violation] = []
     stop_s = np.array([st.s_m for st in route.stops])
-    nearest = np.clip(np.searchsorted(s, stop_s), 1, s.size - 1) if stop_s.size else np.zeros(0, dtype=np.int64)
+    # np.minimum/np.maximum, not np.clip: the same integers without np.clip's ~8 us of overhead.
+    nearest = np.minimum(np.maximum(np.searchsorted(s, stop_s), 1), s.size - 1) if stop_s.size else np.zeros(
+        0, dtype=np.int64)
     nearest = np.where(np.abs(s[nearest - 1] - stop_s) < np.abs(s[nearest] - stop_s), nearest - 1, nearest)
     for j, st in enumerate(route.stops):
         k = int(nearest[j])
@@ -990,8 +1063,8 @@ def evaluate(
     dwell = np.array([d for _, d in ins], dtype=float)
     r, nodes = _responses(vehicle, v, s, None, None, sin_g, cos_g, pos, dwell, _gears_for(vehicle, gears, s.size - 1))
     if ins:
-        s_nodes = np.insert(s, pos, s[pos])
-        v_nodes = np.insert(v, pos, 0.0)
+        s_nodes, v_nodes = np.empty(s.size + pos.size), np.empty(s.size + pos.size)
+        _insert_standing_nodes(np.ascontiguousarray(s), np.ascontiguousarray(v), pos, s_nodes, v_nodes)
     else:
         s_nodes, v_nodes = s, v
     limits = route.effective_speed_limit_mps
