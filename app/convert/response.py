@@ -117,8 +117,12 @@ def _jerk_integral(ev: Evaluation) -> float:
     dt = ev.intervals.dt_s
     if dt.size < 2:
         return 0.0
-    dt_mid = 0.5 * (dt[1:] + dt[:-1])
-    return float(np.sum(ev.jerk_mps3**2 * dt_mid))
+    # In place: the arrays are long (~23,000 on WLTC); the same products and the same np.sum.
+    dt_mid = np.add(dt[1:], dt[:-1])
+    dt_mid *= 0.5
+    j2 = np.square(ev.jerk_mps3)
+    j2 *= dt_mid
+    return float(np.sum(j2))
 
 
 def _baseline(plan_ev: Evaluation, baseline: Evaluation) -> BaselineResponse:
@@ -172,6 +176,11 @@ def evaluation_summary(ev: Evaluation, prefs: Preferences, prices: Prices, basel
 # --- profile -------------------------------------------------------------------------------
 
 
+def _clip_int(x: IntArray, lo: int, hi: int) -> IntArray:
+    """``np.clip`` of an integer array (the same values, at half the cost of its Python wrapper)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def output_grid(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) -> tuple[FloatArray, IntArray, IntArray]:
     """Output positions every ``step_m`` (plus the end and the ``extra_m`` positions: traffic signals),
     with both copies of each standing node.
@@ -186,58 +195,76 @@ def output_grid(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) ->
     grid[-1] = length
     if len(extra_m):
         grid = np.unique(np.concatenate([grid, np.clip(np.asarray(extra_m, dtype=float), 0.0, length)]))
-    standing = np.flatnonzero(np.diff(s) <= 0)
-    dup_nodes = np.unique(np.concatenate([standing, standing + 1])).astype(np.int64)
-    dup_s = s[dup_nodes]  # sorted: s never decreases
-    if dup_s.size:
-        j = np.clip(np.searchsorted(dup_s, grid), 1, max(dup_s.size - 1, 1))
-        nearest = np.minimum(np.abs(grid - dup_s[j - 1]), np.abs(grid - dup_s[np.minimum(j, dup_s.size - 1)]))
-        grid = grid[nearest > 1e-9]
+    # The grid is sorted. Interval index of a grid point: the last node at or before it.
+    k_grid = np.searchsorted(s, grid, side="right") - 1
+    standing = np.flatnonzero(s[1:] <= s[:-1])  # ds <= 0, without the diff array (s is long: ~23,000 on WLTC)
+    if not standing.size:
+        return grid, _clip_int(k_grid, 0, s.size - 2), np.full(grid.size, -1, dtype=np.int64)
+    # Both nodes of each standing interval, once each (a mask: np.unique sorts, ~10x slower here).
+    is_dup = np.zeros(s.size, dtype=bool)
+    is_dup[standing] = True
+    is_dup[standing + 1] = True
+    dup_nodes = np.flatnonzero(is_dup).astype(np.int64, copy=False)
+    dup_s = s[dup_nodes]  # sorted: s never decreases; at least two
+    # Grid points on a standing node give way to its two copies.
+    j = _clip_int(np.searchsorted(dup_s, grid), 1, dup_s.size - 1)
+    keep = np.minimum(np.abs(grid - dup_s[j - 1]), np.abs(grid - dup_s[j])) > 1e-9
+    grid, k_grid = grid[keep], k_grid[keep]
     pos = np.concatenate([grid, dup_s])
     node = np.concatenate([np.full(grid.size, -1, dtype=np.int64), dup_nodes])
     order = np.lexsort((node, pos))
-    pos, node = pos[order], node[order]
-    # Interval index: the last node at or before the position; an exact node starts its own interval.
-    k = np.searchsorted(s, pos, side="right") - 1
-    k = np.where(node >= 0, node, k)
-    return pos, np.clip(k, 0, s.size - 2).astype(np.int64), node
+    # An exact node starts its own interval (the departure interval at a stop).
+    k = np.concatenate([k_grid, dup_nodes])[order]
+    return pos[order], _clip_int(k, 0, s.size - 2), node[order]
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class _Core:
-    """Node quantities on the output grid: positions, intervals, speed, time, energy, SOC."""
+    """Node quantities on the output grid: positions, intervals, speed, time, energy, SOC
+    (energy and SOC None when not asked for: a trace profile)."""
 
     pos: FloatArray
     k: IntArray
     v: FloatArray
     t: FloatArray
-    e: FloatArray
-    soc: FloatArray
+    e: FloatArray | None
+    soc: FloatArray | None
     fuel_l: FloatArray | None = None
 
 
-def _profile_core(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) -> _Core:
+def _profile_core(ev: Evaluation, step_m: float, extra_m: Sequence[float] = (), energy: bool = True) -> _Core:
     s, v, t = ev.s_m, ev.speed_mps, ev.t_s
     pos, k, node = output_grid(ev, step_m, extra_m)
-    s_k, s_k1 = s[k], s[k + 1]
-    ds = np.where(s_k1 > s_k, s_k1 - s_k, 1.0)
-    frac = np.clip((pos - s_k) / ds, 0.0, 1.0)
+    # Each node array is gathered once at k and k + 1 (the expressions below reuse them).
+    k1 = k + 1
+    s_k, s_k1, v_k, t_k = s[k], s[k1], v[k], t[k]
+    d = pos - s_k
+    frac = np.clip(d / np.where(s_k1 > s_k, s_k1 - s_k, 1.0), 0.0, 1.0)
     # Constant acceleration in the interval: v^2 is linear in s; time from the mean speed.
-    v2 = v[k] ** 2 + (v[k + 1] ** 2 - v[k] ** 2) * frac
-    v_x = np.sqrt(np.maximum(v2, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dt_x = np.where(v[k] + v_x > 0, 2 * (pos - s_k) / (v[k] + v_x), 0.0)
-    t_x = t[k] + dt_x
-    dt_int = ev.intervals.dt_s[k]
-    tf = np.where(dt_int > 0, np.clip((t_x - t[k]) / np.where(dt_int > 0, dt_int, 1.0), 0, 1), 0.0)
-    e_x = ev.energy_j[k] + (ev.energy_j[k + 1] - ev.energy_j[k]) * tf
-    soc_x = ev.soc[k] + (ev.soc[k + 1] - ev.soc[k]) * tf
+    v2_k = v_k**2
+    v_x = np.sqrt(np.maximum(v2_k + (v[k1] ** 2 - v2_k) * frac, 0.0))
+    mean2 = v_k + v_x
+    moving = mean2 > 0
+    t_x = t_k + np.where(moving, 2 * d / np.where(moving, mean2, 1.0), 0.0)
     exact = node >= 0
     j = node[exact]
-    v_x[exact], t_x[exact], e_x[exact], soc_x[exact] = v[j], t[j], ev.energy_j[j], ev.soc[j]
+    v_x[exact] = v[j]
+    if not energy:
+        t_x[exact] = t[j]
+        return _Core(pos, k, v_x, t_x, None, None)
+    dt_int = ev.intervals.dt_s[k]
+    timed = dt_int > 0
+    tf = np.where(timed, np.clip((t_x - t_k) / np.where(timed, dt_int, 1.0), 0, 1), 0.0)
+    t_x[exact] = t[j]
+    e_k = ev.energy_j[k]
+    e_x = e_k + (ev.energy_j[k1] - e_k) * tf
+    soc_k = ev.soc[k]
+    soc_x = soc_k + (ev.soc[k1] - soc_k) * tf
+    e_x[exact], soc_x[exact] = ev.energy_j[j], ev.soc[j]
     fuel_x = None
     if ev.fuel_l is not None:
-        fuel_x = ev.fuel_l[k] + (ev.fuel_l[k + 1] - ev.fuel_l[k]) * tf
+        fuel_k = ev.fuel_l[k]
+        fuel_x = fuel_k + (ev.fuel_l[k1] - fuel_k) * tf
         fuel_x[exact] = ev.fuel_l[j]
     return _Core(pos, k, v_x, t_x, e_x, soc_x, fuel_x)
 
@@ -260,7 +287,7 @@ def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, An
         grade_rad = route.grade_rad[seg]
     else:
         limit, grade_rad = ev.speed_limit_mps[k], ev.grade_rad[k]
-    motor_force = r.wheel_force_n + r.brake_force_n  # the motors' share; the brakes take the rest
+    brake = r.brake_force_n[k]
     out = {
         "s_m": pos,
         "t_s": core.t,
@@ -268,8 +295,8 @@ def _columns(ev: Evaluation, step_m: float, route: Route | None) -> dict[str, An
         "speed_limit_kmh": limit * KMH_PER_MPS,
         "accel_mps2": r.accel_mps2[k],
         "grade_pct": PCT_PER_FRACTION * np.tan(grade_rad),
-        "traction_force_n": motor_force[k],
-        "brake_force_n": r.brake_force_n[k],
+        "traction_force_n": r.wheel_force_n[k] + brake,  # the motors' share; the brakes take the rest
+        "brake_force_n": brake,
         "motor_torque_nm": r.torque_nm[k],
         "motor_speed_rpm": r.omega_radps[k] * RPM_PER_RADPS,
         "battery_power_kw": r.battery_power_w[k] / W_PER_KW,
@@ -331,7 +358,7 @@ def _mode_profile(extras: Mapping[str, Any], pos: Sequence[float | None]) -> dic
 
 
 def _trace_profile(ev: Evaluation, step_m: float) -> TraceProfileResponse:
-    core = _profile_core(ev, step_m)
+    core = _profile_core(ev, step_m, energy=False)
     return TraceProfileResponse.model_construct(s_m=_column(core.pos), t_s=_column(core.t),
                                                 speed_kmh=_column(core.v * KMH_PER_MPS))
 
