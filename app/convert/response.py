@@ -200,11 +200,10 @@ def output_grid(ev: Evaluation, step_m: float, extra_m: Sequence[float] = ()) ->
     standing = np.flatnonzero(s[1:] <= s[:-1])  # ds <= 0, without the diff array (s is long: ~23,000 on WLTC)
     if not standing.size:
         return grid, _clip_int(k_grid, 0, s.size - 2), np.full(grid.size, -1, dtype=np.int64)
-    # Both nodes of each standing interval, once each (a mask: np.unique sorts, ~10x slower here).
-    is_dup = np.zeros(s.size, dtype=bool)
-    is_dup[standing] = True
-    is_dup[standing + 1] = True
-    dup_nodes = np.flatnonzero(is_dup).astype(np.int64, copy=False)
+    # Both nodes of each standing interval, once each (np.unique's own sort and checks cost twice this).
+    dup_nodes = np.concatenate([standing, standing + 1]).astype(np.int64, copy=False)
+    dup_nodes.sort()
+    dup_nodes = dup_nodes[np.concatenate(([True], dup_nodes[1:] != dup_nodes[:-1]))]
     dup_s = s[dup_nodes]  # sorted: s never decreases; at least two
     # Grid points on a standing node give way to its two copies.
     j = _clip_int(np.searchsorted(dup_s, grid), 1, dup_s.size - 1)
@@ -233,6 +232,9 @@ class _Core:
 
 
 def _profile_core(ev: Evaluation, step_m: float, extra_m: Sequence[float] = (), energy: bool = True) -> _Core:
+    """The evaluation's node quantities (SI) at the :func:`output_grid` positions: speed and time
+    at constant acceleration between nodes, energy, SOC and fuel linear in time; ``energy=False``
+    leaves out the last three (a trace profile shows only time and speed)."""
     s, v, t = ev.s_m, ev.speed_mps, ev.t_s
     pos, k, node = output_grid(ev, step_m, extra_m)
     # Each node array is gathered once at k and k + 1 (the expressions below reuse them).
