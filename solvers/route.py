@@ -454,29 +454,23 @@ class Route:
         stop_dwell = np.array([stop_at[x] for x in sorted(stop_at)]) if stop_at else np.zeros(0)
         near = np.clip(np.searchsorted(stop_s, b - _POS_TOL_M), 0, max(stop_s.size - 1, 0))
         is_stop = (np.abs(stop_s[near] - b) <= _POS_TOL_M) if stop_s.size else np.zeros(b.size, dtype=bool)
+        # The loop on Python lists (the same floats; NumPy scalars cost ~1 us an access: a WLTC's 77
+        # sub-trips took 0.36 ms, most of it indexing).
+        b_l, vmax_l, stop_l = b.tolist(), vmax.tolist(), is_stop.tolist()
+        dwell_l = stop_dwell[near].tolist() if stop_s.size else [0.0] * b.size
+        last = b.size - 2
         for i in range(b.size - 1):
-            end = float(b[i + 1])
-            at_stop = bool(is_stop[i + 1])
-            if i == b.size - 2:
+            at_stop = stop_l[i + 1]
+            if i == last:
                 v_end = 0.0 if at_stop else self.final_speed_mps
             elif at_stop:
                 v_end = 0.0
-            elif vmax[i] <= vmax[i + 1]:
-                v_end = float(vmax[i])
+            elif vmax_l[i] <= vmax_l[i + 1]:
+                v_end = vmax_l[i]
             else:
-                v_end = float(vmax[i + 1])
-            dwell = float(stop_dwell[near[i + 1]]) if at_stop else 0.0
-            out.append(
-                SubTrip(
-                    start_m=float(b[i]),
-                    end_m=end,
-                    speed_limit_mps=float(vmax[i]),
-                    initial_speed_mps=v_start,
-                    final_speed_mps=v_end,
-                    ends_at_stop=at_stop,
-                    dwell_s=dwell,
-                )
-            )
+                v_end = vmax_l[i + 1]
+            out.append(SubTrip(b_l[i], b_l[i + 1], vmax_l[i], v_start, v_end, at_stop,
+                               dwell_l[i + 1] if at_stop else 0.0))
             v_start = v_end
         object.__setattr__(self, "_subtrips", tuple(out))
         return out

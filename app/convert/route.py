@@ -98,7 +98,9 @@ def _shipped_cycle_route(name: str, steps_mps: tuple[float, ...]) -> tuple[Route
     routes): WLTC's costs about 2 ms, and a request converts its route twice (the server's check,
     then the worker). Requests get copies (:func:`_own_arrays`). An error is not cached."""
     cycle = load_cycle(name)
-    return route_from_cycle(cycle, steps_mps), cycle
+    route = route_from_cycle(cycle, steps_mps)
+    route.subtrips()  # memoised on the route (immutable sub-trips): every copy shares them (0.1-0.4 ms a request)
+    return route, cycle
 
 
 def _own_arrays(obj: _T) -> _T:
