@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from app.convert.limits import DEFAULT_LIMITS, Limits, check_output_nodes, simulate_cost
-from app.convert.route import route_from_spec
+from app.convert.route import route_from_spec, shipped_cycle_reference
 from app.convert.units import KMH_PER_MPS
 from app.convert.vehicle import vehicle_from_ref
 from app.schemas.plan import PlanRequest, PreferencesSpec, SimulateRequest
@@ -70,14 +70,20 @@ def problem_from_request(req: PlanRequest | SimulateRequest, limits: Limits = DE
     vehicle = vehicle_from_ref(req.vehicle)
     route, cycle = route_from_spec(req.route, limits)
     check_output_nodes(route, req.output_step_m, limits)
+    ref_t: tuple[float, ...] | None = None
+    ref_v: tuple[float, ...] | None = None
+    if req.route.cycle is not None and cycle is not None:  # a shipped cycle: its tuples are made once
+        ref_t, ref_v = shipped_cycle_reference(req.route.cycle)
+    elif cycle is not None:
+        ref_t, ref_v = tuple(cycle.time_s.tolist()), tuple(cycle.speed_mps.tolist())
     return PlanningProblem(
         vehicle,
         route,
         _preferences(req.preferences),
         initial_speed_mps=_kmh(req.initial_speed_kmh),
         final_speed_mps=_kmh(req.final_speed_kmh),
-        reference_time_s=None if cycle is None else tuple(cycle.time_s.tolist()),
-        reference_speed_mps=None if cycle is None else tuple(cycle.speed_mps.tolist()),
+        reference_time_s=ref_t,
+        reference_speed_mps=ref_v,
     )
 
 

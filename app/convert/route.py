@@ -37,8 +37,8 @@ from solvers.tracks import named_track
 
 _T = TypeVar("_T")
 
-__all__ = ["SHIPPED_ROUTES", "SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "ShippedRoute", "route_from_spec", "shipped_route",
-           "unit_slip_warnings"]
+__all__ = ["SHIPPED_ROUTES", "SLIP_GRADE_PCT", "SLIP_SPEED_KMH", "ShippedRoute", "route_from_spec",
+           "shipped_cycle_reference", "shipped_route", "unit_slip_warnings"]
 
 FloatArray = npt.NDArray[np.float64]
 SLIP_SPEED_KMH = 20.0  # every limit below this: m/s sent as km/h? (50 km/h is 13.9 m/s)
@@ -101,6 +101,15 @@ def _shipped_cycle_route(name: str, steps_mps: tuple[float, ...]) -> tuple[Route
     route = route_from_cycle(cycle, steps_mps)
     route.subtrips()  # memoised on the route (immutable sub-trips): every copy shares them (0.1-0.4 ms a request)
     return route, cycle
+
+
+@functools.lru_cache(maxsize=64)
+def shipped_cycle_reference(name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The shipped cycle ``name`` as the problem's reference tuples (times s, speeds m/s), made once
+    per process: ``tolist`` and ``tuple`` of a WLTC's 1800 samples cost ~0.1 ms a request. Tuples
+    are immutable: every request may share them. An error is not cached."""
+    cycle = load_cycle(name)  # the cycle _shipped_cycle_route holds (whatever the limit steps)
+    return tuple(cycle.time_s.tolist()), tuple(cycle.speed_mps.tolist())
 
 
 def _own_arrays(obj: _T) -> _T:
