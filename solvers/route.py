@@ -12,8 +12,9 @@ SI throughout: m, m/s, rad, 1/m, s, in arguments, results and error locations (`
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +34,8 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+_T = TypeVar("_T")
+_MAX_DERIVED = 32  # values kept by Route.derived (a few per vehicle and preferences)
 
 # Steepest public roads are about 35 %; sustained grades on highways stay under 10 %. A grade
 # beyond 30 % (tan) is almost always a unit mix-up (degrees, or a fraction given as percent).
@@ -148,6 +151,9 @@ class Route:
     _elevation_m: FloatArray = field(init=False, repr=False)
     _horizontal_m: FloatArray = field(init=False, repr=False)
     _subtrips: tuple[SubTrip, ...] | None = field(init=False, repr=False, default=None)
+    _initial_dwell_s: float = field(init=False, repr=False, default=0.0)
+    # Route.derived's values; a shallow copy (each request's copy of a shipped cycle route) shares them.
+    _derived: dict[Hashable, Any] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         b = np.asarray(self.breaks_m, dtype=float)
@@ -221,6 +227,7 @@ class Route:
             raise ProblemError("a stop at the route end needs final_speed_mps = 0", ("final_speed_mps",))
         clamped = tuple(Stop(min(max(st.s_m, 0.0), length), st.dwell_s) for st in stops)
         object.__setattr__(self, "stops", clamped)
+        object.__setattr__(self, "_initial_dwell_s", sum(st.dwell_s for st in clamped if st.s_m <= _POS_TOL_M))
         object.__setattr__(self, "signals", check_signals(tuple(self.signals), length, [st.s_m for st in clamped]))
         elevation = np.concatenate([[0.0], np.cumsum(np.diff(b) * np.sin(self.grade_rad))])
         object.__setattr__(self, "_elevation_m", elevation)
@@ -478,4 +485,23 @@ class Route:
     @property
     def initial_dwell_s(self) -> float:
         """Standing time at the start (a stop at s = 0), s."""
-        return sum(st.dwell_s for st in self.stops if st.s_m <= _POS_TOL_M)
+        return self._initial_dwell_s
+
+    def derived(self, key: Hashable, make: Callable[[], _T], keep: Callable[[_T], bool] | None = None) -> _T:
+        """``make()``, kept on the route under ``key`` (hashable) unless ``keep(value)`` is False: for a
+        value that depends on the route and what the key names alone, and that nobody changes
+        (immutable objects, no arrays). A shallow copy of the route shares them (every request's
+        copy of a shipped cycle route: a planner's per-request set-up is made once per process).
+        An error is not kept."""
+        memo = self._derived
+        try:
+            return memo[key]  # type: ignore[no-any-return]
+        except KeyError:
+            pass
+        value = make()
+        if keep is not None and not keep(value):
+            return value
+        if len(memo) >= _MAX_DERIVED:
+            memo.clear()
+        memo[key] = value
+        return value

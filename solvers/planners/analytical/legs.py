@@ -193,7 +193,31 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
     ``D`` is the comfort deceleration (the friction brake makes up what regeneration cannot).
 
     Climbs where the limit cannot be held with :data:`MIN_MOTOR_ACCEL_MPS2` in hand are cut out
-    of their sub-trips as legs of their own (``Leg.climb``: a full-power arc, :mod:`.climbs`)."""
+    of their sub-trips as legs of their own (``Leg.climb``: a full-power arc, :mod:`.climbs`).
+
+    The legs depend on the route, the vehicle, the comfort limits, the boundary speeds, ``c0``
+    and the margin alone: kept on the route (:meth:`~solvers.route.Route.derived`) for a hashable
+    vehicle and legs without a climb, so every request on a shipped cycle route shares them (77
+    frozen legs on the WLTC, ~0.3 ms to make); a new :class:`Legs` each call (its arrays are the
+    caller's own)."""
+    pref = problem.preferences
+    key = ("analytical.legs", problem.vehicle, float(model.c0_mps2), float(pref.max_accel_mps2),
+           float(pref.max_decel_mps2), problem.v0, problem.vf, float(traction_margin))
+    try:
+        hash(key)
+    except TypeError:  # a map loss model's arrays: not hashable, not kept
+        return Legs(_prepare_legs(problem, model, traction_margin))
+    legs: tuple[Leg, ...] = problem.route.derived(key, lambda: _prepare_legs(problem, model, traction_margin),
+                                                  _no_climbs)
+    return Legs(legs)
+
+
+def _no_climbs(legs: tuple[Leg, ...]) -> bool:
+    """Whether no leg has a climb track (its arrays are not shared between requests)."""
+    return all(leg.climb is None for leg in legs)
+
+
+def _prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_margin: float) -> tuple[Leg, ...]:
     route, veh, pref = problem.route, problem.vehicle, problem.preferences
     subs = route.subtrips()
     pieces = split_at_climbs(problem, subs, traction_margin)
@@ -243,7 +267,7 @@ def prepare_legs(problem: PlanningProblem, model: SimplifiedModel, traction_marg
             v_cap, a_cap = sub.speed_limit_mps, pref.max_accel_mps2  # the arc's own envelope applies
         legs.append(Leg(a, b, v_cap, a_cap, decel, c0_l[i], sub.ends_at_stop and last, sub.dwell_s if last else 0.0,
                         track))
-    return Legs(legs)
+    return tuple(legs)
 
 
 def _motor_reach(
