@@ -24,6 +24,28 @@ MAX_EXTRA_TIME = 10.0
 """Largest ``extra_time`` (a fraction: ten times the baseline's trip time on top of it)."""
 
 
+# Reference tuples converted to arrays, by tuple object: a shipped cycle's tuples are one object
+# shared by every request on it (app.convert.route.shipped_cycle_reference), converted once
+# (~0.07 ms for a WLTC's two). Short tuples only, a few of them: a user's trace is converted per problem.
+_ARRAYS_OF_TUPLES: dict[int, tuple[tuple[float, ...], FloatArray]] = {}
+_ARRAYS_OF_TUPLES_MAX = 8
+_ARRAYS_OF_TUPLES_MAX_LEN = 20_000
+
+
+def _tuple_array(values: tuple[float, ...]) -> FloatArray:
+    """``values`` as a new float array, or the array already made from this very tuple object (the
+    caller hands out copies only)."""
+    hit = _ARRAYS_OF_TUPLES.get(id(values))
+    if hit is not None and hit[0] is values:  # the entry keeps its tuple alive: the id is not reused
+        return hit[1]
+    arr = np.fromiter(values, dtype=float, count=len(values))  # fromiter: ~2x np.asarray on a tuple
+    if len(values) <= _ARRAYS_OF_TUPLES_MAX_LEN:
+        if len(_ARRAYS_OF_TUPLES) >= _ARRAYS_OF_TUPLES_MAX:
+            _ARRAYS_OF_TUPLES.clear()
+        _ARRAYS_OF_TUPLES[id(values)] = (values, arr)
+    return arr
+
+
 def _opt_positive(value: float | None, name: str, unit: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise ProblemError(f"must be > 0 {unit}; got {value!r}", ("preferences", name))
@@ -138,13 +160,13 @@ class PlanningProblem:
 
     def reference_arrays(self) -> tuple[FloatArray, FloatArray]:
         """The reference cycle as new float arrays: times (s) and speeds (m/s), converted from the
-        tuples once per problem (copies handed out: the caller may keep or change them).
+        tuples once per problem, or once per tuple object (copies handed out: the caller may keep or
+        change them).
         ValueError without a reference cycle."""
         if self.reference_time_s is None or self.reference_speed_mps is None:
             raise ValueError("the problem has no reference cycle")
         if self._reference_arrays is None:
-            t_s, v_mps = self.reference_time_s, self.reference_speed_mps  # fromiter: ~2x np.asarray on a tuple
-            arrays = (np.fromiter(t_s, dtype=float, count=len(t_s)), np.fromiter(v_mps, dtype=float, count=len(v_mps)))
+            arrays = (_tuple_array(self.reference_time_s), _tuple_array(self.reference_speed_mps))
             object.__setattr__(self, "_reference_arrays", arrays)
         assert self._reference_arrays is not None
         t, v = self._reference_arrays
