@@ -189,32 +189,25 @@ def mode_report(cycle: EcoCycle) -> list[dict[str, Any]]:
     t = cycle.table
     # Switching times: running sums of the arc durations (left to right, as a loop would add them).
     dur = np.where(np.arange(t.arcs.shape[1]) < t.n_arcs[:, None], t.arcs[:, :, 0], 0.0)  # unused rows: 0
-    modes_l, sw_l, cnt_l = t.modes.tolist(), np.cumsum(dur, axis=1).tolist(), t.n_arcs.tolist()
-    sc_l = t.scalars[:, 0].tolist()
-    arr = leg_arrays(cycle.legs)
+    cnt_l = t.n_arcs.tolist()
+    switching = [row[: n - 1] for row, n in zip(np.cumsum(dur, axis=1).tolist(), cnt_l, strict=True)]
     seqs: dict[tuple[int, ...], str] = {}  # a WLTC has 77 legs but a handful of mode sequences
-    out = []
-    for i, (a, e, v0, vf, cap, acc, dec) in enumerate(zip(
-        arr.start_m.tolist(), arr.end_m.tolist(), cycle.boundary_speed_mps[:-1], cycle.boundary_speed_mps[1:],
-        cycle.cap_mps, arr.accel_mps2.tolist(), arr.decel_mps2.tolist(), strict=True,
-    )):
-        n = cnt_l[i]
-        key = tuple(modes_l[i][:n])
+    names = []
+    for row, n in zip(t.modes.tolist(), cnt_l, strict=True):
+        key = tuple(row[:n])
         seq = seqs.get(key)
         if seq is None:
             seq = seqs[key] = "-".join(MODES[m] for m in key)
-        out.append(
-            {
-                "start_m": a,
-                "end_m": e,
-                "sequence": seq,
-                "switching_times_s": sw_l[i][: n - 1],
-                "trip_time_s": sc_l[i],
-                "initial_speed_mps": v0,
-                "final_speed_mps": vf,
-                "max_speed_mps": cap,
-                "accel_limit_mps2": acc,
-                "decel_limit_mps2": dec,
-            }
+        names.append(seq)
+    arr = leg_arrays(cycle.legs)
+    b = cycle.boundary_speed_mps
+    # One comprehension over the columns (a WLTC's 77 rows: ~10 % under the indexed loop).
+    return [
+        {"start_m": a, "end_m": e, "sequence": seq, "switching_times_s": sw, "trip_time_s": tt,
+         "initial_speed_mps": v0, "final_speed_mps": vf, "max_speed_mps": cap, "accel_limit_mps2": acc,
+         "decel_limit_mps2": dec}
+        for a, e, seq, sw, tt, v0, vf, cap, acc, dec in zip(
+            arr.start_m.tolist(), arr.end_m.tolist(), names, switching, t.scalars[:, 0].tolist(), b[:-1], b[1:],
+            cycle.cap_mps, arr.accel_mps2.tolist(), arr.decel_mps2.tolist(), strict=True,
         )
-    return out
+    ]

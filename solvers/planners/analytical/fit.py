@@ -194,6 +194,8 @@ def mean_speed_from_time_weight_mps(vehicle: Vehicle, time_weight_w: float) -> f
         hi *= 2.0
     for _ in range(80):
         mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):  # adjacent floats: no step changes the bracket any more (~55 steps)
+            break
         if time_weight_from_mean_speed_w(vehicle, mid) < time_weight_w:
             lo = mid
         else:
