@@ -44,7 +44,7 @@ import numpy.typing as npt
 from solvers.planners.analytical.climbs import ENVELOPE_STEP_MPS, grade_pieces, integrate
 from solvers.planners.analytical.cycle import EcoCycle
 from solvers.planners.analytical.fit import CruiseTable, SimplifiedModel
-from solvers.planners.analytical.legs import Leg
+from solvers.planners.analytical.legs import Leg, leg_arrays
 from solvers.planners.analytical.sampling import arc_lengths_m
 from solvers.problem import PlanningProblem
 from solvers.route import Route
@@ -259,17 +259,25 @@ def coast_caps(problem: PlanningProblem, legs: Sequence[Leg], caps: Sequence[flo
     and climbs keep theirs."""
     veh, route = problem.vehicle, problem.route
     out = list(caps)
-    starts = np.array([leg.start_m for leg in legs])
-    ends = np.array([leg.end_m for leg in legs])
-    sin_m, cos_m = route.mean_sin_cos(starts, ends)
+    arr = leg_arrays(legs)
+    sin_m, cos_m = route.mean_sin_cos(arr.start_m, arr.end_m)
     m_eff = veh.effective_mass_kg
+    # Vehicle.resistance_force_n and coast_force_n at one speed, on Python floats: the same IEEE
+    # operations in the same order as on their one-element arrays (every engine solve runs this
+    # loop: 77 legs on the WLTC, ~0.8 ms a solve as NumPy calls).
+    r = veh.road_load
+    f0, f1, f2, mg = r.f0_n, r.f1_n_per_mps, r.f2_n_per_mps2, veh.mass_kg * GRAVITY_MPS2
+    aux, eta = _aux_and_efficiency(veh)
+    sin_l, cos_l = sin_m.tolist(), cos_m.tolist()
     for i in range(len(legs) - 2, -1, -1):
         leg = legs[i]
         if leg.ends_at_stop or leg.climb is not None:
             continue
         b = min(out[i], out[i + 1])
-        vb = np.array([max(b, 0.5)])
-        c = float((veh.resistance_force_n(vb, sin_m[i], cos_m[i])[0] - coast_force_n(veh, vb)[0]) / m_eff)
+        vb = max(b, 0.5)
+        f_res = f0 * cos_l[i] + vb * (f1 + f2 * vb) + mg * sin_l[i]
+        f_coast = -_CUT_MARGIN * aux / (eta * max(vb, 0.5)) - 1.0
+        c = (f_res - f_coast) / m_eff
         if c > 0:
             out[i] = min(out[i], math.sqrt(b * b + 2.0 * c * leg.length_m))
     return out
