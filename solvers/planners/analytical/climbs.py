@@ -15,6 +15,7 @@ compiled) and bounds it from above by the braking curve to a required exit speed
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -145,11 +146,13 @@ def climb_stretches(route: Route, sub: SubTrip, ok: npt.NDArray[np.bool_]) -> li
 
 def grade_pieces(route: Route, start_m: float, end_m: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The route's segments clipped to ``[start_m, end_m]``: breaks (m), mean ``sin`` and ``cos``."""
-    br = route.breaks_m
-    i0 = int(route.segment_at(start_m))
-    i1 = int(route.segment_at(max(end_m - 1e-6, start_m)))
-    inner = [float(x) for x in br[i0 + 1 : i1 + 1]]
-    breaks = np.array([start_m, *[x for x in inner if start_m < x < end_m], end_m])
+    # Route.segment_at by bisect on the breaks as floats (the same index as searchsorted "right"):
+    # an engine's coasts call this ~40 times a profile, and two NumPy scalar searches cost ~8 us.
+    br = route.derived("breaks_m_floats", lambda: tuple(route.breaks_m.tolist()))
+    last = len(br) - 2
+    i0 = min(max(bisect.bisect_right(br, start_m) - 1, 0), last)
+    i1 = min(max(bisect.bisect_right(br, max(end_m - 1e-6, start_m)) - 1, 0), last)
+    breaks = np.array([start_m, *[x for x in br[i0 + 1 : i1 + 1] if start_m < x < end_m], end_m])
     sin_m, cos_m = route.mean_sin_cos(breaks[:-1], breaks[1:])
     return breaks, np.ascontiguousarray(sin_m), np.ascontiguousarray(cos_m)
 
