@@ -32,6 +32,7 @@ plus beta times the time, found by a compiled scan of the cut points.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -120,7 +121,9 @@ def _coast_nodes(vehicle: Vehicle, route: Route, s_a: float, s_b: float, v_a: fl
     if not forward:  # s' = -s: the same equation with every force negated
         br, sn, cs = -br[::-1].copy(), sn[::-1].copy(), cs[::-1].copy()
         sign = -1.0
-    n_max = int(np.sum(np.maximum(1, np.ceil(np.abs(np.diff(br)) / ds_m - 1e-9)))) + 1
+    # The buffers' size, on Python floats (a few pieces: NumPy calls cost more than the sum).
+    br_l = br.tolist()
+    n_max = sum(max(1, math.ceil(abs(b - a) / ds_m - 1e-9)) for a, b in itertools.pairwise(br_l)) + 1
     s_out, v_out = np.empty(n_max), np.empty(n_max)
     cap = v_stop if not forward else v_a
     cnt, _ = integrate(np.ascontiguousarray(br), np.ascontiguousarray(sn), np.ascontiguousarray(cs), v_a,
