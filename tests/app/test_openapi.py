@@ -67,9 +67,11 @@ def test_every_status_is_documented_as_a_problem_with_an_example() -> None:
 
 # The live API fuzzed by schemathesis' own runner, every phase: examples (the documented ones),
 # coverage (boundary and near-boundary values of every constraint), fuzzing (random valid and
-# invalid data) and stateful (links: create a job, then read, cancel, plot it). Bounded in time;
-# the seed makes a failure reproducible (the output names the case and a curl to replay it).
-FUZZ_SECONDS = 150
+# invalid data) and stateful (links: create a job, then read, cancel, plot it). Each phase is a run
+# of its own with its own time budget: with one budget for the whole run, a slow machine spent it
+# before the stateful phase, which then ran no test at all. The seed makes a failure reproducible
+# (the output names the case and a curl to replay it).
+PHASE_SECONDS = {"examples": 60, "coverage": 60, "fuzzing": 55, "stateful": 35}  # each may fill its budget
 FUZZ_CHECKS = "not_a_server_error,status_code_conformance,response_schema_conformance,content_type_conformance"
 # One schemathesis worker: Hypothesis describes strategies with ``ast.parse``, whose recursion counter
 # CPython 3.11 keeps per interpreter, so two threads parsing at once raise a spurious SystemError
@@ -87,15 +89,16 @@ def test_schemathesis_finds_nothing_on_the_live_api(tmp_path: Path) -> None:
            "ECOPLAN_LOG_LEVEL": "error", "ECOPLAN_MAX_ROUTE_LENGTH_M": "20000", "ECOPLAN_MAX_ROUTE_POINTS": "5000",
            "ECOPLAN_SYNC_TIMEOUT_S": "60", "ECOPLAN_JOB_TIME_LIMIT_S": "60", "ECOPLAN_MAX_WORK_SECONDS": "20"}
     with live_server(env) as (url, _proc):
-        args = ["run", f"{url}/openapi.json", "--phases", "examples,coverage,fuzzing,stateful", "--checks",
-                FUZZ_CHECKS, "--max-examples", "10", "--max-time", str(FUZZ_SECONDS), "--seed", "1", "--workers", "1",
-                "--request-timeout", "90", "--report", "junit", "--report-dir", str(tmp_path / "report")]
-        out = subprocess.run([sys.executable, "-c", _RUNNER, *args], capture_output=True, text=True, cwd=tmp_path,
-                             timeout=FUZZ_SECONDS + 240)
-    text = out.stdout + out.stderr
-    print(text[-3000:])
-    assert out.returncode == 0, text[-20000:]
-    for phase in ("Examples", "Coverage", "Fuzzing", "Stateful"):
-        assert f"✅ {phase}" in text, f"phase {phase} did not pass:\n{text[-5000:]}"
-    selected = re.search(r"Selected: (\d+)/(\d+)", text)
-    assert selected and selected.group(1) == selected.group(2) and int(selected.group(1)) >= 17, text[-3000:]
+        for phase, seconds in PHASE_SECONDS.items():
+            args = ["run", f"{url}/openapi.json", "--phases", phase, "--checks", FUZZ_CHECKS, "--max-examples", "10",
+                    "--max-time", str(seconds), "--seed", "1", "--workers", "1", "--request-timeout", "90",
+                    "--report", "junit", "--report-dir", str(tmp_path / "report" / phase)]
+            out = subprocess.run([sys.executable, "-c", _RUNNER, *args], capture_output=True, text=True,
+                                 cwd=tmp_path, timeout=seconds + 240)
+            text = out.stdout + out.stderr
+            print(text[-3000:])
+            assert out.returncode == 0, text[-20000:]
+            name = phase.capitalize()
+            assert f"✅ {name}" in text, f"phase {name} did not pass:\n{text[-5000:]}"
+            selected = re.search(r"Selected: (\d+)/(\d+)", text)
+            assert selected and selected.group(1) == selected.group(2) and int(selected.group(1)) >= 17, text[-3000:]
