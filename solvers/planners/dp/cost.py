@@ -40,6 +40,7 @@ piece; the only array of speeds is the speed grid itself).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -132,7 +133,7 @@ class _Shape:
 
     def memory_bytes(self, *, evaluated: bool = True, chain: bool = False) -> int:
         """Bytes of this grid's stages; ``chain``: with the fastest profile's chain (the plan's grid)."""
-        itemsize = np.dtype(kernel.policy_dtype(self.speeds + 1)).itemsize
+        itemsize = _policy_itemsize(self.speeds + 1)
         extra = fastest.chain_bytes(self.stages, self.dv_mps) if chain else 0
         return extra + kernel.memory_bytes(int(self.entries), int(self.key_rows), int(self.cells), itemsize,
                                            self.speeds, self.stages + 1, evaluated=evaluated)
@@ -142,7 +143,11 @@ class _Shape:
 class _Geometry:
     """What does not depend on the speed step: the caps (the speed grid's fixed speeds), and per
     piece its step count, step (m) and the highest and lowest admitted speed at ``_SAMPLES``
-    points (m/s); per table key its step, highest cap and copies."""
+    points (m/s); per table key its step, highest cap and copies. With the parts of ``T(ds, c)``
+    free of ``dv`` (computed once, for every grid of the request): the band areas ``A`` (m^2/s^2)
+    of ``hi``, ``lo`` and the keys' caps, and the speeds :func:`_shape` looks up in a speed grid
+    (``at_most``: the caps plus the slack, ``hi``, ``lo``, keys flattened in that order; ``above``:
+    ``lo`` minus the slack)."""
 
     fixed_mps: FloatArray
     count: npt.NDArray[np.int64]
@@ -152,10 +157,20 @@ class _Geometry:
     key_ds_m: FloatArray
     key_cap_mps: FloatArray
     key_copies: FloatArray
+    hi_area: FloatArray
+    lo_area: FloatArray
+    key_area: FloatArray
+    at_most_mps: FloatArray
+    above_mps: FloatArray
+    share: FloatArray  # stages per sample of each piece, (pieces, 1)
+    lo_positive: npt.NDArray[np.bool_]
+    stages: int
+    keys: int
 
 
 def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     route, pref = problem.route, problem.preferences
+    a, d = pref.max_accel_mps2, pref.max_decel_mps2
     stops = np.array([st.s_m for st in route.stops], dtype=float)
     points = np.unique(np.concatenate([route.breaks_m, stops]))
     points = points[np.concatenate([[True], np.diff(points) > _POS_TOL_M])]
@@ -168,17 +183,25 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     point_cap = np.empty(points.size)
     point_cap[1:-1] = np.minimum(cap[:-1], cap[1:])
     if stops.size:
-        near = np.clip(np.searchsorted(points, stops), 0, points.size - 1)
+        near = np.minimum(np.searchsorted(points, stops), points.size - 1)
         for cand in (near, np.maximum(near - 1, 0)):
             hit = np.abs(points[cand] - stops) <= _POS_TOL_M
             point_cap[cand[hit]] = 0.0
     point_cap[0], point_cap[-1] = problem.v0, problem.vf
     hi, lo = _sampled_bounds(problem, points, cap, point_cap)
     ds = length / count
-    key_ds, key_cap, copies = _keys(ds, np.sin(route.grade_rad[seg]), np.cos(route.grade_rad[seg]), count,
-                                    hi.max(axis=1))
+    grade = route.grade_rad[seg]
+    key_ds, key_cap, copies = _keys(ds, np.sin(grade), np.cos(grade), count, hi.max(axis=1))
     fixed = np.unique(np.concatenate([point_cap, cap[count >= 2]]))
-    return _Geometry(fixed, count, ds, hi, lo, key_ds, key_cap, copies)
+    ds_b = np.broadcast_to(ds[:, None], hi.shape)
+    return _Geometry(
+        fixed, count, ds, hi, lo, key_ds, key_cap, copies,
+        hi_area=_band_area(ds_b, hi, a, d), lo_area=_band_area(ds_b, lo, a, d),
+        key_area=_band_area(key_ds, key_cap, a, d),
+        at_most_mps=np.concatenate([hi.reshape(-1), lo.reshape(-1), key_cap]) + SPEED_SLACK_MPS,
+        above_mps=lo - SPEED_SLACK_MPS, share=count[:, None] / _SAMPLES, lo_positive=lo > 0,
+        stages=int(count.sum()), keys=int(copies.sum()),
+    )
 
 
 def _envelope(bound: FloatArray, gain: FloatArray) -> FloatArray:
@@ -252,38 +275,47 @@ def _band_area(ds: FloatArray, c: FloatArray, a: float, d: float) -> FloatArray:
     return np.asarray(upper - lower, dtype=float)
 
 
-def _shape(problem: PlanningProblem, geo: _Geometry, dv_mps: float) -> _Shape:
-    pref = problem.preferences
-    a, d = pref.max_accel_mps2, pref.max_decel_mps2
+def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
+    """The counts of the grid of step ``dv_mps`` (m/s): the band areas are the geometry's, so per
+    grid only the speed grid and its look-ups (``n(c)``, the rows below ``lo``)."""
     speeds = speed_grid(dv_mps, geo.fixed_mps)
-
-    def at_most(c: FloatArray) -> FloatArray:  # grid speeds <= c
-        return np.searchsorted(speeds, c + SPEED_SLACK_MPS, side="right").astype(float)
-
-    def per_stage(ds: FloatArray, c: FloatArray) -> FloatArray:  # T(ds, c)
-        return np.maximum(_band_area(ds, c, a, d) / dv_mps**2, at_most(c))
-
-    hi, lo = geo.hi_mps, geo.lo_mps
-    ds = np.broadcast_to(geo.ds_m[:, None], hi.shape)
-    share = geo.count[:, None] / _SAMPLES
-    below = np.searchsorted(speeds, lo - SPEED_SLACK_MPS, side="left").astype(float)
-    admitted = np.maximum(at_most(hi) - below, 1.0)
-    # Rows between lo and hi, each band cut to the next node's admitted speeds.
-    band = np.minimum(per_stage(ds, hi) - per_stage(ds, lo) * (lo > 0), admitted**2)
+    shape, size = geo.hi_mps.shape, geo.hi_mps.size
+    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right").astype(float)  # grid speeds <= c
+    hi_n, lo_n, key_n = at_most[:size].reshape(shape), at_most[size:2 * size].reshape(shape), at_most[2 * size:]
+    dv2 = dv_mps**2
+    below = np.searchsorted(speeds, geo.above_mps, side="left").astype(float)
+    admitted = np.maximum(hi_n - below, 1.0)
+    # Rows between lo and hi, each band cut to the next node's admitted speeds; T(ds, c) = max(A / dv^2, n(c)).
+    band = np.minimum(np.maximum(geo.hi_area / dv2, hi_n) - np.maximum(geo.lo_area / dv2, lo_n) * geo.lo_positive,
+                      admitted**2)
+    key_t = np.maximum(geo.key_area / dv2, key_n)
+    widest = float(key_t.max())
     return _Shape(
-        stages=int(geo.count.sum()),
+        stages=geo.stages,
         speeds=int(speeds.size),
-        cells=float((share * admitted).sum()),
-        transitions=float((share * np.maximum(band, 1.0)).sum()),
-        entries=float((geo.key_copies * per_stage(geo.key_ds_m, geo.key_cap_mps)).sum()),
-        keys=int(geo.key_copies.sum()),
-        key_rows=float((geo.key_copies * at_most(geo.key_cap_mps)).sum()),
+        cells=float((geo.share * admitted).sum()),
+        transitions=float((geo.share * np.maximum(band, 1.0)).sum()),
+        entries=float((geo.key_copies * key_t).sum()),
+        keys=geo.keys,
+        key_rows=float((geo.key_copies * key_n).sum()),
         # An engine's fill: the pairs of the union of the keys' bands (the widest key's, about), and
         # their distinct sums (two per grid step on the uniform grid, and one per speed and cap).
-        pairs=float(per_stage(geo.key_ds_m, geo.key_cap_mps).max()),
-        sums=float(min(per_stage(geo.key_ds_m, geo.key_cap_mps).max(), speeds.size * (2 + geo.fixed_mps.size))),
+        pairs=widest,
+        sums=float(min(widest, speeds.size * (2 + geo.fixed_mps.size))),
         dv_mps=dv_mps,
     )
+
+
+def _shape_at(geo: _Geometry, shapes: dict[float, _Shape], dv_mps: float) -> _Shape:
+    """:func:`_shape` once per speed step: a refinement's ladder is the plan's grid and its ladder."""
+    if dv_mps not in shapes:
+        shapes[dv_mps] = _shape(geo, dv_mps)
+    return shapes[dv_mps]
+
+
+@functools.lru_cache(maxsize=64)
+def _policy_itemsize(n_speeds: int) -> int:
+    return np.dtype(kernel.policy_dtype(n_speeds)).itemsize
 
 
 def _baseline_nodes(problem: PlanningProblem) -> float:
@@ -369,14 +401,14 @@ def _pass_s(shape: _Shape) -> float:
     return _TRANSITION_S * shape.transitions + _CELL_S * shape.cells
 
 
-def _request(problem: PlanningProblem, geo: _Geometry, opts: DPOptions, dv: float, chunked: bool) -> _Request:
-    fine = _shape(problem, geo, dv)
-    shapes: dict[int, _Shape] = {}
+def _request(
+    problem: PlanningProblem, geo: _Geometry, opts: DPOptions, fine: _Shape, shapes: dict[float, _Shape], chunked: bool
+) -> _Request:
+    """The grids of a request on ``fine`` (its ``dv_mps``); ``shapes``: the grids computed so far, by step."""
+    dv = fine.dv_mps
 
     def at(factor: int) -> _Shape:
-        if factor not in shapes:
-            shapes[factor] = _shape(problem, geo, factor * dv)
-        return shapes[factor]
+        return _shape_at(geo, shapes, factor * dv)
 
     tuned = problem.preferences.time_weight_w is None
     factors = ladder_factors(opts.ds_m, dv) if tuned else []
@@ -397,7 +429,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         return _signals_estimate(problem, opts)
     geo = _geometry(problem, opts.ds_m)
     chunked = kernel.chunked(problem.vehicle)
-    req = _request(problem, geo, opts, opts.dv_mps, chunked)
+    shapes: dict[float, _Shape] = {}
+    req = _request(problem, geo, opts, _shape_at(geo, shapes, opts.dv_mps), shapes, chunked)
     fine = req.fine
     evaluated = fine.stages + 1 + _baseline_nodes(problem)
     memory = req.peak_bytes(evaluated)
@@ -408,9 +441,10 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
     for _ in range(opts.refine_speed_grid if fits else 0):
         if dv < _MIN_DV_MPS:
             break
-        finer = _request(problem, geo, opts, dv, chunked)
-        if finer.fine.memory_bytes(evaluated=chunked, chain=req.chain) > REFINE_MEMORY_BYTES:
+        finest = _shape_at(geo, shapes, dv)  # its coarse grids only when it fits
+        if finest.memory_bytes(evaluated=chunked, chain=req.chain) > REFINE_MEMORY_BYTES:
             break
+        finer = _request(problem, geo, opts, finest, shapes, chunked)
         memory = max(memory, finer.peak_bytes(finer.fine.stages + 1 + _baseline_nodes(problem)))
         refine_s += finer.seconds(problem)
         dv /= 2
@@ -421,9 +455,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         "passes": float(req.passes), "passes_fine": float(req.fine_passes),
         "passes_coarse": float(req.passes - req.fine_passes),
         "table_bytes": 16.0 * fine.entries + 40.0 * fine.key_rows,
-        "policy_bytes": fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize,
+        "policy_bytes": fine.cells * _policy_itemsize(fine.speeds),
         # A multi-goal request (a trade-off) solves LANES betas per pass: a policy and values per lane.
-        "lanes_bytes": float(LANES * (fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize
+        "lanes_bytes": float(LANES * (fine.cells * _policy_itemsize(fine.speeds)
                                       + 16 * (fine.speeds + 1) + 8 * fine.stages)),
         "transient_bytes": float(kernel.transient_bytes(int(fine.entries))) if chunked else 0.0,
         "grid_error_bytes": float(req.error.memory_bytes(evaluated=False)) if req.error is not None else 0.0,
