@@ -225,11 +225,9 @@ def _sampled_bounds(
     bwd = _envelope(start_bound[::-1], 2 * d * length[::-1])[::-1]  # braking into every later cap
     x = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
     L = length[:, None]
-    hi = np.minimum.reduce([
-        np.broadcast_to(cap[:, None], (L.size, _SAMPLES)),
-        np.sqrt(np.minimum(fwd, bwd)[:-1, None] ** 2 + 2 * a * x * L),
-        np.sqrt(np.minimum(fwd, bwd)[1:, None] ** 2 + 2 * d * (1 - x) * L),
-    ])
+    ends = np.minimum(fwd, bwd)
+    hi = np.minimum(np.minimum(cap[:, None], np.sqrt(ends[:-1, None] ** 2 + 2 * a * x * L)),
+                    np.sqrt(ends[1:, None] ** 2 + 2 * d * (1 - x) * L))
     s = points[:-1, None] + x * L
     total = problem.route.length_m
     lo = np.sqrt(np.maximum(0.0, np.maximum(problem.v0**2 - 2 * d * s, problem.vf**2 - 2 * a * (total - s))))
@@ -242,10 +240,14 @@ def _keys(
     """Step (m), highest cap (m/s) and table copies of each (ds, grade) key. On a graded piece the
     mean grade per stage comes from the elevation with ~1e-12 of rounding noise, which splits its
     key in about two (measured: 1.3 to 2.0 per key, at most 3, on a 118 km hilly route)."""
-    rounded = np.column_stack([np.round(ds, KEY_DECIMALS_M), np.round(sin, KEY_DECIMALS_GRADE),
-                               np.round(cos, KEY_DECIMALS_GRADE)])
-    _, key_of = np.unique(rounded, axis=0, return_inverse=True)
-    key_of = key_of.reshape(-1)
+    rounded = (np.round(ds, KEY_DECIMALS_M), np.round(sin, KEY_DECIMALS_GRADE), np.round(cos, KEY_DECIMALS_GRADE))
+    # The keys in the order of np.unique(rows, axis=0) (lexicographic), at a fraction of its cost.
+    order = np.lexsort(rounded[::-1])
+    cols = [r[order] for r in rounded]
+    first = np.ones(ds.size, dtype=bool)
+    first[1:] = (cols[0][1:] != cols[0][:-1]) | (cols[1][1:] != cols[1][:-1]) | (cols[2][1:] != cols[2][:-1])
+    key_of = np.empty(ds.size, dtype=np.int64)
+    key_of[order] = np.cumsum(first) - 1
     n_keys = int(key_of.max()) + 1
     key_cap = np.zeros(n_keys)
     np.maximum.at(key_cap, key_of, piece_cap)

@@ -86,12 +86,26 @@ def speed_grid(dv_mps: float, fixed_mps: FloatArray) -> FloatArray:
     fixed = np.unique(np.asarray(fixed_mps, dtype=float))
     top = float(fixed.max()) if fixed.size else 0.0
     uniform = dv_mps * np.arange(math.floor(top / dv_mps + 1e-9) + 1)
-    near = np.zeros(uniform.size, dtype=bool)
-    if fixed.size:
-        pos = np.clip(np.searchsorted(fixed, uniform), 0, fixed.size - 1)
-        prev = np.clip(pos - 1, 0, fixed.size - 1)
-        near = (np.abs(fixed[pos] - uniform) <= _FIXED_SNAP_MPS) | (np.abs(fixed[prev] - uniform) <= _FIXED_SNAP_MPS)
-    return np.unique(np.concatenate([uniform[~near], fixed]))
+    if not fixed.size:
+        return uniform
+    # Only the uniform nodes next to a fixed speed can be within the snap of it: a few per fixed
+    # speed, not a search per uniform node (the grid has thousands).
+    reach = 1 + math.ceil(_FIXED_SNAP_MPS / dv_mps)
+    cand = (np.rint(fixed / dv_mps).astype(np.int64)[:, None] + np.arange(-reach, reach + 1)).reshape(-1)
+    ok = (cand >= 0) & (cand < uniform.size)
+    cand = cand[ok]
+    near = cand[np.abs(np.repeat(fixed, 2 * reach + 1)[ok] - uniform[cand]) <= _FIXED_SNAP_MPS]
+    keep = np.ones(uniform.size, dtype=bool)
+    keep[near] = False
+    kept = uniform[keep]
+    # Both sorted and no fixed speed equals a kept node (it would be within the snap): a merge.
+    out = np.empty(kept.size + fixed.size)
+    at = np.searchsorted(kept, fixed) + np.arange(fixed.size)
+    is_fixed = np.zeros(out.size, dtype=bool)
+    is_fixed[at] = True
+    out[at] = fixed
+    out[~is_fixed] = kept
+    return out
 
 
 def lay_out(problem: PlanningProblem, ds_m: float, dv_mps: float) -> Layout:
