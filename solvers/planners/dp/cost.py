@@ -157,9 +157,7 @@ class _Geometry:
     key_ds_m: FloatArray
     key_cap_mps: FloatArray
     key_copies: FloatArray
-    hi_area: FloatArray
-    lo_area: FloatArray
-    key_area: FloatArray
+    area: FloatArray
     at_most_mps: FloatArray
     above_mps: FloatArray
     share: FloatArray  # stages per sample of each piece, (pieces, 1)
@@ -193,12 +191,11 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     grade = route.grade_rad[seg]
     key_ds, key_cap, copies = _keys(ds, np.sin(grade), np.cos(grade), count, hi.max(axis=1))
     fixed = np.unique(np.concatenate([point_cap, cap[count >= 2]]))
-    ds_b = np.broadcast_to(ds[:, None], hi.shape)
+    ds_all = np.concatenate([np.repeat(ds, _SAMPLES), np.repeat(ds, _SAMPLES), key_ds])
+    c_all = np.concatenate([hi.reshape(-1), lo.reshape(-1), key_cap])
     return _Geometry(
-        fixed, count, ds, hi, lo, key_ds, key_cap, copies,
-        hi_area=_band_area(ds_b, hi, a, d), lo_area=_band_area(ds_b, lo, a, d),
-        key_area=_band_area(key_ds, key_cap, a, d),
-        at_most_mps=np.concatenate([hi.reshape(-1), lo.reshape(-1), key_cap]) + SPEED_SLACK_MPS,
+        fixed, count, ds, hi, lo, key_ds, key_cap, copies, area=_band_area(ds_all, c_all, a, d),
+        at_most_mps=c_all + SPEED_SLACK_MPS,
         above_mps=lo - SPEED_SLACK_MPS, share=count[:, None] / _SAMPLES, lo_positive=lo > 0,
         stages=int(count.sum()), keys=int(copies.sum()),
     )
@@ -282,15 +279,14 @@ def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
     grid only the speed grid and its look-ups (``n(c)``, the rows below ``lo``)."""
     speeds = speed_grid(dv_mps, geo.fixed_mps)
     shape, size = geo.hi_mps.shape, geo.hi_mps.size
-    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right").astype(float)  # grid speeds <= c
-    hi_n, lo_n, key_n = at_most[:size].reshape(shape), at_most[size:2 * size].reshape(shape), at_most[2 * size:]
-    dv2 = dv_mps**2
+    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right").astype(float)  # n(c): grid speeds <= c
+    per_stage = np.maximum(geo.area / dv_mps**2, at_most)  # T(ds, c)
+    hi_n, key_n = at_most[:size].reshape(shape), at_most[2 * size:]
+    hi_t, lo_t, key_t = per_stage[:size].reshape(shape), per_stage[size:2 * size].reshape(shape), per_stage[2 * size:]
     below = np.searchsorted(speeds, geo.above_mps, side="left").astype(float)
     admitted = np.maximum(hi_n - below, 1.0)
-    # Rows between lo and hi, each band cut to the next node's admitted speeds; T(ds, c) = max(A / dv^2, n(c)).
-    band = np.minimum(np.maximum(geo.hi_area / dv2, hi_n) - np.maximum(geo.lo_area / dv2, lo_n) * geo.lo_positive,
-                      admitted**2)
-    key_t = np.maximum(geo.key_area / dv2, key_n)
+    # Rows between lo and hi, each band cut to the next node's admitted speeds.
+    band = np.minimum(hi_t - lo_t * geo.lo_positive, admitted**2)
     widest = float(key_t.max())
     return _Shape(
         stages=geo.stages,
