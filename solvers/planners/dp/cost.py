@@ -160,8 +160,8 @@ class _Geometry:
     area: FloatArray
     at_most_mps: FloatArray
     above_mps: FloatArray
+    lo_at: npt.NDArray[np.intp]
     share: FloatArray  # stages per sample of each piece, (pieces, 1)
-    lo_positive: npt.NDArray[np.bool_]
     stages: int
     keys: int
 
@@ -191,12 +191,15 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     grade = route.grade_rad[seg]
     key_ds, key_cap, copies = _keys(ds, np.sin(grade), np.cos(grade), count, hi.max(axis=1))
     fixed = np.unique(np.concatenate([point_cap, cap[count >= 2]]))
-    ds_all = np.concatenate([np.repeat(ds, _SAMPLES), np.repeat(ds, _SAMPLES), key_ds])
-    c_all = np.concatenate([hi.reshape(-1), lo.reshape(-1), key_cap])
+    # Only the samples with lo > 0 have rows below lo (none on a cycle from and to a standstill).
+    lo_flat = lo.reshape(-1)
+    lo_at = np.flatnonzero(lo_flat > 0)
+    ds_all = np.concatenate([np.repeat(ds, _SAMPLES), np.repeat(ds, _SAMPLES)[lo_at], key_ds])
+    c_all = np.concatenate([hi.reshape(-1), lo_flat[lo_at], key_cap])
     return _Geometry(
         fixed, count, ds, hi, lo, key_ds, key_cap, copies, area=_band_area(ds_all, c_all, a, d),
-        at_most_mps=c_all + SPEED_SLACK_MPS,
-        above_mps=lo - SPEED_SLACK_MPS, share=count[:, None] / _SAMPLES, lo_positive=lo > 0,
+        at_most_mps=c_all + SPEED_SLACK_MPS, above_mps=lo_flat[lo_at] - SPEED_SLACK_MPS, lo_at=lo_at,
+        share=count[:, None] / _SAMPLES,
         stages=int(count.sum()), keys=int(copies.sum()),
     )
 
@@ -278,15 +281,22 @@ def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
     """The counts of the grid of step ``dv_mps`` (m/s): the band areas are the geometry's, so per
     grid only the speed grid and its look-ups (``n(c)``, the rows below ``lo``)."""
     speeds = speed_grid(dv_mps, geo.fixed_mps)
-    shape, size = geo.hi_mps.shape, geo.hi_mps.size
-    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right").astype(float)  # n(c): grid speeds <= c
+    shape, size, m = geo.hi_mps.shape, geo.hi_mps.size, geo.lo_at.size
+    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right")  # n(c): grid speeds <= c
     per_stage = np.maximum(geo.area / dv_mps**2, at_most)  # T(ds, c)
-    hi_n, key_n = at_most[:size].reshape(shape), at_most[2 * size:]
-    hi_t, lo_t, key_t = per_stage[:size].reshape(shape), per_stage[size:2 * size].reshape(shape), per_stage[2 * size:]
-    below = np.searchsorted(speeds, geo.above_mps, side="left").astype(float)
-    admitted = np.maximum(hi_n - below, 1.0)
-    # Rows between lo and hi, each band cut to the next node's admitted speeds.
-    band = np.minimum(hi_t - lo_t * geo.lo_positive, admitted**2)
+    hi_n, hi_t, key_n, key_t = at_most[:size], per_stage[:size], at_most[size + m:], per_stage[size + m:]
+    # Rows between lo and hi, each band cut to the next node's admitted speeds (below lo = 0: none
+    # below, no band to take off).
+    if m:
+        below = np.zeros(size)
+        below[geo.lo_at] = np.searchsorted(speeds, geo.above_mps, side="left")
+        lo_t = np.zeros(size)
+        lo_t[geo.lo_at] = per_stage[size:size + m]
+        admitted = np.maximum(hi_n - below, 1.0).reshape(shape)
+        band = np.minimum(hi_t.reshape(shape) - lo_t.reshape(shape), admitted**2)
+    else:
+        admitted = np.maximum(hi_n, 1.0).reshape(shape)
+        band = np.minimum(hi_t.reshape(shape), admitted**2)
     widest = float(key_t.max())
     return _Shape(
         stages=geo.stages,

@@ -84,20 +84,19 @@ def speed_grid(dv_mps: float, fixed_mps: FloatArray) -> FloatArray:
     """``0, dv, 2 dv, ...`` up to the largest fixed speed, with every fixed speed (limits, boundary
     speeds) put in exactly; a uniform node within 1e-9 m/s of a fixed one gives way to it."""
     fixed = np.unique(np.asarray(fixed_mps, dtype=float))
-    top = float(fixed.max()) if fixed.size else 0.0
-    uniform = dv_mps * np.arange(math.floor(top / dv_mps + 1e-9) + 1)
+    top = float(fixed[-1]) if fixed.size else 0.0
+    n = math.floor(top / dv_mps + 1e-9) + 1
+    uniform = dv_mps * np.arange(n)
     if not fixed.size:
-        return uniform
+        return np.asarray(uniform, dtype=float)
     # Only the uniform nodes next to a fixed speed can be within the snap of it: a few per fixed
-    # speed, not a search per uniform node (the grid has thousands).
+    # speed (node k is dv * k, as in ``uniform``), not a search per uniform node (there are thousands).
     reach = 1 + math.ceil(_FIXED_SNAP_MPS / dv_mps)
     cand = (np.rint(fixed / dv_mps).astype(np.int64)[:, None] + np.arange(-reach, reach + 1)).reshape(-1)
-    ok = (cand >= 0) & (cand < uniform.size)
+    ok = (cand >= 0) & (cand < n)
     cand = cand[ok]
     near = cand[np.abs(np.repeat(fixed, 2 * reach + 1)[ok] - uniform[cand]) <= _FIXED_SNAP_MPS]
-    keep = np.ones(uniform.size, dtype=bool)
-    keep[near] = False
-    kept = uniform[keep]
+    kept = np.delete(uniform, near) if near.size else uniform
     # Both sorted and no fixed speed equals a kept node (it would be within the snap): a merge.
     out = np.empty(kept.size + fixed.size)
     at = np.searchsorted(kept, fixed) + np.arange(fixed.size)
