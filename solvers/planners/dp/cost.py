@@ -34,8 +34,11 @@ at most ``(n(c) - n(lo))^2``. A table key (stages of the same ``ds`` and grade) 
 - The gear state (``shift_penalty_g``): per-gear tables and one pass over (speed, gear), i.e. the
   gear count times a pass's transitions and cells, and :func:`~solvers.planners.dp.shift.shift_bytes`.
 
-An estimate takes 2 to 5 ms, also for a 100 km route at ds 0.01 m, dv 0.001 m/s (arithmetic per
-piece; the only array of speeds is the speed grid itself).
+An estimate takes about 1 ms of CPU, also for a 100 km route at ds 0.01 m, dv 0.001 m/s (arithmetic
+per piece; the only array of speeds is the speed grid itself). What does not depend on the speed
+step (the pieces, the samples of ``lo``/``hi``, the band areas ``A``) is computed once per request;
+per speed step only the speed grid and the look-ups of ``n(c)``, each step once (a refinement's
+coarse ladder is the plan's grid and its ladder).
 """
 
 from __future__ import annotations
@@ -144,10 +147,10 @@ class _Geometry:
     """What does not depend on the speed step: the caps (the speed grid's fixed speeds), and per
     piece its step count, step (m) and the highest and lowest admitted speed at ``_SAMPLES``
     points (m/s); per table key its step, highest cap and copies. With the parts of ``T(ds, c)``
-    free of ``dv`` (computed once, for every grid of the request): the band areas ``A`` (m^2/s^2)
-    of ``hi``, ``lo`` and the keys' caps, and the speeds :func:`_shape` looks up in a speed grid
-    (``at_most``: the caps plus the slack, ``hi``, ``lo``, keys flattened in that order; ``above``:
-    ``lo`` minus the slack)."""
+    free of ``dv`` (computed once, for every grid of the request), for the speeds ``c`` = ``hi``
+    (flattened), ``lo`` where positive (at the flat indices ``lo_at``) and the keys' caps, in that
+    order: the band areas ``A`` (m^2/s^2) and ``c`` plus the slack (looked up as ``n(c)``);
+    ``above``: the positive ``lo`` minus the slack (the rows below them)."""
 
     fixed_mps: FloatArray
     count: npt.NDArray[np.int64]

@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 import tracemalloc
+from typing import Any
 
 import numpy as np
 import pytest
 
-from solvers import PlanningProblem, Preferences, Route, Segment, Vehicle, load_cycle, route_from_cycle
+from solvers import (
+    PlanningProblem,
+    Preferences,
+    Route,
+    Segment,
+    Stop,
+    Vehicle,
+    load_cycle,
+    load_preset,
+    route_from_cycle,
+)
 from solvers.planners import dp
 from solvers.planners.dp.cost import COARSEST_PASSES_EXPECTED, LEVEL_PASSES_EXPECTED, TUNING_PASSES
 from solvers.planners.dp.grid import key_bands, lay_out
@@ -117,3 +128,81 @@ def test_the_expected_passes_are_the_ladders(small_problem: PlanningProblem, pre
     ex = dp.plan(problem).solver.extras
     assert 0.5 <= ex["passes"] / est.details["passes"] <= 2.0
     assert ex["passes_fine"] <= 2 * est.details["passes_fine"]
+
+
+def _pinned_problem(case: str) -> tuple[PlanningProblem, dict[str, Any]]:
+    """The pinned estimates' requests: WLTC 3b (the EV at the default options, the diesel truck with
+    the gear state), the small route's stop and climb (a trip-time goal, its speed-grid
+    refinements within the cap), a fixed beta without the grid-error pass, 100 km at ds 1 cm / dv 1 mm."""
+    wltc = route_from_cycle(load_cycle("wltc_class3b"))
+    small = Route.from_segments([Segment(800.0, 50 * KMH), Segment(1000.0, 70 * KMH, grade_rad=0.02)],
+                                [Stop(1200.0, 20.0)], initial_speed_mps=10.0, final_speed_mps=5.0)
+    long = Route.from_segments([Segment(50_000.0, 100 * KMH), Segment(50_000.0, 80 * KMH)])
+    ev, diesel = load_preset("compact-ev"), load_preset("diesel-truck-40t")
+    return {
+        "wltc_ev": (PlanningProblem(ev, wltc), {}),
+        "wltc_diesel_gears": (PlanningProblem(diesel, wltc), {"shift_penalty_g": 50.0}),
+        "small_target": (PlanningProblem(ev, small, Preferences(target_trip_time_s=200.0)), {"ds_m": 2.0}),
+        "wltc_fixed_bare": (PlanningProblem(ev, wltc, Preferences(time_weight_w=3000.0)), {"grid_error": False}),
+        "long_fine": (PlanningProblem(ev, long), {"ds_m": 0.01, "dv_mps": 0.001}),
+    }[case]
+
+
+# The figures of the estimate as it was computed before its shortcuts (band areas once per route,
+# each speed grid once, a refinement's coarse grids only when it fits): any change of them is a
+# change of the cost model, not of its speed. (Equal bit for bit on the development machine; the
+# tolerance is for another libm's log.)
+PINNED: dict[str, dict[str, float]] = {
+    "wltc_ev": {
+        "memory_bytes": 44933627, "work": 339698530.18623793, "seconds": 0.5435722042402062, "nodes": 5865,
+        "stages": 5855.0, "speeds": 728.0, "cells": 2778626.5, "transitions_per_pass": 106101753.23657277,
+        "table_entries": 1142241.3292664466, "tables": 75.0, "passes": 10.5, "passes_fine": 2.0, "passes_coarse": 8.5,
+        "table_bytes": 19175901.268263146, "policy_bytes": 5557253.0, "lanes_bytes": 22463028.0,
+        "transient_bytes": 0.0, "grid_error_bytes": 8207578.0, "coarse_bytes": 11381330.0, "gear_state_bytes": 0.0,
+        "refinement_seconds": 0.0,
+    },
+    "wltc_diesel_gears": {
+        "memory_bytes": 319495995, "work": 4146543104.344912, "seconds": 10.417651017958974, "nodes": 5865,
+        "stages": 5855.0, "speeds": 728.0, "cells": 2778626.5, "transitions_per_pass": 106101753.23657277,
+        "table_entries": 1142241.3292664466, "tables": 75.0, "passes": 9.5, "passes_fine": 2.0, "passes_coarse": 7.5,
+        "table_bytes": 19175901.268263146, "policy_bytes": 5557253.0, "lanes_bytes": 22463028.0,
+        "transient_bytes": 0.0, "grid_error_bytes": 0.0, "coarse_bytes": 11381330.0, "gear_state_bytes": 276582360.0,
+        "refinement_seconds": 0.0,
+    },
+    "small_target": {
+        "memory_bytes": 51112203, "work": 29178411.95051906, "seconds": 0.04990487521393512, "nodes": 902,
+        "stages": 900.0, "speeds": 391.0, "cells": 290150.0, "transitions_per_pass": 8326440.113690441,
+        "table_entries": 28697.242082015207, "tables": 3.0, "passes": 8.0, "passes_fine": 2.0, "passes_coarse": 6.0,
+        "table_bytes": 501595.8733122433, "policy_bytes": 580300.0, "lanes_bytes": 2375088.0, "transient_bytes": 0.0,
+        "grid_error_bytes": 490186.0, "coarse_bytes": 490186.0, "gear_state_bytes": 0.0,
+        "refinement_seconds": 2.791155569706623,
+    },
+    "wltc_fixed_bare": {
+        "memory_bytes": 33552297, "work": 107243994.56583922, "seconds": 0.18846330718399512, "nodes": 5865,
+        "stages": 5855.0, "speeds": 728.0, "cells": 2778626.5, "transitions_per_pass": 106101753.23657277,
+        "table_entries": 1142241.3292664466, "tables": 75.0, "passes": 1.0, "passes_fine": 1.0, "passes_coarse": 0.0,
+        "table_bytes": 19175901.268263146, "policy_bytes": 5557253.0, "lanes_bytes": 22463028.0,
+        "transient_bytes": 0.0, "grid_error_bytes": 0.0, "coarse_bytes": 0.0, "gear_state_bytes": 0.0,
+        "refinement_seconds": 0.0,
+    },
+    "long_fine": {
+        "memory_bytes": 835439556109, "work": 5399504286615.969, "seconds": 10567.341057493613, "nodes": 10000001,
+        "stages": 10000000.0, "speeds": 27780.0, "cells": 250020000000.0, "transitions_per_pass": 2399779547139.9287,
+        "table_entries": 244440.90320162105, "tables": 1.0, "passes": 3.0, "passes_fine": 2.0, "passes_coarse": 1.0,
+        "table_bytes": 5022254.451225936, "policy_bytes": 500040000000.0, "lanes_bytes": 2000481777984.0,
+        "transient_bytes": 0.0, "grid_error_bytes": 250681866848.0, "coarse_bytes": 250681866848.0,
+        "gear_state_bytes": 0.0, "refinement_seconds": 0.0,
+    },
+}
+
+
+@pytest.mark.parametrize("case", list(PINNED))
+def test_the_estimates_figures_are_pinned(case: str) -> None:
+    problem, options = _pinned_problem(case)
+    est = dp.estimate(problem, options)
+    got = {"memory_bytes": est.memory_bytes, "work": est.work, "seconds": est.seconds, "nodes": est.nodes,
+           **est.details}
+    assert got.keys() == PINNED[case].keys()
+    for name, value in PINNED[case].items():
+        assert got[name] == pytest.approx(value, rel=1e-12, abs=0.0), name
+

@@ -23,6 +23,24 @@ def test_speed_grid_holds_every_cap_exactly() -> None:
     assert np.count_nonzero(np.abs(v - 0.3) <= 1e-9) == 1
 
 
+def test_speed_grid_merges_exactly_as_a_sort_would() -> None:
+    """:func:`speed_grid` finds the uniform nodes a fixed speed displaces from the fixed speeds and
+    merges: the same array as sorting the uniform nodes not within the snap of any fixed speed
+    together with the fixed speeds (np.unique), on and next to grid nodes, with repeats and zero."""
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        dv = float(rng.choice([0.001, 0.003, 0.0125, 0.02, 0.05, 0.1, 0.25, 1 / 3, 5.0]))
+        f = rng.uniform(0.0, 40.0, int(rng.integers(1, 30)))
+        if rng.random() < 0.6:  # on a node, or within / just outside the 1e-9 m/s snap
+            f = np.abs(np.round(f / dv) * dv + rng.choice([0.0, 5e-10, -5e-10, 1e-9, -1e-9, 2e-9], f.size))
+        f[0] = 0.0 if rng.random() < 0.3 else f[0]
+        uniform = dv * np.arange(int(np.floor(f.max() / dv + 1e-9)) + 1)
+        near = np.any(np.abs(uniform[:, None] - np.unique(f)[None, :]) <= 1e-9, axis=1)
+        expected = np.unique(np.concatenate([uniform[~near], f]))
+        got = speed_grid(dv, f)
+        assert got.dtype == expected.dtype and np.array_equal(got, expected), (dv, f)
+
+
 def test_caps_and_admitted_speeds(compact_ev: Vehicle) -> None:
     route = Route.from_segments([Segment(400.0, 50 * KMH), Segment(400.0, 30 * KMH)], [Stop(200.0, 5.0)],
                                 initial_speed_mps=10.0, final_speed_mps=5.0)
