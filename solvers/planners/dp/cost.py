@@ -54,7 +54,7 @@ import numpy.typing as npt
 from solvers.plan import WorkEstimate
 from solvers.planners.dp import fastest, gears, kernel
 from solvers.planners.dp.gears import GearSearch
-from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
+from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, uniform_speeds
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.lanes import LANES
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
@@ -163,6 +163,8 @@ class _Geometry:
     area: FloatArray
     at_most_mps: FloatArray
     above_mps: FloatArray
+    fixed_at_most: npt.NDArray[np.intp]  # fixed speeds <= at_most_mps
+    fixed_below: npt.NDArray[np.intp]  # fixed speeds < above_mps
     lo_at: npt.NDArray[np.intp]
     share: FloatArray  # stages per sample of each piece, (pieces, 1)
     stages: int
@@ -202,6 +204,8 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     return _Geometry(
         fixed, count, ds, hi, lo, key_ds, key_cap, copies, area=_band_area(ds_all, c_all, a, d),
         at_most_mps=c_all + SPEED_SLACK_MPS, above_mps=lo_flat[lo_at] - SPEED_SLACK_MPS, lo_at=lo_at,
+        fixed_at_most=np.searchsorted(fixed, c_all + SPEED_SLACK_MPS, side="right"),
+        fixed_below=np.searchsorted(fixed, lo_flat[lo_at] - SPEED_SLACK_MPS, side="left"),
         share=count[:, None] / _SAMPLES,
         stages=int(count.sum()), keys=int(copies.sum()),
     )
@@ -283,16 +287,18 @@ def _band_area(ds: FloatArray, c: FloatArray, a: float, d: float) -> FloatArray:
 def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
     """The counts of the grid of step ``dv_mps`` (m/s): the band areas are the geometry's, so per
     grid only the speed grid and its look-ups (``n(c)``, the rows below ``lo``)."""
-    speeds = speed_grid(dv_mps, geo.fixed_mps)
+    # The speed grid is these and the fixed speeds (none equal): its speeds <= c are the ones of each.
+    uniform = uniform_speeds(dv_mps, geo.fixed_mps)
+    n_speeds = uniform.size + geo.fixed_mps.size
     shape, size, m = geo.hi_mps.shape, geo.hi_mps.size, geo.lo_at.size
-    at_most = np.searchsorted(speeds, geo.at_most_mps, side="right")  # n(c): grid speeds <= c
+    at_most = np.searchsorted(uniform, geo.at_most_mps, side="right") + geo.fixed_at_most  # n(c)
     per_stage = np.maximum(geo.area / dv_mps**2, at_most)  # T(ds, c)
     hi_n, hi_t, key_n, key_t = at_most[:size], per_stage[:size], at_most[size + m:], per_stage[size + m:]
     # Rows between lo and hi, each band cut to the next node's admitted speeds (below lo = 0: none
     # below, no band to take off).
     if m:
         below = np.zeros(size)
-        below[geo.lo_at] = np.searchsorted(speeds, geo.above_mps, side="left")
+        below[geo.lo_at] = np.searchsorted(uniform, geo.above_mps, side="left") + geo.fixed_below
         lo_t = np.zeros(size)
         lo_t[geo.lo_at] = per_stage[size:size + m]
         admitted = np.maximum(hi_n - below, 1.0).reshape(shape)
@@ -303,7 +309,7 @@ def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
     widest = float(key_t.max())
     return _Shape(
         stages=geo.stages,
-        speeds=int(speeds.size),
+        speeds=n_speeds,
         cells=float((geo.share * admitted).sum()),
         transitions=float((geo.share * np.maximum(band, 1.0)).sum()),
         entries=float((geo.key_copies * key_t).sum()),
@@ -312,7 +318,7 @@ def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
         # An engine's fill: the pairs of the union of the keys' bands (the widest key's, about), and
         # their distinct sums (two per grid step on the uniform grid, and one per speed and cap).
         pairs=widest,
-        sums=float(min(widest, speeds.size * (2 + geo.fixed_mps.size))),
+        sums=float(min(widest, n_speeds * (2 + geo.fixed_mps.size))),
         dv_mps=dv_mps,
     )
 

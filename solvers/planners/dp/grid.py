@@ -22,7 +22,7 @@ from solvers.planners.dp.feasibility import check_feasible
 from solvers.problem import PlanningProblem
 from solvers.route import RouteGrid
 
-__all__ = ["SPEED_SLACK_MPS", "Layout", "caps", "key_bands", "lay_out", "speed_grid", "subset"]
+__all__ = ["SPEED_SLACK_MPS", "Layout", "caps", "key_bands", "lay_out", "speed_grid", "subset", "uniform_speeds"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -84,19 +84,9 @@ def speed_grid(dv_mps: float, fixed_mps: FloatArray) -> FloatArray:
     """``0, dv, 2 dv, ...`` up to the largest fixed speed, with every fixed speed (limits, boundary
     speeds) put in exactly; a uniform node within 1e-9 m/s of a fixed one gives way to it."""
     fixed = np.unique(np.asarray(fixed_mps, dtype=float))
-    top = float(fixed[-1]) if fixed.size else 0.0
-    n = math.floor(top / dv_mps + 1e-9) + 1
-    uniform = dv_mps * np.arange(n)
+    kept = uniform_speeds(dv_mps, fixed)
     if not fixed.size:
-        return np.asarray(uniform, dtype=float)
-    # Only the uniform nodes next to a fixed speed can be within the snap of it: a few per fixed
-    # speed (node k is dv * k, as in ``uniform``), not a search per uniform node (there are thousands).
-    reach = 1 + math.ceil(_FIXED_SNAP_MPS / dv_mps)
-    cand = (np.rint(fixed / dv_mps).astype(np.int64)[:, None] + np.arange(-reach, reach + 1)).reshape(-1)
-    ok = (cand >= 0) & (cand < n)
-    cand = cand[ok]
-    near = cand[np.abs(np.repeat(fixed, 2 * reach + 1)[ok] - uniform[cand]) <= _FIXED_SNAP_MPS]
-    kept = np.delete(uniform, near) if near.size else uniform
+        return kept
     # Both sorted and no fixed speed equals a kept node (it would be within the snap): a merge.
     out = np.empty(kept.size + fixed.size)
     at = np.searchsorted(kept, fixed) + np.arange(fixed.size)
@@ -105,6 +95,28 @@ def speed_grid(dv_mps: float, fixed_mps: FloatArray) -> FloatArray:
     out[at] = fixed
     out[~is_fixed] = kept
     return out
+
+
+def uniform_speeds(dv_mps: float, fixed: FloatArray) -> FloatArray:
+    """The uniform nodes of :func:`speed_grid` (m/s): those no fixed speed displaces; ``fixed``
+    sorted and distinct (``np.unique``'s). The grid is these and ``fixed``, none of them equal."""
+    top = float(fixed[-1]) if fixed.size else 0.0
+    n = math.floor(top / dv_mps + 1e-9) + 1
+    uniform = np.asarray(dv_mps * np.arange(n), dtype=float)
+    if not fixed.size:
+        return uniform
+    # Only the uniform nodes next to a fixed speed can be within the snap of it: a few per fixed
+    # speed (node k is dv * k, as in ``uniform``), not a search per uniform node (there are thousands).
+    reach = 1 + math.ceil(_FIXED_SNAP_MPS / dv_mps)
+    cand = (np.rint(fixed / dv_mps).astype(np.int64)[:, None] + np.arange(-reach, reach + 1)).reshape(-1)
+    ok = (cand >= 0) & (cand < n)
+    cand = cand[ok]
+    near = cand[np.abs(np.repeat(fixed, 2 * reach + 1)[ok] - uniform[cand]) <= _FIXED_SNAP_MPS]
+    if not near.size:
+        return uniform
+    keep = np.ones(n, dtype=bool)
+    keep[near] = False
+    return uniform[keep]
 
 
 def lay_out(problem: PlanningProblem, ds_m: float, dv_mps: float) -> Layout:
