@@ -81,6 +81,8 @@ beta, and where that plan misses the trip time a retuning from there (measured 1
 4 km hilly test route with a stop)."""
 # Cap samples per piece (the envelopes out of and into its ends).
 _SAMPLES = 8
+# Where in a piece (share of its length) the samples are.
+_SAMPLE_AT = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
 # Tables per graded key (see _keys).
 _NOISY_KEY_COPIES = 2
 # Positions closer than this are one point (m), as Route.discretise merges them.
@@ -214,7 +216,8 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
 def _envelope(bound: FloatArray, gain: FloatArray) -> FloatArray:
     """``e[0] = bound[0]``, ``e[k] = min(bound[k], sqrt(e[k-1]^2 + gain[k-1]))``: in squares a
     running minimum of ``bound^2 - cumsum(gain)``."""
-    acc = np.concatenate([[0.0], np.cumsum(gain)])
+    acc = np.zeros(gain.size + 1)
+    np.cumsum(gain, out=acc[1:])
     return np.asarray(np.sqrt(np.maximum(np.minimum.accumulate(bound**2 - acc) + acc, 0.0)), dtype=float)
 
 
@@ -226,15 +229,18 @@ def _sampled_bounds(
     pref = problem.preferences
     a, d = pref.max_accel_mps2, pref.max_decel_mps2
     length = np.diff(points)
-    end_bound = np.concatenate([[point_cap[0]], np.minimum(point_cap[1:], cap)])
-    start_bound = np.concatenate([np.minimum(point_cap[:-1], cap), [point_cap[-1]]])
+    end_bound, start_bound = point_cap.copy(), point_cap.copy()
+    np.minimum(point_cap[1:], cap, out=end_bound[1:])
+    np.minimum(point_cap[:-1], cap, out=start_bound[:-1])
     fwd = _envelope(end_bound, 2 * a * length)  # at each point, accelerating from v0 within the caps
     bwd = _envelope(start_bound[::-1], 2 * d * length[::-1])[::-1]  # braking into every later cap
-    x = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
+    x = _SAMPLE_AT
     L = length[:, None]
     ends = np.minimum(fwd, bwd)
     hi = np.minimum(np.minimum(cap[:, None], np.sqrt(ends[:-1, None] ** 2 + 2 * a * x * L)),
                     np.sqrt(ends[1:, None] ** 2 + 2 * d * (1 - x) * L))
+    if problem.v0 == 0 and problem.vf == 0:  # both terms below are <= 0 (s within the route)
+        return hi, np.zeros(hi.shape)
     s = points[:-1, None] + x * L
     total = problem.route.length_m
     lo = np.sqrt(np.maximum(0.0, np.maximum(problem.v0**2 - 2 * d * s, problem.vf**2 - 2 * a * (total - s))))
