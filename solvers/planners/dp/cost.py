@@ -34,12 +34,16 @@ at most ``(n(c) - n(lo))^2``. A table key (stages of the same ``ds`` and grade) 
 - The gear state (``shift_penalty_g``): per-gear tables and one pass over (speed, gear), i.e. the
   gear count times a pass's transitions and cells, and :func:`~solvers.planners.dp.shift.shift_bytes`.
 
-An estimate takes 2 to 5 ms, also for a 100 km route at ds 0.01 m, dv 0.001 m/s (arithmetic per
-piece; the only array of speeds is the speed grid itself).
+An estimate takes about 1 ms of CPU, also for a 100 km route at ds 0.01 m, dv 0.001 m/s (arithmetic
+per piece; the only array of speeds is the speed grid itself). What does not depend on the speed
+step (the pieces, the samples of ``lo``/``hi``, the band areas ``A``) is computed once per request;
+per speed step only the speed grid and the look-ups of ``n(c)``, each step once (a refinement's
+coarse ladder is the plan's grid and its ladder).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -50,7 +54,7 @@ import numpy.typing as npt
 from solvers.plan import WorkEstimate
 from solvers.planners.dp import fastest, gears, kernel
 from solvers.planners.dp.gears import GearSearch
-from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, speed_grid
+from solvers.planners.dp.grid import KEY_DECIMALS_GRADE, KEY_DECIMALS_M, SPEED_SLACK_MPS, uniform_speeds
 from solvers.planners.dp.grid_error import COARSENING
 from solvers.planners.dp.lanes import LANES
 from solvers.planners.dp.options import REFINE_MEMORY_BYTES, DPOptions
@@ -77,6 +81,8 @@ beta, and where that plan misses the trip time a retuning from there (measured 1
 4 km hilly test route with a stop)."""
 # Cap samples per piece (the envelopes out of and into its ends).
 _SAMPLES = 8
+# Where in a piece (share of its length) the samples are.
+_SAMPLE_AT = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
 # Tables per graded key (see _keys).
 _NOISY_KEY_COPIES = 2
 # Positions closer than this are one point (m), as Route.discretise merges them.
@@ -132,7 +138,7 @@ class _Shape:
 
     def memory_bytes(self, *, evaluated: bool = True, chain: bool = False) -> int:
         """Bytes of this grid's stages; ``chain``: with the fastest profile's chain (the plan's grid)."""
-        itemsize = np.dtype(kernel.policy_dtype(self.speeds + 1)).itemsize
+        itemsize = _policy_itemsize(self.speeds + 1)
         extra = fastest.chain_bytes(self.stages, self.dv_mps) if chain else 0
         return extra + kernel.memory_bytes(int(self.entries), int(self.key_rows), int(self.cells), itemsize,
                                            self.speeds, self.stages + 1, evaluated=evaluated)
@@ -142,7 +148,11 @@ class _Shape:
 class _Geometry:
     """What does not depend on the speed step: the caps (the speed grid's fixed speeds), and per
     piece its step count, step (m) and the highest and lowest admitted speed at ``_SAMPLES``
-    points (m/s); per table key its step, highest cap and copies."""
+    points (m/s); per table key its step, highest cap and copies. With the parts of ``T(ds, c)``
+    free of ``dv`` (computed once, for every grid of the request), for the speeds ``c`` = ``hi``
+    (flattened), ``lo`` where positive (at the flat indices ``lo_at``) and the keys' caps, in that
+    order: the band areas ``A`` (m^2/s^2) and ``c`` plus the slack (looked up as ``n(c)``);
+    ``above``: the positive ``lo`` minus the slack (the rows below them)."""
 
     fixed_mps: FloatArray
     count: npt.NDArray[np.int64]
@@ -152,10 +162,20 @@ class _Geometry:
     key_ds_m: FloatArray
     key_cap_mps: FloatArray
     key_copies: FloatArray
+    area: FloatArray
+    at_most_mps: FloatArray
+    above_mps: FloatArray
+    fixed_at_most: npt.NDArray[np.intp]  # fixed speeds <= at_most_mps
+    fixed_below: npt.NDArray[np.intp]  # fixed speeds < above_mps
+    lo_at: npt.NDArray[np.intp]
+    share: FloatArray  # stages per sample of each piece, (pieces, 1)
+    stages: int
+    keys: int
 
 
 def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     route, pref = problem.route, problem.preferences
+    a, d = pref.max_accel_mps2, pref.max_decel_mps2
     stops = np.array([st.s_m for st in route.stops], dtype=float)
     points = np.unique(np.concatenate([route.breaks_m, stops]))
     points = points[np.concatenate([[True], np.diff(points) > _POS_TOL_M])]
@@ -168,23 +188,36 @@ def _geometry(problem: PlanningProblem, ds_m: float) -> _Geometry:
     point_cap = np.empty(points.size)
     point_cap[1:-1] = np.minimum(cap[:-1], cap[1:])
     if stops.size:
-        near = np.clip(np.searchsorted(points, stops), 0, points.size - 1)
+        near = np.minimum(np.searchsorted(points, stops), points.size - 1)
         for cand in (near, np.maximum(near - 1, 0)):
             hit = np.abs(points[cand] - stops) <= _POS_TOL_M
             point_cap[cand[hit]] = 0.0
     point_cap[0], point_cap[-1] = problem.v0, problem.vf
     hi, lo = _sampled_bounds(problem, points, cap, point_cap)
     ds = length / count
-    key_ds, key_cap, copies = _keys(ds, np.sin(route.grade_rad[seg]), np.cos(route.grade_rad[seg]), count,
-                                    hi.max(axis=1))
+    grade = route.grade_rad[seg]
+    key_ds, key_cap, copies = _keys(ds, np.sin(grade), np.cos(grade), count, hi.max(axis=1))
     fixed = np.unique(np.concatenate([point_cap, cap[count >= 2]]))
-    return _Geometry(fixed, count, ds, hi, lo, key_ds, key_cap, copies)
+    # Only the samples with lo > 0 have rows below lo (none on a cycle from and to a standstill).
+    lo_flat = lo.reshape(-1)
+    lo_at = np.flatnonzero(lo_flat > 0)
+    ds_all = np.concatenate([np.repeat(ds, _SAMPLES), np.repeat(ds, _SAMPLES)[lo_at], key_ds])
+    c_all = np.concatenate([hi.reshape(-1), lo_flat[lo_at], key_cap])
+    return _Geometry(
+        fixed, count, ds, hi, lo, key_ds, key_cap, copies, area=_band_area(ds_all, c_all, a, d),
+        at_most_mps=c_all + SPEED_SLACK_MPS, above_mps=lo_flat[lo_at] - SPEED_SLACK_MPS, lo_at=lo_at,
+        fixed_at_most=np.searchsorted(fixed, c_all + SPEED_SLACK_MPS, side="right"),
+        fixed_below=np.searchsorted(fixed, lo_flat[lo_at] - SPEED_SLACK_MPS, side="left"),
+        share=count[:, None] / _SAMPLES,
+        stages=int(count.sum()), keys=int(copies.sum()),
+    )
 
 
 def _envelope(bound: FloatArray, gain: FloatArray) -> FloatArray:
     """``e[0] = bound[0]``, ``e[k] = min(bound[k], sqrt(e[k-1]^2 + gain[k-1]))``: in squares a
     running minimum of ``bound^2 - cumsum(gain)``."""
-    acc = np.concatenate([[0.0], np.cumsum(gain)])
+    acc = np.zeros(gain.size + 1)
+    np.cumsum(gain, out=acc[1:])
     return np.asarray(np.sqrt(np.maximum(np.minimum.accumulate(bound**2 - acc) + acc, 0.0)), dtype=float)
 
 
@@ -196,17 +229,18 @@ def _sampled_bounds(
     pref = problem.preferences
     a, d = pref.max_accel_mps2, pref.max_decel_mps2
     length = np.diff(points)
-    end_bound = np.concatenate([[point_cap[0]], np.minimum(point_cap[1:], cap)])
-    start_bound = np.concatenate([np.minimum(point_cap[:-1], cap), [point_cap[-1]]])
+    end_bound, start_bound = point_cap.copy(), point_cap.copy()
+    np.minimum(point_cap[1:], cap, out=end_bound[1:])
+    np.minimum(point_cap[:-1], cap, out=start_bound[:-1])
     fwd = _envelope(end_bound, 2 * a * length)  # at each point, accelerating from v0 within the caps
     bwd = _envelope(start_bound[::-1], 2 * d * length[::-1])[::-1]  # braking into every later cap
-    x = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
+    x = _SAMPLE_AT
     L = length[:, None]
-    hi = np.minimum.reduce([
-        np.broadcast_to(cap[:, None], (L.size, _SAMPLES)),
-        np.sqrt(np.minimum(fwd, bwd)[:-1, None] ** 2 + 2 * a * x * L),
-        np.sqrt(np.minimum(fwd, bwd)[1:, None] ** 2 + 2 * d * (1 - x) * L),
-    ])
+    ends = np.minimum(fwd, bwd)
+    hi = np.minimum(np.minimum(cap[:, None], np.sqrt(ends[:-1, None] ** 2 + 2 * a * x * L)),
+                    np.sqrt(ends[1:, None] ** 2 + 2 * d * (1 - x) * L))
+    if problem.v0 == 0 and problem.vf == 0:  # both terms below are <= 0 (s within the route)
+        return hi, np.zeros(hi.shape)
     s = points[:-1, None] + x * L
     total = problem.route.length_m
     lo = np.sqrt(np.maximum(0.0, np.maximum(problem.v0**2 - 2 * d * s, problem.vf**2 - 2 * a * (total - s))))
@@ -219,10 +253,14 @@ def _keys(
     """Step (m), highest cap (m/s) and table copies of each (ds, grade) key. On a graded piece the
     mean grade per stage comes from the elevation with ~1e-12 of rounding noise, which splits its
     key in about two (measured: 1.3 to 2.0 per key, at most 3, on a 118 km hilly route)."""
-    rounded = np.column_stack([np.round(ds, KEY_DECIMALS_M), np.round(sin, KEY_DECIMALS_GRADE),
-                               np.round(cos, KEY_DECIMALS_GRADE)])
-    _, key_of = np.unique(rounded, axis=0, return_inverse=True)
-    key_of = key_of.reshape(-1)
+    rounded = (np.round(ds, KEY_DECIMALS_M), np.round(sin, KEY_DECIMALS_GRADE), np.round(cos, KEY_DECIMALS_GRADE))
+    # The keys in the order of np.unique(rows, axis=0) (lexicographic), at a fraction of its cost.
+    order = np.lexsort(rounded[::-1])
+    cols = [r[order] for r in rounded]
+    first = np.ones(ds.size, dtype=bool)
+    first[1:] = (cols[0][1:] != cols[0][:-1]) | (cols[1][1:] != cols[1][:-1]) | (cols[2][1:] != cols[2][:-1])
+    key_of = np.empty(ds.size, dtype=np.int64)
+    key_of[order] = np.cumsum(first) - 1
     n_keys = int(key_of.max()) + 1
     key_cap = np.zeros(n_keys)
     np.maximum.at(key_cap, key_of, piece_cap)
@@ -252,38 +290,55 @@ def _band_area(ds: FloatArray, c: FloatArray, a: float, d: float) -> FloatArray:
     return np.asarray(upper - lower, dtype=float)
 
 
-def _shape(problem: PlanningProblem, geo: _Geometry, dv_mps: float) -> _Shape:
-    pref = problem.preferences
-    a, d = pref.max_accel_mps2, pref.max_decel_mps2
-    speeds = speed_grid(dv_mps, geo.fixed_mps)
-
-    def at_most(c: FloatArray) -> FloatArray:  # grid speeds <= c
-        return np.searchsorted(speeds, c + SPEED_SLACK_MPS, side="right").astype(float)
-
-    def per_stage(ds: FloatArray, c: FloatArray) -> FloatArray:  # T(ds, c)
-        return np.maximum(_band_area(ds, c, a, d) / dv_mps**2, at_most(c))
-
-    hi, lo = geo.hi_mps, geo.lo_mps
-    ds = np.broadcast_to(geo.ds_m[:, None], hi.shape)
-    share = geo.count[:, None] / _SAMPLES
-    below = np.searchsorted(speeds, lo - SPEED_SLACK_MPS, side="left").astype(float)
-    admitted = np.maximum(at_most(hi) - below, 1.0)
-    # Rows between lo and hi, each band cut to the next node's admitted speeds.
-    band = np.minimum(per_stage(ds, hi) - per_stage(ds, lo) * (lo > 0), admitted**2)
+def _shape(geo: _Geometry, dv_mps: float) -> _Shape:
+    """The counts of the grid of step ``dv_mps`` (m/s): the band areas are the geometry's, so per
+    grid only the speed grid and its look-ups (``n(c)``, the rows below ``lo``)."""
+    # The speed grid is these and the fixed speeds (none equal): its speeds <= c are the ones of each.
+    uniform = uniform_speeds(dv_mps, geo.fixed_mps)
+    n_speeds = uniform.size + geo.fixed_mps.size
+    shape, size, m = geo.hi_mps.shape, geo.hi_mps.size, geo.lo_at.size
+    at_most = np.searchsorted(uniform, geo.at_most_mps, side="right") + geo.fixed_at_most  # n(c)
+    per_stage = np.maximum(geo.area / dv_mps**2, at_most)  # T(ds, c)
+    hi_n, hi_t, key_n, key_t = at_most[:size], per_stage[:size], at_most[size + m:], per_stage[size + m:]
+    # Rows between lo and hi, each band cut to the next node's admitted speeds (below lo = 0: none
+    # below, no band to take off).
+    if m:
+        below = np.zeros(size)
+        below[geo.lo_at] = np.searchsorted(uniform, geo.above_mps, side="left") + geo.fixed_below
+        lo_t = np.zeros(size)
+        lo_t[geo.lo_at] = per_stage[size:size + m]
+        admitted = np.maximum(hi_n - below, 1.0).reshape(shape)
+        band = np.minimum(hi_t.reshape(shape) - lo_t.reshape(shape), admitted**2)
+    else:
+        admitted = np.maximum(hi_n, 1.0).reshape(shape)
+        band = np.minimum(hi_t.reshape(shape), admitted**2)
+    widest = float(key_t.max())
     return _Shape(
-        stages=int(geo.count.sum()),
-        speeds=int(speeds.size),
-        cells=float((share * admitted).sum()),
-        transitions=float((share * np.maximum(band, 1.0)).sum()),
-        entries=float((geo.key_copies * per_stage(geo.key_ds_m, geo.key_cap_mps)).sum()),
-        keys=int(geo.key_copies.sum()),
-        key_rows=float((geo.key_copies * at_most(geo.key_cap_mps)).sum()),
+        stages=geo.stages,
+        speeds=n_speeds,
+        cells=float((geo.share * admitted).sum()),
+        transitions=float((geo.share * np.maximum(band, 1.0)).sum()),
+        entries=float((geo.key_copies * key_t).sum()),
+        keys=geo.keys,
+        key_rows=float((geo.key_copies * key_n).sum()),
         # An engine's fill: the pairs of the union of the keys' bands (the widest key's, about), and
         # their distinct sums (two per grid step on the uniform grid, and one per speed and cap).
-        pairs=float(per_stage(geo.key_ds_m, geo.key_cap_mps).max()),
-        sums=float(min(per_stage(geo.key_ds_m, geo.key_cap_mps).max(), speeds.size * (2 + geo.fixed_mps.size))),
+        pairs=widest,
+        sums=float(min(widest, n_speeds * (2 + geo.fixed_mps.size))),
         dv_mps=dv_mps,
     )
+
+
+def _shape_at(geo: _Geometry, shapes: dict[float, _Shape], dv_mps: float) -> _Shape:
+    """:func:`_shape` once per speed step: a refinement's ladder is the plan's grid and its ladder."""
+    if dv_mps not in shapes:
+        shapes[dv_mps] = _shape(geo, dv_mps)
+    return shapes[dv_mps]
+
+
+@functools.lru_cache(maxsize=64)
+def _policy_itemsize(n_speeds: int) -> int:
+    return np.dtype(kernel.policy_dtype(n_speeds)).itemsize
 
 
 def _baseline_nodes(problem: PlanningProblem) -> float:
@@ -369,14 +424,14 @@ def _pass_s(shape: _Shape) -> float:
     return _TRANSITION_S * shape.transitions + _CELL_S * shape.cells
 
 
-def _request(problem: PlanningProblem, geo: _Geometry, opts: DPOptions, dv: float, chunked: bool) -> _Request:
-    fine = _shape(problem, geo, dv)
-    shapes: dict[int, _Shape] = {}
+def _request(
+    problem: PlanningProblem, geo: _Geometry, opts: DPOptions, fine: _Shape, shapes: dict[float, _Shape], chunked: bool
+) -> _Request:
+    """The grids of a request on ``fine`` (its ``dv_mps``); ``shapes``: the grids computed so far, by step."""
+    dv = fine.dv_mps
 
     def at(factor: int) -> _Shape:
-        if factor not in shapes:
-            shapes[factor] = _shape(problem, geo, factor * dv)
-        return shapes[factor]
+        return _shape_at(geo, shapes, factor * dv)
 
     tuned = problem.preferences.time_weight_w is None
     factors = ladder_factors(opts.ds_m, dv) if tuned else []
@@ -397,7 +452,8 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         return _signals_estimate(problem, opts)
     geo = _geometry(problem, opts.ds_m)
     chunked = kernel.chunked(problem.vehicle)
-    req = _request(problem, geo, opts, opts.dv_mps, chunked)
+    shapes: dict[float, _Shape] = {}
+    req = _request(problem, geo, opts, _shape_at(geo, shapes, opts.dv_mps), shapes, chunked)
     fine = req.fine
     evaluated = fine.stages + 1 + _baseline_nodes(problem)
     memory = req.peak_bytes(evaluated)
@@ -408,9 +464,10 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
     for _ in range(opts.refine_speed_grid if fits else 0):
         if dv < _MIN_DV_MPS:
             break
-        finer = _request(problem, geo, opts, dv, chunked)
-        if finer.fine.memory_bytes(evaluated=chunked, chain=req.chain) > REFINE_MEMORY_BYTES:
+        finest = _shape_at(geo, shapes, dv)  # its coarse grids only when it fits
+        if finest.memory_bytes(evaluated=chunked, chain=req.chain) > REFINE_MEMORY_BYTES:
             break
+        finer = _request(problem, geo, opts, finest, shapes, chunked)
         memory = max(memory, finer.peak_bytes(finer.fine.stages + 1 + _baseline_nodes(problem)))
         refine_s += finer.seconds(problem)
         dv /= 2
@@ -421,9 +478,9 @@ def estimate(problem: PlanningProblem, options: Mapping[str, Any] | DPOptions | 
         "passes": float(req.passes), "passes_fine": float(req.fine_passes),
         "passes_coarse": float(req.passes - req.fine_passes),
         "table_bytes": 16.0 * fine.entries + 40.0 * fine.key_rows,
-        "policy_bytes": fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize,
+        "policy_bytes": fine.cells * _policy_itemsize(fine.speeds),
         # A multi-goal request (a trade-off) solves LANES betas per pass: a policy and values per lane.
-        "lanes_bytes": float(LANES * (fine.cells * np.dtype(kernel.policy_dtype(fine.speeds)).itemsize
+        "lanes_bytes": float(LANES * (fine.cells * _policy_itemsize(fine.speeds)
                                       + 16 * (fine.speeds + 1) + 8 * fine.stages)),
         "transient_bytes": float(kernel.transient_bytes(int(fine.entries))) if chunked else 0.0,
         "grid_error_bytes": float(req.error.memory_bytes(evaluated=False)) if req.error is not None else 0.0,
