@@ -51,6 +51,7 @@ def _fail(body: dict[str, Any]) -> int:
     return 1
 
 
+GIL_SWITCH_INTERVAL_S = 0.001  # `ecoplan serve`: see _serve
 EXIT_INPUT = 2  # the input could not be read (a missing file, not JSON), or the settings are invalid
 
 
@@ -167,6 +168,10 @@ def _serve(args: argparse.Namespace) -> int:
     # defaults (asyncio, h11) cost the server process ~0.25 ms more CPU per request (~15 %).
     # httptools with the header-size and header-time bounds it lacks (app/http.py).
     protocol = bounded_protocol(max_header_bytes=settings.max_header_bytes, header_timeout_s=settings.read_timeout_s)
+    # The GIL handed over after 1 ms instead of 5: the pool's dispatcher thread (which reads the
+    # workers' answers) and the check threads wait less behind a busy event loop (16 clients of fast
+    # plans: p99 82-102 -> 58-70 ms with the small requests' checks on the loop, app/jobs.py).
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     uvicorn.run("app.main:app", host=host, port=port, log_config=None, access_log=False, loop="uvloop",
                 http=protocol, timeout_keep_alive=max(1, round(settings.keep_alive_s)),
                 limit_concurrency=settings.max_connections,

@@ -39,6 +39,7 @@ from typing import Any, TypeVar
 import orjson
 
 from app.convert.limits import Limits, RequestCost, check_batch, request_cost
+from app.inline import body_is_small
 from app.metrics import Metrics
 from app.pool import Executor, QueueFullError, TaskFailedError
 from app.pool.tasks import ENCODED, decode, encode, register_planner_modules
@@ -447,7 +448,12 @@ class JobManager:
         ``keep_as_job`` (simulate: bounded, cheap work), a timeout cancels the task instead.
         """
         cost = None
-        if request is not None:
+        if request is not None and body_is_small():
+            # A small request's check (conversion and estimate: 0.1-1 ms) on the loop: the hop to a
+            # check thread cost as much, and under load its GIL hand-offs more (16 clients of fast
+            # plans: p99 82-102 -> 58-70 ms with the 1 ms switch interval of `ecoplan serve`).
+            cost = self.check_request(kind, request)
+        elif request is not None:
             cost = await asyncio.wrap_future(self._checks.submit(self.check_request, kind, request))
         task_id = str(uuid.uuid4())
         self._sync.add(task_id)

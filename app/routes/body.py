@@ -30,11 +30,10 @@ from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.responses import Response
 
+from app.inline import INLINE_BYTES, note_body_bytes
 from app.problems import ApiProblem
 
 __all__ = ["INLINE_BYTES", "JSONBodyRoute", "parse_json"]
-
-INLINE_BYTES = 65_536
 """Bodies up to this size are parsed on the loop (a thread hop costs more than the parse)."""
 _STATE_KEY = "ecoplan_body"
 
@@ -124,6 +123,7 @@ class JSONBodyRoute(APIRoute):
                                                "input": None}])
             value = validate(raw) if len(raw) <= INLINE_BYTES else await run_in_threadpool(validate, raw)
             setattr(request.state, _STATE_KEY, value)
+            note_body_bytes(len(raw))
             return await inner(request)
 
         return handler

@@ -172,3 +172,27 @@ def test_metrics_labels_come_from_allow_lists(client: TestClient) -> None:
     # An unknown planner is refused before a task exists (no series at all); a name that reached a
     # task some other way would still be counted as "other".
     assert client.app.state.manager._label("analitical") == "other"
+
+
+def test_a_small_requests_check_runs_on_the_loop_a_large_ones_on_a_check_thread(
+        client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    import threading
+
+    from app.jobs import JobManager
+
+    threads: list[str] = []
+    real = JobManager.check_request
+
+    def recording(self: JobManager, kind: str, req: Any) -> Any:
+        threads.append(threading.current_thread().name)
+        return real(self, kind, req)
+
+    monkeypatch.setattr(JobManager, "check_request", recording)
+    small = {"vehicle": "compact-ev", "route": {"cycle": "ece15"}}
+    n = 20_000
+    large = {"vehicle": "compact-ev", "route": {"trace": {"time_s": list(range(n)), "speed_kmh": [30.0] * n}}}
+    for req in (small, large):
+        r = client.post("/v1/simulate", json=req)
+        assert r.status_code == 200, r.text
+    loop_thread = client.portal.call(lambda: threading.current_thread().name)  # type: ignore[union-attr]
+    assert threads == [loop_thread, threads[1]] and threads[1].startswith("ecoplan-check"), (threads, loop_thread)
