@@ -117,8 +117,13 @@ def run() -> dict[str, Any]:
     }
     plan_ms = _median_ms(lambda: plan(problem, "analytical"), 7)
     plan(problem, "analytical")
-    request = [plan(problem, "analytical") for _ in range(41)]
-    solve_ms = statistics.median(p.solver.solve_time_ms for p in request)
+    # Each plan dropped before the next, as a worker does: 41 plans kept alive (some 9 MB each) made
+    # every new one fault in fresh pages, and its solve_time_ms read 4.9 ms for a 2.1 ms call.
+    solve_times = []
+    for _ in range(41):
+        last = plan(problem, "analytical")
+        solve_times.append(last.solver.solve_time_ms)
+    solve_ms = statistics.median(solve_times)
     request_wall_cpu = _median_ms(lambda: plan(problem, "analytical"), 41)
     # One sub-trip: the WLTC's sub-trips on average, and the fully constrained Fig. 3 trip.
     per_subtrip = (parts["closed_forms"][0] / len(legs), parts["closed_forms"][1] / len(legs))
@@ -135,8 +140,8 @@ def run() -> dict[str, Any]:
         "request": {
             "solve_time_ms_median": round(solve_ms, 3),
             "call_median_ms": _pair(request_wall_cpu, 3),
-            "solves": request[-1].solver.iterations,
-            "tuning_rounds": request[-1].solver.extras["tuning_rounds"],
+            "solves": last.solver.iterations,
+            "tuning_rounds": last.solver.extras["tuning_rounds"],
             "goal_solve_time_ms": GOAL_CYCLE_MS,
             "meets_goal": solve_ms <= GOAL_CYCLE_MS,
             "headroom": round(1 - solve_ms / GOAL_CYCLE_MS, 2),
