@@ -14,6 +14,7 @@ import contextvars
 __all__ = ["INLINE_BYTES", "body_is_small", "note_body_bytes"]
 
 INLINE_BYTES = 65_536
+"""Bodies up to this size (bytes) are parsed and checked on the loop (a thread hop costs more)."""
 _BODY_BYTES: contextvars.ContextVar[int | None] = contextvars.ContextVar("ecoplan_body_bytes", default=None)
 
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import orjson
 
-__all__ = ["CLASSES", "FAST", "SLOW", "cost_class", "estimated_seconds", "warm_up"]
+__all__ = ["CLASSES", "FAST", "SLOW", "cost_class", "estimated_seconds", "payload_cost", "warm_up"]
 
 log = logging.getLogger("ecoplan.pool")
 FAST = "fast"
@@ -37,12 +37,19 @@ _CACHE: OrderedDict[bytes, float | None] = OrderedDict()
 _LOCK = threading.Lock()
 
 
+def payload_cost(payload: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    """The server's estimate in a task ``payload`` (its ``cost``: :meth:`app.jobs.JobManager.payload`),
+    made when it checked the request against the payload's limits; None when it carries none."""
+    cost = payload.get("cost")
+    return cost if isinstance(cost, Mapping) and isinstance(cost.get("seconds"), int | float) else None
+
+
 def cost_class(kind: str, payload: Mapping[str, Any], fast_max_s: float) -> str:
     """``"fast"`` or ``"slow"``: the class of a task of ``kind`` with this worker ``payload``."""
     if kind == "simulate":
         return FAST
-    cost = payload.get("cost")
-    if isinstance(cost, Mapping) and isinstance(cost.get("seconds"), int | float):
+    cost = payload_cost(payload)
+    if cost is not None:
         # Estimated already, when the server checked the request: not again, on the event loop (a
         # WLTC plan's conversion and estimate took 3 ms there for each new request).
         seconds = None if cost.get("unestimated") else float(cost["seconds"])

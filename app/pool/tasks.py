@@ -33,6 +33,7 @@ from app.convert import (
 )
 from app.convert.limits import request_cost
 from app.convert.response import JSON_OPTIONS
+from app.pool.classes import payload_cost
 from app.problems import ApiProblem, _clean, problem, problem_from_exception
 from app.schemas.plan import CompareRequest, PlanRequest, SimulateRequest
 from solvers import PlanningProblem, UnknownPlannerError, baseline
@@ -138,11 +139,9 @@ def _run_planner(
 
 
 def _checked(payload: Mapping[str, Any]) -> bool:
-    """Whether the server estimated this request against the payload's limits before queueing it
-    (its ``cost`` is in the payload: :meth:`app.jobs.JobManager.payload`); then the worker does not
-    estimate it again (0.7 ms of an analytical WLTC plan's 9 ms)."""
-    cost = payload.get("cost")
-    return isinstance(cost, Mapping) and isinstance(cost.get("seconds"), int | float)
+    """Whether the server estimated this request against the payload's limits before queueing it;
+    then the worker does not estimate it again (0.7 ms of an analytical WLTC plan's 9 ms)."""
+    return payload_cost(payload) is not None
 
 
 def _plan(payload: Mapping[str, Any], progress: ProgressCallback | None, cancel: CancelCheck | None) -> Any:

@@ -30,11 +30,10 @@ from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.responses import Response
 
-from app.inline import INLINE_BYTES, note_body_bytes
+from app.inline import INLINE_BYTES, body_is_small, note_body_bytes
 from app.problems import ApiProblem
 
 __all__ = ["INLINE_BYTES", "JSONBodyRoute", "parse_json"]
-"""Bodies up to this size are parsed on the loop (a thread hop costs more than the parse)."""
 _STATE_KEY = "ecoplan_body"
 
 
@@ -121,9 +120,9 @@ class JSONBodyRoute(APIRoute):
             if not raw:
                 raise RequestValidationError([{"type": "missing", "loc": ("body",), "msg": "Field required",
                                                "input": None}])
-            value = validate(raw) if len(raw) <= INLINE_BYTES else await run_in_threadpool(validate, raw)
-            setattr(request.state, _STATE_KEY, value)
             note_body_bytes(len(raw))
+            value = validate(raw) if body_is_small() else await run_in_threadpool(validate, raw)
+            setattr(request.state, _STATE_KEY, value)
             return await inner(request)
 
         return handler
